@@ -1,0 +1,13 @@
+"""Registration of the subcommands that live in their own modules."""
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from . import convert_cmd, generate_cmd, monitor_cmd, validate_cmd
+
+    for mod in (convert_cmd, generate_cmd, validate_cmd, monitor_cmd):
+        mod.register(sub)

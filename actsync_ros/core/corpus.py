@@ -1,0 +1,125 @@
+"""The typed corpus model: episodes of state features and actions."""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import CorpusError
+
+__all__ = ["Episode", "Corpus"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One demonstration.
+
+    ``states`` maps a feature name to an array of shape ``(T_s, d)`` holding s_0..s_{T_s-1};
+    ``actions`` has shape ``(T, d_a)``, one per control step. Usually ``T_s == T + 1`` (the last
+    state is the one reached after the final action); ``T_s == T`` is accepted, in which case the
+    final action has no observed state change. ``timestamps`` (seconds, length T), when known,
+    are the control-step times.
+    """
+
+    states: Mapping[str, FloatArray]
+    actions: FloatArray
+    episode_id: str = ""
+    session: str = "default"
+    timestamps: FloatArray | None = None
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def n_deltas(self) -> int:
+        """Number of control steps t with an observed state change s_{t+1} - s_t."""
+        first = next(iter(self.states.values()))
+        return int(min(first.shape[0] - 1, self.n_steps))
+
+    def state_matrix(self, keys: Sequence[str]) -> FloatArray:
+        """The selected state features side by side, shape ``(T_s, sum d)``."""
+        cols = []
+        for k in keys:
+            if k not in self.states:
+                raise CorpusError(
+                    f"episode {self.episode_id or '?'} has no state feature {k!r} "
+                    f"(available: {', '.join(sorted(self.states))})")
+            v = np.asarray(self.states[k], dtype=np.float64)
+            cols.append(v.reshape(v.shape[0], -1))
+        return np.concatenate(cols, axis=1)
+
+
+@dataclass(frozen=True)
+class Corpus:
+    """A list of episodes audited together.
+
+    ``state_keys`` names the features the audit regresses on; ``period_s`` is the control
+    period when known; ``inputs`` lists the files the corpus was read from.
+    """
+
+    episodes: tuple[Episode, ...]
+    state_keys: tuple[str, ...]
+    period_s: float | None = None
+    inputs: tuple[str, ...] = ()
+    meta: Mapping[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.episodes:
+            raise CorpusError("the corpus has no episodes")
+        if not self.state_keys:
+            raise CorpusError("no state features selected")
+        dims = {e.actions.shape[1] if e.actions.ndim == 2 else -1 for e in self.episodes}
+        if len(dims) != 1 or -1 in dims:
+            raise CorpusError(f"episodes disagree on the action dimension: {sorted(dims)}")
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def n_samples(self) -> int:
+        return int(sum(e.n_steps for e in self.episodes))
+
+    @property
+    def sessions(self) -> tuple[str, ...]:
+        seen: dict[str, None] = {}
+        for e in self.episodes:
+            seen.setdefault(e.session, None)
+        return tuple(seen)
+
+    def subset(self, episodes: Sequence[Episode]) -> Corpus:
+        return Corpus(tuple(episodes), self.state_keys, self.period_s, self.inputs, self.meta)
+
+    def with_episodes(self, episodes: Sequence[Episode]) -> Corpus:
+        return self.subset(episodes)
+
+    def by_session(self) -> dict[str, Corpus]:
+        out: dict[str, list[Episode]] = {}
+        for e in self.episodes:
+            out.setdefault(e.session, []).append(e)
+        return {s: self.subset(eps) for s, eps in out.items()}
+
+    def validate(self, max_shift: int) -> None:
+        """Refuse corpora the search cannot use: NaN/inf values or episodes shorter than K."""
+        for e in self.episodes:
+            name = e.episode_id or "?"
+            if not np.all(np.isfinite(e.actions)):
+                raise CorpusError(f"episode {name}: actions contain NaN or inf values")
+            s = e.state_matrix(self.state_keys)
+            if not np.all(np.isfinite(s)):
+                raise CorpusError(f"episode {name}: state features contain NaN or inf values")
+            if e.n_deltas <= max_shift:
+                raise CorpusError(
+                    f"episode {name} has {e.n_deltas} usable steps, not more than the maximum "
+                    f"shift {max_shift}: lower --max-shift or drop short episodes")
+
+
+def make_corpus(episodes: Sequence[Episode], state_keys: Sequence[str],
+                period_s: float | None = None, inputs: Sequence[str] = ()) -> Corpus:
+    """Convenience constructor with list arguments."""
+    return Corpus(tuple(episodes), tuple(state_keys), period_s, tuple(inputs))

@@ -1,0 +1,110 @@
+"""Perturbations for tests and experiments: negative controls, noise, non-integer delays,
+session mixing. All are deterministic given a ``numpy.random.Generator``."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .corpus import Corpus, Episode
+from .errors import ConfigError
+from .repair import label_shift
+
+__all__ = ["label_shift", "circular_shift", "reverse_actions", "action_noise",
+           "fractional_delay", "jittered_delay", "mix_sessions"]
+
+
+def _replace_actions(ep: Episode, actions: NDArray[np.float64]) -> Episode:
+    return Episode(states=ep.states, actions=actions, episode_id=ep.episode_id,
+                   session=ep.session, timestamps=ep.timestamps)
+
+
+def circular_shift(corpus: Corpus, rng: np.random.Generator, min_shift: int = 8) -> Corpus:
+    """Rotate each episode's actions by a random c in [min_shift, T - min_shift): keeps every
+    action but breaks its timing. A negative control: the audit must not repair it."""
+    out = []
+    for e in corpus.episodes:
+        T = e.n_steps
+        c = int(rng.integers(min_shift, max(min_shift + 1, T - min_shift)))
+        out.append(_replace_actions(e, np.roll(e.actions, c, axis=0)))
+    return corpus.with_episodes(out)
+
+
+def reverse_actions(corpus: Corpus) -> Corpus:
+    """Time-reversed actions within each episode: a marginal-preserving negative control."""
+    return corpus.with_episodes([_replace_actions(e, e.actions[::-1].copy())
+                                 for e in corpus.episodes])
+
+
+def action_noise(corpus: Corpus, scale: float, rng: np.random.Generator) -> Corpus:
+    """Add Gaussian noise of ``scale`` times each action dimension's corpus std."""
+    sd = np.concatenate([e.actions for e in corpus.episodes]).std(axis=0)
+    return corpus.with_episodes([
+        _replace_actions(e, e.actions + rng.normal(size=e.actions.shape) * scale * sd)
+        for e in corpus.episodes])
+
+
+def _delay_episode(ep: Episode, offsets: NDArray[np.float64]) -> Episode | None:
+    """a'_t = a(t + offsets[t]) by linear interpolation, trimming out-of-range steps."""
+    T = ep.n_steps
+    src = np.arange(T) + offsets
+    ok = np.flatnonzero((src >= 0) & (src <= T - 1))
+    if len(ok) < 2:
+        return None
+    lo, hi = int(ok[0]), int(ok[-1])
+    keep = np.arange(lo, hi + 1)
+    s = np.clip(src[keep], 0, T - 1)
+    i0 = np.floor(s).astype(np.int64)
+    i1 = np.minimum(i0 + 1, T - 1)
+    w = (s - i0)[:, None]
+    acts = (1 - w) * ep.actions[i0] + w * ep.actions[i1]
+    states = {}
+    for k, v in ep.states.items():
+        end = hi + 2 if v.shape[0] > T else hi + 1
+        states[k] = v[lo:end]
+    ts = None if ep.timestamps is None else ep.timestamps[keep]
+    return Episode(states=states, actions=acts, episode_id=ep.episode_id, session=ep.session,
+                   timestamps=ts)
+
+
+def fractional_delay(corpus: Corpus, delay: float) -> Corpus:
+    """A label shift by a non-integer number of frames (interpolated actions)."""
+    eps = [_delay_episode(e, np.full(e.n_steps, float(delay))) for e in corpus.episodes]
+    return corpus.with_episodes([e for e in eps if e is not None])
+
+
+def jittered_delay(corpus: Corpus, mean: float, amplitude: float, rng: np.random.Generator,
+                   kind: str = "sine", period_steps: float = 40.0) -> Corpus:
+    """A time-varying label shift around ``mean`` frames: sinusoidal (random phase) or a slow
+    random walk, with peak deviation ``amplitude``."""
+    if kind not in ("sine", "random"):
+        raise ConfigError(f"kind must be 'sine' or 'random', got {kind!r}")
+    eps = []
+    for e in corpus.episodes:
+        t = np.arange(e.n_steps, dtype=np.float64)
+        if kind == "sine":
+            dev = np.sin(2 * np.pi * t / period_steps + rng.uniform(0, 2 * np.pi))
+        else:
+            walk = np.cumsum(rng.normal(size=e.n_steps))
+            kernel = np.ones(int(max(period_steps // 4, 1)))
+            walk = np.convolve(walk - walk.mean(), kernel / kernel.size, mode="same")
+            dev = walk / max(np.abs(walk).max(), 1e-12)
+        d = _delay_episode(e, mean + amplitude * dev)
+        if d is not None:
+            eps.append(d)
+    return corpus.with_episodes(eps)
+
+
+def mix_sessions(parts: Mapping[str, Corpus]) -> Corpus:
+    """Concatenate corpora as named sessions of one corpus."""
+    if not parts:
+        raise ConfigError("mix_sessions needs at least one part")
+    first = next(iter(parts.values()))
+    eps = []
+    for sid, c in parts.items():
+        for e in c.episodes:
+            eps.append(Episode(states=e.states, actions=e.actions,
+                               episode_id=f"{sid}/{e.episode_id}", session=sid,
+                               timestamps=e.timestamps))
+    return first.with_episodes(eps)

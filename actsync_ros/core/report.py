@@ -1,0 +1,97 @@
+"""Typed audit results; the JSON report is built from them at the edge (``to_dict``)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal, NamedTuple
+
+__all__ = ["Decision", "ShiftScore", "SessionEstimate", "AuditReport", "SCHEMA"]
+
+SCHEMA = "actsync.audit/1"
+Decision = Literal["clean", "repair", "inspect", "warn", "abstain"]
+
+
+class ShiftScore(NamedTuple):
+    shift: int
+    score: float | None
+
+
+class SessionEstimate(NamedTuple):
+    id: str
+    n_episodes: int
+    shift: int | None
+    confidence: float | None
+
+
+@dataclass(frozen=True)
+class AuditReport:
+    inputs: tuple[str, ...]
+    estimator: str
+    max_shift: int
+    n_episodes: int
+    n_samples: int
+    period_s: float | None
+    shift: int
+    confidence: float
+    decision: Decision
+    reasons: tuple[str, ...]
+    scores: tuple[ShiftScore, ...]
+    sessions: tuple[SessionEstimate, ...]
+    sessions_agree: bool
+    coupling: float | None = None
+    n_pairs: int = 0
+    tau: float = 0.10
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def shift_s(self) -> float | None:
+        return None if self.period_s is None else round(self.shift * self.period_s, 9)
+
+    @property
+    def repairable(self) -> bool:
+        return self.decision == "repair"
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(x: float | None, nd: int = 6) -> float | None:
+            return None if x is None else round(float(x), nd)
+
+        out: dict[str, Any] = {
+            "schema": SCHEMA,
+            "inputs": list(self.inputs),
+            "estimator": self.estimator,
+            "max_shift": self.max_shift,
+            "n_episodes": self.n_episodes,
+            "n_samples": self.n_samples,
+            "period_s": self.period_s,
+            "shift": int(self.shift),
+            "shift_s": self.shift_s,
+            "confidence": num(self.confidence),
+            "decision": self.decision,
+            "reasons": list(self.reasons),
+            "scores": [{"shift": s.shift, "score": num(s.score, 9)} for s in self.scores],
+            "sessions": [{"id": s.id, "n_episodes": s.n_episodes, "shift": s.shift,
+                          "confidence": num(s.confidence)} for s in self.sessions],
+            "sessions_agree": self.sessions_agree,
+            "coupling": num(self.coupling),
+            "n_pairs": self.n_pairs,
+            "tau": self.tau,
+        }
+        out.update(self.extras)
+        return out
+
+    def summary(self) -> str:
+        """A short human verdict, a few lines."""
+        per = f", period {self.period_s:.3f} s" if self.period_s else ""
+        sec = f" ({self.shift_s:+.3f} s)" if self.shift_s is not None else ""
+        lines = [
+            f"{self.n_episodes} episodes, {self.n_samples} steps{per}; estimator {self.estimator},"
+            f" shifts searched -{self.max_shift}..{self.max_shift}",
+            f"estimated repair shift {self.shift:+d} frames{sec}, confidence {self.confidence:.3f}",
+        ]
+        if len(self.sessions) > 1:
+            parts = [f"{s.id}: {'?' if s.shift is None else f'{s.shift:+d}'}"
+                     for s in self.sessions]
+            lines.append("sessions " + ("agree" if self.sessions_agree else "DISAGREE")
+                         + " (" + ", ".join(parts) + ")")
+        lines.append(f"decision: {self.decision.upper()}")
+        lines.extend(f"  - {r}" for r in self.reasons)
+        return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Experiment grids that regenerate the paper's tables."""

@@ -1,0 +1,1 @@
+"""torch adapters: behaviour cloning, rollouts, matched-seed validation."""

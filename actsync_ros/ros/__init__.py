@@ -1,0 +1,1 @@
+"""ROS 2 adapters: everything that imports rclpy or message types."""

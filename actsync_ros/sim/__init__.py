@@ -1,0 +1,1 @@
+"""robosuite adapters: scripted experts, demonstration generation, replay and kinematics."""
