@@ -22,7 +22,7 @@ from ..core.repair import relabel_indices
 from .atomic import atomic_output, refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
 
-__all__ = ["open_hdf5", "demo_names", "is_robomimic", "is_raw_robosuite", "read_robomimic",
+__all__ = ["DemoRecord", "demos_from_corpus", "write_demos", "open_hdf5", "demo_names", "is_robomimic", "is_raw_robosuite", "read_robomimic",
            "write_relabelled", "period_from_env_args", "DEFAULT_STATE_KEYS"]
 
 DEFAULT_STATE_KEYS = ("robot0_eef_pos",)
@@ -213,3 +213,92 @@ def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str,
         except OSError as err:
             raise WriterError(f"{dst}: could not write ({err})") from err
     return record
+
+
+class DemoRecord:
+    """One demo to write: per-step arrays of length T (``obs``: t before action t;
+    ``next_obs``: after it), plus optional ``states`` (flattened simulator state, T rows) and
+    group attributes."""
+
+    __slots__ = ("obs", "next_obs", "actions", "rewards", "dones", "states", "attrs")
+
+    def __init__(self, obs: Mapping[str, np.ndarray], next_obs: Mapping[str, np.ndarray],
+                 actions: np.ndarray, rewards: np.ndarray | None = None,
+                 dones: np.ndarray | None = None, states: np.ndarray | None = None,
+                 attrs: Mapping[str, Any] | None = None) -> None:
+        T = int(np.asarray(actions).shape[0])
+        self.obs = {k: np.asarray(v) for k, v in obs.items()}
+        self.next_obs = {k: np.asarray(v) for k, v in next_obs.items()}
+        self.actions = np.asarray(actions, dtype=np.float64)
+        self.rewards = np.zeros(T) if rewards is None else np.asarray(rewards, dtype=np.float64)
+        self.dones = (np.r_[np.zeros(T - 1), 1].astype(np.int64) if dones is None
+                      else np.asarray(dones, dtype=np.int64))
+        self.states = None if states is None else np.asarray(states, dtype=np.float64)
+        self.attrs = dict(attrs or {})
+        for k, v in [*self.obs.items(), *self.next_obs.items(),
+                     ("rewards", self.rewards), ("dones", self.dones)]:
+            if v.shape[0] != T:
+                raise WriterError(f"demo array {k} has {v.shape[0]} rows, actions have {T}")
+
+
+def demos_from_corpus(corpus: Corpus) -> list[DemoRecord]:
+    """A corpus as demos: state features become obs (rows 0..T-1) and next_obs (rows 1..T;
+    the last row repeats when the final next state is unknown)."""
+    out = []
+    for e in corpus.episodes:
+        T = e.n_steps
+        obs, nxt = {}, {}
+        for k, v in e.states.items():
+            v = np.asarray(v, dtype=np.float64)
+            full = v if v.shape[0] > T else np.concatenate([v, v[-1:]])
+            obs[k], nxt[k] = full[:T], full[1:T + 1]
+        attrs: dict[str, Any] = {"session": e.session}
+        if e.timestamps is not None:
+            obs["timestamp"] = np.asarray(e.timestamps, dtype=np.float64)[:, None]
+            nxt["timestamp"] = obs["timestamp"]
+        out.append(DemoRecord(obs, nxt, e.actions, attrs=attrs))
+    return out
+
+
+def write_demos(dst: Path, demos: Sequence[DemoRecord], env_args: Mapping[str, Any],
+                provenance: Mapping[str, Any] | None = None, valid_frac: float = 0.1,
+                seed: int = 0) -> None:
+    """Write a RoboMimic low-dim dataset atomically: demo_0..demo_{N-1}, ``total``,
+    ``env_args`` (JSON), ``mask/train`` and ``mask/valid`` (a seeded ``valid_frac`` share)."""
+    dst = Path(dst)
+    if not demos:
+        raise WriterError(f"{dst}: no demonstrations to write")
+    try:
+        with atomic_output(dst) as tmp:
+            with h5py.File(tmp, "w") as f:
+                data = f.create_group("data")
+                total = 0
+                for i, d in enumerate(demos):
+                    g = data.create_group(f"demo_{i}")
+                    for k, v in d.obs.items():
+                        g.create_dataset(f"obs/{k}", data=v)
+                    for k, v in d.next_obs.items():
+                        g.create_dataset(f"next_obs/{k}", data=v)
+                    g.create_dataset("actions", data=d.actions)
+                    g.create_dataset("rewards", data=d.rewards)
+                    g.create_dataset("dones", data=d.dones)
+                    if d.states is not None:
+                        g.create_dataset("states", data=d.states)
+                    for k, v in d.attrs.items():
+                        g.attrs[k] = v
+                    g.attrs["num_samples"] = int(d.actions.shape[0])
+                    total += int(d.actions.shape[0])
+                data.attrs["total"] = total
+                data.attrs["env_args"] = json.dumps(dict(env_args))
+                if provenance:
+                    data.attrs["actsync_provenance"] = json.dumps(
+                        {"tool": "actsync_ros", "version": __version__, **provenance})
+                names = [f"demo_{i}" for i in range(len(demos))]
+                order = np.random.default_rng(seed).permutation(len(names))
+                n_valid = int(round(valid_frac * len(names))) if len(names) > 1 else 0
+                valid = sorted((names[j] for j in order[:n_valid]), key=lambda n: int(n[5:]))
+                train = [n for n in names if n not in set(valid)]
+                f.create_dataset("mask/train", data=np.array(train, dtype="S"))
+                f.create_dataset("mask/valid", data=np.array(valid, dtype="S"))
+    except OSError as err:
+        raise WriterError(f"{dst}: could not write ({err})") from err
