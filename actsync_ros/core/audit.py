@@ -5,6 +5,7 @@ import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .config import AuditConfig
 from .corpus import Corpus
@@ -32,7 +33,9 @@ def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
         return None
     design = build_design(corpus)
     est = make_estimator(config.estimator, **config.estimator_params())
-    est.fit(design, config.max_shift)
+    # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
+    with threadpool_limits(limits=1, user_api="blas"):
+        est.fit(design, config.max_shift)
     sel = select_shift(est.shifts_, est.scores_)
     n_pairs = int((design.pair_mask(0) & design.motion_mask(config.motion_percentile)).sum())
     if sel is None:

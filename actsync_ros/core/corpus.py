@@ -107,16 +107,23 @@ class Corpus:
     def validate(self, max_shift: int) -> None:
         """Refuse corpora the search cannot use: NaN/inf values or episodes shorter than K."""
         for e in self.episodes:
-            name = e.episode_id or "?"
-            if not np.all(np.isfinite(e.actions)):
-                raise CorpusError(f"episode {name}: actions contain NaN or inf values")
-            s = e.state_matrix(self.state_keys)
-            if not np.all(np.isfinite(s)):
-                raise CorpusError(f"episode {name}: state features contain NaN or inf values")
             if e.n_deltas <= max_shift:
                 raise CorpusError(
-                    f"episode {name} has {e.n_deltas} usable steps, not more than the maximum "
-                    f"shift {max_shift}: lower --max-shift or drop short episodes")
+                    f"episode {e.episode_id or '?'} has {e.n_deltas} usable steps, not more "
+                    f"than the maximum shift {max_shift}: lower --max-shift or drop short "
+                    f"episodes")
+        if not np.isfinite(np.concatenate([e.actions for e in self.episodes])).all():
+            bad = next(e for e in self.episodes if not np.isfinite(e.actions).all())
+            raise CorpusError(f"episode {bad.episode_id or '?'}: actions contain NaN or inf "
+                              f"values")
+        for k in self.state_keys:
+            for e in self.episodes:
+                if k not in e.states:
+                    e.state_matrix(self.state_keys)  # raises, naming what is there
+            if not np.isfinite(np.concatenate([np.ravel(e.states[k]) for e in self.episodes])).all():
+                bad = next(e for e in self.episodes if not np.isfinite(e.states[k]).all())
+                raise CorpusError(f"episode {bad.episode_id or '?'}: state feature {k} "
+                                  f"contains NaN or inf values")
 
 
 def make_corpus(episodes: Sequence[Episode], state_keys: Sequence[str],

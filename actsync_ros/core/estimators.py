@@ -130,20 +130,26 @@ class RidgeHuberEstimator(_Base):
         y_mu, y_sd = _scale(design.deltas[train_rows & moving])
         y_std = (design.deltas - y_mu) / y_sd
         scores = np.full(len(shifts), np.nan)
+        # Candidate rows once; each shift only drops the rows whose partner action falls
+        # outside the episode (a cheap test on these smaller index arrays).
+        tr_all = np.flatnonzero(moving & train_rows)
+        va_all = np.flatnonzero(moving & ~train_rows)
+        t_tr, n_tr = design.local_t[tr_all], design.ep_len[tr_all]
+        t_va, n_va = design.local_t[va_all], design.ep_len[va_all]
         for j, r in enumerate(shifts):
-            ok = design.pair_mask(int(r), lags) & moving
-            tr = np.flatnonzero(ok & train_rows)
-            va = np.flatnonzero(ok & ~train_rows)
-            X = _features(design, a_std, s_std, tr, int(r), lags)
-            if len(tr) <= X.shape[1] + 1 or len(va) == 0:
+            r = int(r)
+            tr = tr_all[(t_tr + r - lags >= 0) & (t_tr + r < n_tr)]
+            va = va_all[(t_va + r - lags >= 0) & (t_va + r < n_va)]
+            p = a_std.shape[1] * (lags + 1) + (0 if s_std is None else s_std.shape[1])
+            if len(tr) <= p + 1 or len(va) == 0:
                 continue
+            X = _features(design, a_std, s_std, tr, r, lags)
             Y = y_std[tr]
             xm = X.mean(axis=0)
             ym = Y.mean(axis=0)
-            Xc = X - xm
-            G = Xc.T @ Xc + self.alpha * np.eye(X.shape[1])
-            W = np.linalg.solve(G, Xc.T @ (Y - ym))
-            Xv = _features(design, a_std, s_std, va, int(r), lags)
+            G = X.T @ X - len(tr) * np.outer(xm, xm) + self.alpha * np.eye(p)
+            W = np.linalg.solve(G, X.T @ Y - len(tr) * np.outer(xm, ym))
+            Xv = _features(design, a_std, s_std, va, r, lags)
             scores[j] = huber(y_std[va] - ((Xv - xm) @ W + ym), self.delta)
         # Coupling baseline: predict the train mean on the zero-shift held-out rows.
         ok0 = design.pair_mask(0, lags) & moving

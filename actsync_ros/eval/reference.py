@@ -1,0 +1,57 @@
+"""A straightforward per-shift reference of the default ridge audit: Python loops over shifts
+and episodes, scikit-learn's Ridge. Used to check the fast engine's scores and to time it."""
+from __future__ import annotations
+
+import numpy as np
+from sklearn.linear_model import Ridge
+
+from ..core.config import AuditConfig
+from ..core.corpus import Corpus
+from ..core.design import demo_split
+
+__all__ = ["reference_scores"]
+
+
+def _huber(e: np.ndarray, delta: float) -> float:
+    a = np.abs(e)
+    return float(np.mean(np.where(a <= delta, 0.5 * a ** 2, delta * (a - 0.5 * delta))))
+
+
+def reference_scores(corpus: Corpus, config: AuditConfig | None = None) -> np.ndarray:
+    cfg = config or AuditConfig()
+    K = cfg.max_shift
+    acts = [np.asarray(e.actions, dtype=float) for e in corpus.episodes]
+    deltas = []
+    for e in corpus.episodes:
+        s = e.state_matrix(corpus.state_keys)
+        nd = e.n_deltas
+        deltas.append(s[1:nd + 1] - s[:nd])
+    all_d = np.concatenate(deltas)
+    sd = all_d.std(axis=0)
+    sd[sd == 0] = 1.0
+    motion = [np.linalg.norm(d / sd, axis=1) for d in deltas]
+    thr = np.percentile(np.concatenate(motion), cfg.motion_percentile)
+    train = demo_split(len(acts), cfg.train_frac, cfg.seed, 0)
+    a_train = np.concatenate([a for a, tr in zip(acts, train) if tr])
+    a_mu, a_sd = a_train.mean(axis=0), a_train.std(axis=0)
+    a_sd[a_sd <= 1e-12] = 1.0
+    y_train = np.concatenate([d[m >= thr] for d, m, tr in zip(deltas, motion, train) if tr])
+    y_mu, y_sd = y_train.mean(axis=0), y_train.std(axis=0)
+    y_sd[y_sd <= 1e-12] = 1.0
+    scores = []
+    for r in range(-K, K + 1):
+        parts: dict[bool, tuple[list[np.ndarray], list[np.ndarray]]] = {True: ([], []),
+                                                                         False: ([], [])}
+        for a, d, m, tr in zip(acts, deltas, motion, train):
+            xs, ys = parts[bool(tr)]
+            for t in range(len(d)):
+                if 0 <= t + r < len(a) and m[t] >= thr:
+                    xs.append((a[t + r] - a_mu) / a_sd)
+                    ys.append((d[t] - y_mu) / y_sd)
+        (xt, yt), (xv, yv) = parts[True], parts[False]
+        if len(xt) <= len(a_mu) + 1 or not xv:
+            scores.append(np.nan)
+            continue
+        model = Ridge(alpha=cfg.alpha).fit(np.array(xt), np.array(yt))
+        scores.append(_huber(np.array(yv) - model.predict(np.array(xv)), cfg.huber_delta))
+    return np.array(scores)

@@ -1,0 +1,71 @@
+"""Audit speed: the engine against a straightforward per-shift reference, same run.
+
+    .venv/bin/python benchmarks/bench_audit.py [--repeats 21] [--out benchmarks/results/bench_audit.json]
+
+A 200-episode, ~30,000-step synthetic corpus, K = 10, the default ridge estimator. Prints the
+median wall time of each, their ratio, and checks that the scores are equal."""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from actsync_ros.core import audit, build_design, label_shift, make_estimator
+from actsync_ros.core.config import AuditConfig
+from actsync_ros.core.synthetic import synthetic_corpus
+from actsync_ros.eval.reference import reference_scores
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=21)
+    ap.add_argument("--reference-repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/bench_audit.json"))
+    args = ap.parse_args()
+
+    corpus = label_shift(synthetic_corpus(200, seed=42, min_len=100, max_len=200), 4)
+    cfg = AuditConfig(max_shift=10)
+    print(f"corpus: {corpus.n_episodes} episodes, {corpus.n_samples} steps, K={cfg.max_shift}",
+          file=sys.stderr)
+    audit(corpus, config=cfg)  # warm-up
+    fast = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        report = audit(corpus, config=cfg)
+        fast.append(time.perf_counter() - t0)
+    ref = []
+    for _ in range(args.reference_repeats):
+        t0 = time.perf_counter()
+        ref_scores = reference_scores(corpus, cfg)
+        ref.append(time.perf_counter() - t0)
+    est = make_estimator("ridge", **cfg.estimator_params()).fit(build_design(corpus), 10)
+    max_rel = float(np.nanmax(np.abs(est.scores_ - ref_scores) / np.abs(ref_scores)))
+    equal = bool(np.allclose(est.scores_, ref_scores, rtol=1e-9, atol=0))
+    med_fast, med_ref = statistics.median(fast), statistics.median(ref)
+    result = {
+        "command": "python benchmarks/bench_audit.py",
+        "machine": f"{platform.machine()} {platform.python_version()}",
+        "n_episodes": corpus.n_episodes, "n_samples": corpus.n_samples, "max_shift": 10,
+        "audit_median_s": round(med_fast, 5), "audit_runs": args.repeats,
+        "reference_median_s": round(med_ref, 4), "reference_runs": args.reference_repeats,
+        "speedup": round(med_ref / med_fast, 1), "scores_equal": equal,
+        "max_relative_score_difference": max_rel, "shift": report.shift,
+        "decision": report.decision,
+    }
+    print(f"audit      median {med_fast * 1e3:8.1f} ms over {args.repeats} runs")
+    print(f"reference  median {med_ref * 1e3:8.1f} ms over {args.reference_repeats} runs")
+    print(f"speedup {med_ref / med_fast:.1f}x; scores equal: {equal} (max rel diff {max_rel:.2e});"
+          f" estimate {report.shift:+d} ({report.decision})")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    return 0 if equal else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
