@@ -20,7 +20,6 @@ setup(
     maintainer_email="maintainers@actsync.invalid",
     description="Audit and repair temporal action-label misalignment in robot demonstrations",
     license="MIT",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "actsync = actsync_ros.cli.main:main",

@@ -1,6 +1,7 @@
 """Audit speed: the engine against a straightforward per-shift reference, same run.
 
-    .venv/bin/python benchmarks/bench_audit.py [--repeats 21] [--out benchmarks/results/bench_audit.json]
+    .venv/bin/python benchmarks/bench_audit.py [--repeats 21] \
+        [--out benchmarks/results/bench_audit.json]
 
 A 200-episode, ~30,000-step synthetic corpus, K = 10, the default ridge estimator. Prints the
 median wall time of each, their ratio, and checks that the scores are equal."""

@@ -5,6 +5,7 @@ import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from .config import AuditConfig
@@ -19,8 +20,8 @@ __all__ = ["audit", "estimate", "Estimate", "decide"]
 
 
 class Estimate(NamedTuple):
-    shifts: np.ndarray
-    scores: np.ndarray
+    shifts: NDArray[np.int64]
+    scores: NDArray[np.float64]
     shift: int
     confidence: float
     coupling: float | None
@@ -108,7 +109,8 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
                  ("seed", seed)):
         if v is not None:
             overrides[k] = v
-    cfg = AuditConfig.from_mapping(overrides, base=config) if overrides else (config or AuditConfig())
+    cfg = (AuditConfig.from_mapping(overrides, base=config) if overrides
+           else (config or AuditConfig()))
     corpus.validate(cfg.max_shift)
     est = estimate(corpus, cfg)
 

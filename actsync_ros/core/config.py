@@ -47,7 +47,8 @@ class AuditConfig:
             raise ConfigError(f"abstain_confidence ({self.abstain_confidence}) must not exceed "
                               f"tau ({self.tau})")
         if not 0.0 < self.train_frac < 1.0:
-            raise ConfigError(f"train_frac must lie strictly between 0 and 1, got {self.train_frac}")
+            raise ConfigError(f"train_frac must lie strictly between 0 and 1, "
+                              f"got {self.train_frac}")
         if self.min_episodes < 2:
             raise ConfigError(f"min_episodes must be >= 2, got {self.min_episodes}")
 
@@ -64,7 +65,7 @@ class AuditConfig:
             want = known[k].type
             try:
                 if want in ("int", int):
-                    if isinstance(v, bool) or float(v) != int(v):  # type: ignore[arg-type]
+                    if isinstance(v, bool) or float(v) != int(v):  # type: ignore[arg-type, call-overload]
                         raise ValueError
                     clean[k] = int(v)  # type: ignore[call-overload]
                 elif want in ("float", float):

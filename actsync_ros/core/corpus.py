@@ -120,7 +120,8 @@ class Corpus:
             for e in self.episodes:
                 if k not in e.states:
                     e.state_matrix(self.state_keys)  # raises, naming what is there
-            if not np.isfinite(np.concatenate([np.ravel(e.states[k]) for e in self.episodes])).all():
+            values = np.concatenate([np.ravel(e.states[k]) for e in self.episodes])
+            if not np.isfinite(values).all():
                 bad = next(e for e in self.episodes if not np.isfinite(e.states[k]).all())
                 raise CorpusError(f"episode {bad.episode_id or '?'}: state feature {k} "
                                   f"contains NaN or inf values")

@@ -75,6 +75,7 @@ class RidgeHuberEstimator(_Base):
     """
 
     name: ClassVar[str] = "ridge"
+    baseline_: float | None
 
     def __init__(self, alpha: float = 0.01, delta: float = 1.0, motion_percentile: float = 60.0,
                  train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1,
@@ -118,8 +119,9 @@ class RidgeHuberEstimator(_Base):
         self.baseline_ = base_total / int(self.n_splits)
         return self
 
-    def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64], moving: NDArray[np.bool_],
-                     train_rows: NDArray[np.bool_]) -> tuple[FloatArray, float]:
+    def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64],
+                     moving: NDArray[np.bool_], train_rows: NDArray[np.bool_]
+                     ) -> tuple[FloatArray, float]:
         lags = int(self.action_lags)
         a_mu, a_sd = _scale(design.actions[train_rows])
         a_std = (design.actions - a_mu) / a_sd
@@ -196,7 +198,8 @@ def _abs_corr(x: FloatArray, y: FloatArray) -> FloatArray:
     nx = np.sqrt((xc * xc).sum(axis=0))
     ny = np.sqrt((yc * yc).sum(axis=0))
     denom = np.outer(np.where(nx > 0, nx, np.inf), np.where(ny > 0, ny, np.inf))
-    return np.abs(xc.T @ yc) / denom
+    out: FloatArray = np.abs(xc.T @ yc) / denom
+    return out
 
 
 class CorrelationEstimator(_Base):
@@ -251,7 +254,8 @@ class VoteEstimator(_Base):
             if best_j >= 0:
                 votes[best_j] += 1
         n = max(votes.sum(), 1.0)
-        self.shifts_, self.scores_, self.baseline_ = shifts, 1.0 - votes / n, None
+        self.shifts_, self.scores_ = shifts, 1.0 - votes / n
+        self.baseline_ = None
         return self
 
 

@@ -83,9 +83,10 @@ class AuditReport:
         per = f", period {self.period_s:.3f} s" if self.period_s else ""
         sec = f" ({self.shift_s:+.3f} s)" if self.shift_s is not None else ""
         lines = [
-            f"{self.n_episodes} episodes, {self.n_samples} steps{per}; estimator {self.estimator},"
-            f" shifts searched -{self.max_shift}..{self.max_shift}",
-            f"estimated repair shift {self.shift:+d} frames{sec}, confidence {self.confidence:.3f}",
+            f"{self.n_episodes} episodes, {self.n_samples} steps{per}; "
+            f"estimator {self.estimator}, shifts searched -{self.max_shift}..{self.max_shift}",
+            f"estimated repair shift {self.shift:+d} frames{sec}, "
+            f"confidence {self.confidence:.3f}",
         ]
         if len(self.sessions) > 1:
             parts = [f"{s.id}: {'?' if s.shift is None else f'{s.shift:+d}'}"

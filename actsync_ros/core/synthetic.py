@@ -3,6 +3,7 @@ simulated end effector. Used by tests, the demo and benchmarks when no simulator
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .corpus import Corpus, Episode
 from .design import make_rng
@@ -10,7 +11,8 @@ from .design import make_rng
 __all__ = ["synthetic_corpus"]
 
 
-def _smooth_commands(rng: np.random.Generator, n: int, dim: int, rho: float) -> np.ndarray:
+def _smooth_commands(rng: np.random.Generator, n: int, dim: int, rho: float
+                     ) -> NDArray[np.float64]:
     """AR(1) commands with stationary unit-ish scale, clipped to the [-1, 1] action box."""
     x = np.empty((n, dim))
     x[0] = rng.normal(size=dim) * 0.5

@@ -20,9 +20,12 @@ def detect_format(path: Path) -> str:
     if not path.exists():
         raise ReaderError(f"{path}: no such file or directory")
     if path.is_dir():
-        if (path / "metadata.yaml").exists() or list(path.glob("*.mcap")) or list(path.glob("*.db3")):
+        marks = ("metadata.yaml",)
+        if any((path / m).exists() for m in marks) or any(path.glob("*.mcap")) \
+                or any(path.glob("*.db3")):
             return "rosbag2"
-        raise ReaderError(f"{path}: directory is not a ROS 2 bag (no metadata.yaml, .mcap or .db3)")
+        raise ReaderError(f"{path}: directory is not a ROS 2 bag "
+                          f"(no metadata.yaml, .mcap or .db3)")
     with open(path, "rb") as fh:
         head = fh.read(16)
     if head.startswith(_HDF5_MAGIC):
@@ -109,6 +112,19 @@ def _yaml(text: str) -> Any:
         raise ValueError(str(err)) from err
 
 
+def _merge_meta(metas: Sequence[Mapping[str, object]]) -> dict[str, object]:
+    """Reader metadata of several inputs: lists are concatenated, other values keep the first."""
+    out: dict[str, object] = {}
+    for m in metas:
+        for k, v in m.items():
+            prev = out.get(k)
+            if isinstance(prev, list) and isinstance(v, list):
+                out[k] = [*prev, *v]
+            elif k not in out:
+                out[k] = list(v) if isinstance(v, list) else v
+    return out
+
+
 def load(*inputs: str | Path, state_keys: Sequence[str] | None = None,
          state_topic: str | None = None, action_topic: str | None = None,
          sessions: Mapping[str, str] | str | Path | None = None,
@@ -139,7 +155,8 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | None = None,
                                    session=e.session, timestamps=e.timestamps))
     else:
         eps = list(parts[0].episodes)
-    corpus = Corpus(tuple(eps), keys, period, tuple(str(i) for i in inputs))
+    corpus = Corpus(tuple(eps), keys, period, tuple(str(i) for i in inputs),
+                    _merge_meta([p.meta for p in parts]))
     if sessions is not None:
         mapping = sessions if isinstance(sessions, Mapping) else load_session_map(Path(sessions))
         corpus = apply_session_map(corpus, mapping)

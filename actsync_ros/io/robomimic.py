@@ -15,6 +15,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+from numpy.typing import NDArray
 
 from .. import __version__
 from ..core.corpus import Corpus, Episode
@@ -22,7 +23,8 @@ from ..core.repair import relabel_indices
 from .atomic import atomic_output, refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
 
-__all__ = ["DemoRecord", "demos_from_corpus", "write_demos", "open_hdf5", "demo_names", "is_robomimic", "is_raw_robosuite", "read_robomimic",
+__all__ = ["DemoRecord", "demos_from_corpus", "write_demos", "open_hdf5", "demo_names",
+           "is_robomimic", "is_raw_robosuite", "read_robomimic",
            "write_relabelled", "period_from_env_args", "DEFAULT_STATE_KEYS"]
 
 DEFAULT_STATE_KEYS = ("robot0_eef_pos",)
@@ -145,8 +147,8 @@ def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:
         dst[k] = v
 
 
-def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: np.ndarray,
-                  source: np.ndarray, is_demo_root: bool) -> None:
+def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: NDArray[np.int64],
+                  source: NDArray[np.int64], is_demo_root: bool) -> None:
     """Copy a demo group, trimming every per-step array (first dim == T) to ``keep``; the
     ``actions`` dataset takes rows ``source`` instead."""
     _copy_attrs(src.attrs, dst.attrs)
@@ -164,7 +166,8 @@ def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: np.ndarray,
             src.copy(item, dst, name=name)
 
 
-def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str, Any]) -> dict[str, Any]:
+def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str, Any]
+                     ) -> dict[str, Any]:
     """Write a copy of ``src`` whose step t is labelled by a_{t+offset}, trimming invalid steps
     in every per-step array. Demos that become empty are dropped (and removed from masks).
     Atomic; refuses to overwrite the input. Returns the provenance record written."""
@@ -175,7 +178,7 @@ def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str,
             raise ReaderError(f"{src}: not a RoboMimic dataset (no data/demo_N groups)")
         record = {"tool": "actsync_ros", "version": __version__, **provenance,
                   "offset": int(offset), "source": str(src), "source_sha256": sha256_of(src),
-                  "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+                  "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
         dropped: list[str] = []
         try:
             with atomic_output(dst) as tmp:
@@ -222,9 +225,9 @@ class DemoRecord:
 
     __slots__ = ("obs", "next_obs", "actions", "rewards", "dones", "states", "attrs")
 
-    def __init__(self, obs: Mapping[str, np.ndarray], next_obs: Mapping[str, np.ndarray],
-                 actions: np.ndarray, rewards: np.ndarray | None = None,
-                 dones: np.ndarray | None = None, states: np.ndarray | None = None,
+    def __init__(self, obs: Mapping[str, NDArray[Any]], next_obs: Mapping[str, NDArray[Any]],
+                 actions: NDArray[Any], rewards: NDArray[Any] | None = None,
+                 dones: NDArray[Any] | None = None, states: NDArray[Any] | None = None,
                  attrs: Mapping[str, Any] | None = None) -> None:
         T = int(np.asarray(actions).shape[0])
         self.obs = {k: np.asarray(v) for k, v in obs.items()}
@@ -245,6 +248,7 @@ def demos_from_corpus(corpus: Corpus) -> list[DemoRecord]:
     """A corpus as demos: state features become obs (rows 0..T-1) and next_obs (rows 1..T;
     the last row repeats when the final next state is unknown)."""
     out = []
+    several = len(corpus.sessions) > 1  # a single session is named by the file, not stored
     for e in corpus.episodes:
         T = e.n_steps
         obs, nxt = {}, {}
@@ -252,7 +256,7 @@ def demos_from_corpus(corpus: Corpus) -> list[DemoRecord]:
             v = np.asarray(v, dtype=np.float64)
             full = v if v.shape[0] > T else np.concatenate([v, v[-1:]])
             obs[k], nxt[k] = full[:T], full[1:T + 1]
-        attrs: dict[str, Any] = {"session": e.session}
+        attrs: dict[str, Any] = {"session": e.session} if several else {}
         if e.timestamps is not None:
             obs["timestamp"] = np.asarray(e.timestamps, dtype=np.float64)[:, None]
             nxt["timestamp"] = obs["timestamp"]
