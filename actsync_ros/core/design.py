@@ -26,7 +26,7 @@ def make_rng(seed: int | None, *stream: int) -> np.random.Generator:
     """The one place seeded randomness comes from; ``stream`` separates independent uses."""
     if seed is None:
         return np.random.default_rng()
-    return np.random.default_rng([int(seed), *[int(s) for s in stream]])
+    return np.random.default_rng([int(seed) % (1 << 32), *[int(s) % (1 << 32) for s in stream]])
 
 
 def shift_grid(max_shift: int) -> IntArray:
