@@ -147,7 +147,8 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
         confidence=0.0 if est is None else est.confidence,
         decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
         sessions_agree=agree, coupling=None if est is None else est.coupling,
-        n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau)
+        n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
+        extras={"input_meta": dict(corpus.meta)} if corpus.meta else {})
 
 
 def replace_config(config: AuditConfig, **changes: Any) -> AuditConfig:
