@@ -9,7 +9,7 @@ from pathlib import Path
 __all__ = ["register"]
 
 SECTION_NAMES = ("grid", "wrong-direction", "negative-controls", "clean-stress", "sessions",
-                 "robustness", "chunking", "runtime")
+                 "robustness", "chunking", "runtime", "human")
 DEFAULT_DATA = {"lift": "out/datasets/lift_200.hdf5", "can": "out/datasets/can_200.hdf5",
                 "square": "out/datasets/square_200.hdf5"}
 

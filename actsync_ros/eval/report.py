@@ -161,6 +161,13 @@ def write_report(res: dict[str, Any], out_dir: Path) -> Path:
         rows.append(("action chunking", f"repaired chunks equal oracle: {eq}; horizon 8 corrupted"
                      f" MSE {h8['corrupted_mse']} ({h8['chunks']} chunks); predictor {pred}",
                      PAPER["chunking"]))
+    hu = res.get("human")
+    if hu:
+        per = ", ".join(f"{t} {v['exact']}/{v['cases']} (clean {v['clean_shift']:+d})"
+                        for t, v in hu["tasks"].items())
+        rows.append(("real human demos, relative recovery", f"{hu['exact']}/{hu['cases']} exact,"
+                     f" {hu['within1']}/{hu['cases']} within 1: {per}",
+                     "exact in most low-data cases, within one frame in all"))
     rt = res.get("runtime")
     if rt:
         rows.append(("runtime", f"{rt['full_dataset_s']} s per full dataset, {rt['ten_demo_s']} s"

@@ -31,6 +31,7 @@ TOY_SIZES: dict[str, dict[str, Any]] = {
                    "offsets": (2,)},
     "chunking": {"horizons": (4, 8)},
     "runtime": {"repeats": 1, "small_repeats": 2},
+    "human": {"offsets": (2,), "tasks": ("lift",)},
 }
 
 

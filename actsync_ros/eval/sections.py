@@ -445,3 +445,46 @@ SECTIONS: dict[str, Callable[..., dict[str, Any]]] = {
     "chunking": chunking,
     "runtime": runtime,
 }
+
+
+# --- real human demonstrations ---------------------------------------------------------------
+
+HUMAN_DIR = "../shared/data/robosuite-human-demos"
+HUMAN_TASKS = ("lift", "stack", "pick-place", "nut-assembly", "door")
+
+
+def human(corpora: Mapping[str, Corpus] | None = None, seed: int = 0,
+          offsets: Sequence[int] = GRID_OFFSETS, data_dir: str = HUMAN_DIR,
+          tasks: Sequence[str] = HUMAN_TASKS, progress: Progress = _quiet) -> dict[str, Any]:
+    """Relative recovery on the shared real teleoperation demos: end-effector positions by
+    forward kinematics, 60-step pseudo-episodes; a label shift k must move the estimate by
+    exactly -k from the unshifted estimate. (``corpora`` is unused: these are raw files.)"""
+    from pathlib import Path
+
+    from ..io import load
+
+    rows, per_task = [], {}
+    for task in tasks:
+        path = Path(data_dir) / f"{task}.hdf5"
+        if not path.exists():
+            continue
+        c = load(path)
+        r0 = audit(c, seed=seed)
+        got = []
+        for k in offsets:
+            rk = audit(label_shift(c, k), seed=seed)
+            got.append(rk.shift - r0.shift == -k)
+            rows.append({"task": task, "label_shift": k, "clean_shift": r0.shift,
+                         "shift": rk.shift, "relative_exact": rk.shift - r0.shift == -k,
+                         "relative_within1": abs(rk.shift - r0.shift + k) <= 1,
+                         "decision": rk.decision})
+        per_task[task] = {"episodes": c.n_episodes, "clean_shift": r0.shift,
+                          "clean_confidence": round(r0.confidence, 4),
+                          "clean_decision": r0.decision, "exact": sum(got), "cases": len(got)}
+        progress(f"human {task}: clean {r0.shift:+d}, relative exact {sum(got)}/{len(got)}")
+    return {"human": {"cases": len(rows), "exact": sum(r["relative_exact"] for r in rows),
+                      "within1": sum(r["relative_within1"] for r in rows), "tasks": per_task,
+                      "chunk": 60, "rows": rows}}
+
+
+SECTIONS["human"] = human
