@@ -7,7 +7,9 @@ __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from . import convert_cmd, eval_cmd, generate_cmd, monitor_cmd, record_sim_cmd, validate_cmd
+    from . import (convert_cmd, eval_cmd, generate_cmd, monitor_cmd, record_sim_cmd,
+                   sim_teleop_cmd, validate_cmd)
 
-    for mod in (convert_cmd, generate_cmd, validate_cmd, eval_cmd, monitor_cmd, record_sim_cmd):
+    for mod in (convert_cmd, generate_cmd, validate_cmd, eval_cmd, monitor_cmd, record_sim_cmd,
+                sim_teleop_cmd):
         mod.register(sub)

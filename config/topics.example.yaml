@@ -1,0 +1,30 @@
+# Which bag/MCAP topics become the state and the actions:
+#   actsync audit my_bag/ --config config/topics.example.yaml
+#   actsync convert my_bag/ -o demos.hdf5 --repair --config config/topics.example.yaml
+# --state-topic / --action-topic override `state` / `action` (both accept TOPIC or TOPIC:FIELD;
+# --state-topic also takes several topics separated by commas).
+# Every key is optional; without `state`/`action` the topics are picked by message type when
+# that is unambiguous (PoseStamped, else JointState, else Float64MultiArray for the state;
+# TwistStamped or JointTrajectory, else Float64MultiArray for the commands).
+bags:
+  state:                          # one or more state streams, resampled onto the command grid
+    - topic: /arm/eef_pose        # geometry_msgs/PoseStamped: position | orientation | pose
+      field: position
+      key: robot0_eef_pos         # feature name in the corpus and the HDF5 obs/ group
+    - topic: /arm/joint_states    # sensor_msgs/JointState: position | velocity | effort
+      field: position
+      key: robot0_joint_pos
+  action:                         # the command stream; its median interval is the period
+    topic: /arm/cmd               # TwistStamped: linear+angular | linear | angular
+    field: linear+angular         # Float64MultiArray: data; JointState: position_or_velocity |
+                                  # position | velocity; JointTrajectory (first point):
+                                  # positions | velocities | accelerations
+  gripper:                        # optional separate gripper command, appended to the action
+    topic: /arm/gripper_cmd       # std_msgs/Float64 or any command type above
+  sim_state_topic: null           # Float64MultiArray of the flattened MuJoCo state -> `states`
+  episode_topic: null             # optional marker topic: each message starts a new episode
+  gap_s: 0.5                      # a command silence longer than this ends an episode
+  block_steps: 200                # one continuous run longer than 3x this is cut into blocks
+  min_steps: 20                   # shorter episodes are dropped (counted in the report)
+  use_log_time: false             # true: ignore header stamps, use the bag's log (receive) time
+  session: null                   # session name of this bag (default: the bag's name)
