@@ -11,6 +11,7 @@ audit:
   n_splits: 1               # average the held-out score over this many seeded splits
   action_lags: 0            # extra covariates: earlier actions
   state_covariate: false    # extra covariate: the current state
+  velocity_covariate: true  # extra covariate: the previous state change (the robot's momentum)
   tau: 0.10                 # confidence needed to inspect or repair
   abstain_confidence: 0.05  # below this, abstain
   min_episodes: 2           # fewer episodes: abstain

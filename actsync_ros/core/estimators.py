@@ -47,12 +47,77 @@ def _scale(x: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def _features(design: ShiftDesign, a_std: FloatArray, s_std: FloatArray | None,
-              rows: NDArray[np.int64], r: int, lags: int) -> FloatArray:
-    """Inputs for delta rows ``rows`` at shift r: a_{t+r}, a_{t+r-1}, ..., optionally s_t."""
+              rows: NDArray[np.int64], r: int, lags: int,
+              v_std: FloatArray | None = None) -> FloatArray:
+    """Inputs for delta rows ``rows`` at shift r: a_{t+r}, a_{t+r-1}, ..., optionally s_t and
+    the previous state change s_t - s_{t-1}."""
     cols = [a_std[rows + r - lag] for lag in range(lags + 1)]
     if s_std is not None:
         cols.append(s_std[rows])
+    if v_std is not None:
+        cols.append(v_std[rows])
     return cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1)
+
+
+def _shifted_actions(design: ShiftDesign, a_std: FloatArray, rows: NDArray[np.int64],
+                     shifts: NDArray[np.int64], lags: int
+                     ) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """For every row and shift: [a_{t+r}, a_{t+r-1}, ..., a_{t+r-lags}] (zeros where any index
+    leaves the episode) and the validity mask. Shapes (S, N, p) and (S, N)."""
+    off = shifts[:, None, None] - np.arange(lags + 1)[None, None, :]          # S x 1 x L
+    t = design.local_t[rows][None, :, None] + off                             # S x N x L
+    valid = ((t >= 0) & (t < design.ep_len[rows][None, :, None])).all(axis=2)
+    idx = np.clip(rows[None, :, None] + off, 0, design.n_rows - 1)
+    A = a_std[idx].reshape(len(shifts), len(rows), -1)                       # S x N x p
+    A *= valid[:, :, None]
+    return A, valid
+
+
+def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
+                             y_std: FloatArray, tr: NDArray[np.int64], va: NDArray[np.int64],
+                             shifts: NDArray[np.int64], lags: int, alpha: float, delta: float
+                             ) -> FloatArray:
+    """Held-out Huber score of a ridge fit from [shifted actions, covariates z] to y, for all
+    shifts at once: per-shift sufficient statistics by batched matrix products, one batched
+    solve. Equivalent to fitting each shift separately on its valid rows."""
+    S = len(shifts)
+    A, m = _shifted_actions(design, a_std, tr, shifts, lags)
+    Z, Y = z_std[tr], y_std[tr]
+    w = m.astype(np.float64)                                                  # S x N
+    pa, q, dy = A.shape[2], Z.shape[1], Y.shape[1]
+    p = pa + q
+    n = w.sum(axis=1)                                                         # S
+    # Uncentred moments of X = [A, Z] and X'Y per shift.
+    XX = np.empty((S, p, p))
+    XX[:, :pa, :pa] = np.matmul(A.transpose(0, 2, 1), A)
+    ZW = w[:, :, None] * Z[None]                                              # S x N x q
+    XX[:, :pa, pa:] = np.matmul(A.transpose(0, 2, 1), Z)
+    XX[:, pa:, :pa] = XX[:, :pa, pa:].transpose(0, 2, 1)
+    XX[:, pa:, pa:] = np.matmul(ZW.transpose(0, 2, 1), Z)
+    XY = np.empty((S, p, dy))
+    XY[:, :pa] = np.matmul(A.transpose(0, 2, 1), Y)
+    XY[:, pa:] = np.matmul(ZW.transpose(0, 2, 1), Y)
+    sx = np.concatenate([A.sum(axis=1), w @ Z], axis=1)                      # S x p
+    sy = w @ Y                                                                # S x dy
+    ok = n > p + 1
+    nn = np.where(ok, n, 1.0)
+    xm, ym = sx / nn[:, None], sy / nn[:, None]
+    G = XX - nn[:, None, None] * xm[:, :, None] * xm[:, None, :] + alpha * np.eye(p)
+    B = XY - nn[:, None, None] * xm[:, :, None] * ym[:, None, :]
+    G[~ok] = np.eye(p)
+    W = np.linalg.solve(G, B)                                                 # S x p x dy
+    # Held-out rows.
+    Av, mv = _shifted_actions(design, a_std, va, shifts, lags)
+    Zv, Yv = z_std[va], y_std[va]
+    pred = np.matmul(Av, W[:, :pa]) + np.matmul(Zv, W[:, pa:])               # S x Nv x dy
+    pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]
+    e = np.abs(Yv[None] - pred)
+    loss = np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum(axis=2)
+    nv = mv.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scores = (loss * mv).sum(axis=1) / (nv * dy)
+    scores[~ok | (nv == 0)] = np.nan
+    return np.asarray(scores, dtype=np.float64)
 
 
 class _Base:
@@ -79,7 +144,8 @@ class RidgeHuberEstimator(_Base):
 
     def __init__(self, alpha: float = 0.01, delta: float = 1.0, motion_percentile: float = 60.0,
                  train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1,
-                 action_lags: int = 0, state_covariate: bool = False) -> None:
+                 action_lags: int = 0, state_covariate: bool = False,
+                 velocity_covariate: bool = False) -> None:
         self.alpha = alpha
         self.delta = delta
         self.motion_percentile = motion_percentile
@@ -88,6 +154,7 @@ class RidgeHuberEstimator(_Base):
         self.n_splits = n_splits
         self.action_lags = action_lags
         self.state_covariate = state_covariate
+        self.velocity_covariate = velocity_covariate
 
     def _validate(self) -> None:
         if not self.alpha >= 0:
@@ -131,32 +198,34 @@ class RidgeHuberEstimator(_Base):
             s_std = (design.states - s_mu) / s_sd
         y_mu, y_sd = _scale(design.deltas[train_rows & moving])
         y_std = (design.deltas - y_mu) / y_sd
-        scores = np.full(len(shifts), np.nan)
-        # Candidate rows once; each shift only drops the rows whose partner action falls
-        # outside the episode (a cheap test on these smaller index arrays).
-        tr_all = np.flatnonzero(moving & train_rows)
-        va_all = np.flatnonzero(moving & ~train_rows)
-        t_tr, n_tr = design.local_t[tr_all], design.ep_len[tr_all]
-        t_va, n_va = design.local_t[va_all], design.ep_len[va_all]
-        for j, r in enumerate(shifts):
-            r = int(r)
-            tr = tr_all[(t_tr + r - lags >= 0) & (t_tr + r < n_tr)]
-            va = va_all[(t_va + r - lags >= 0) & (t_va + r < n_va)]
-            p = a_std.shape[1] * (lags + 1) + (0 if s_std is None else s_std.shape[1])
-            if len(tr) <= p + 1 or len(va) == 0:
-                continue
-            X = _features(design, a_std, s_std, tr, r, lags)
-            Y = y_std[tr]
-            xm = X.mean(axis=0)
-            ym = Y.mean(axis=0)
-            G = X.T @ X - len(tr) * np.outer(xm, xm) + self.alpha * np.eye(p)
-            W = np.linalg.solve(G, X.T @ Y - len(tr) * np.outer(xm, ym))
-            Xv = _features(design, a_std, s_std, va, r, lags)
-            scores[j] = huber(y_std[va] - ((Xv - xm) @ W + ym), self.delta)
-        # Coupling baseline: predict the train mean on the zero-shift held-out rows.
-        ok0 = design.pair_mask(0, lags) & moving
-        tr0, va0 = ok0 & train_rows, ok0 & ~train_rows
-        base = huber(y_std[va0] - y_std[tr0].mean(axis=0), self.delta) if va0.any() else np.nan
+        usable = moving
+        v_std = None
+        if self.velocity_covariate:  # the previous state change must be observed
+            usable = moving & (design.local_t >= 1)
+            v_std = np.zeros_like(y_std)
+            v_std[1:] = y_std[:-1]
+        extra = [m for m in (s_std, v_std) if m is not None]
+        z_std = np.concatenate(extra, axis=1) if extra else np.zeros((design.n_rows, 0))
+        tr_all = np.flatnonzero(usable & train_rows)
+        va_all = np.flatnonzero(usable & ~train_rows)
+        scores = _ridge_scores_all_shifts(design, a_std, z_std, y_std, tr_all, va_all, shifts,
+                                          lags, self.alpha, self.delta)
+        # Coupling baseline: the same model without the actions (the train mean, or a ridge
+        # on the non-action covariates) on the zero-shift rows.
+        ok0 = design.pair_mask(0, lags) & usable
+        tr0, va0 = np.flatnonzero(ok0 & train_rows), np.flatnonzero(ok0 & ~train_rows)
+        base = np.nan
+        if len(va0) and len(tr0):
+            extra = [m for m in (s_std, v_std) if m is not None]
+            pred = np.broadcast_to(y_std[tr0].mean(axis=0), (len(va0), y_std.shape[1]))
+            if extra:
+                Z = np.concatenate([m[tr0] for m in extra], axis=1)
+                Zv = np.concatenate([m[va0] for m in extra], axis=1)
+                zm, ym0 = Z.mean(axis=0), y_std[tr0].mean(axis=0)
+                G0 = (Z - zm).T @ (Z - zm) + self.alpha * np.eye(Z.shape[1])
+                W0 = np.linalg.solve(G0, (Z - zm).T @ (y_std[tr0] - ym0))
+                pred = (Zv - zm) @ W0 + ym0
+            base = huber(y_std[va0] - pred, self.delta)
         return scores, float(base)
 
 

@@ -38,6 +38,7 @@ def reference_scores(corpus: Corpus, config: AuditConfig | None = None) -> np.nd
     y_train = np.concatenate([d[m >= thr] for d, m, tr in zip(deltas, motion, train) if tr])
     y_mu, y_sd = y_train.mean(axis=0), y_train.std(axis=0)
     y_sd[y_sd <= 1e-12] = 1.0
+    vel = cfg.velocity_covariate  # the previous state change as a covariate
     scores = []
     for r in range(-K, K + 1):
         parts: dict[bool, tuple[list[np.ndarray], list[np.ndarray]]] = {True: ([], []),
@@ -45,11 +46,14 @@ def reference_scores(corpus: Corpus, config: AuditConfig | None = None) -> np.nd
         for a, d, m, tr in zip(acts, deltas, motion, train):
             xs, ys = parts[bool(tr)]
             for t in range(len(d)):
-                if 0 <= t + r < len(a) and m[t] >= thr:
-                    xs.append((a[t + r] - a_mu) / a_sd)
+                if 0 <= t + r < len(a) and m[t] >= thr and (t >= 1 or not vel):
+                    x = (a[t + r] - a_mu) / a_sd
+                    if vel:
+                        x = np.concatenate([x, (d[t - 1] - y_mu) / y_sd])
+                    xs.append(x)
                     ys.append((d[t] - y_mu) / y_sd)
         (xt, yt), (xv, yv) = parts[True], parts[False]
-        if len(xt) <= len(a_mu) + 1 or not xv:
+        if len(xt) <= len(xt[0] if xt else a_mu) + 1 or not xv:
             scores.append(np.nan)
             continue
         model = Ridge(alpha=cfg.alpha).fit(np.array(xt), np.array(yt))

@@ -24,7 +24,8 @@ PAPER: dict[str, Any] = {
     "clean_small": "1800 cases (10/25/50 demos): tau 0.05 keeps 1099/1800, no repair > 1 frame",
     "sessions": "18/18 homogeneous exact, 36/36 mixed conflicting",
     "noise": "30/30 exact", "fractional": "72/72 within 1, median 0.5, nearest 49/72",
-    "jitter": "108/108 within 1, exact 42/108", "split_seeds": "1050/1050 within 1, exactness 0.941",
+    "jitter": "108/108 within 1, exact 42/108",
+    "split_seeds": "1050/1050 within 1, exactness 0.941",
     "sweep": "189/189 exact", "motion_filter": "63/63 exact",
     "chunking": "horizon 8 corrupted MSE 0.082 (26,873 chunks); predictor Lift 0.0407 / Can "
                 "0.0421 repaired vs 0.0883 / 0.0661 corrupted",

@@ -42,8 +42,8 @@ def _subsample(c: Corpus, n: int, rng: np.random.Generator) -> Corpus:
 
 def _estimate(c: Corpus, estimator: str = "ridge", **params: Any) -> tuple[int, float, np.ndarray]:
     design = build_design(c)
-    cfg = AuditConfig(estimator=estimator, **{k: v for k, v in params.items()
-                                               if k in {f.name for f in dataclasses.fields(AuditConfig)}})
+    known = {f.name for f in dataclasses.fields(AuditConfig)}
+    cfg = AuditConfig(estimator=estimator, **{k: v for k, v in params.items() if k in known})
     est = make_estimator(estimator, **cfg.estimator_params()).fit(design, cfg.max_shift)
     sel = select_shift(est.shifts_, est.scores_)
     if sel is None:
@@ -108,7 +108,8 @@ def shift_grid(corpora: Mapping[str, Corpus], seed: int = 0, offsets: Sequence[i
                       "decision": rep.decision})
     return {
         "shift_grid": {"cases": len(cases), "offsets": list(offsets),
-                       "estimators": {k: v for k, v in summary.items() if not k.startswith("demos_")},
+                       "estimators": {k: v for k, v in summary.items()
+                                      if not k.startswith("demos_")},
                        "subsamples": {k: v for k, v in summary.items() if k.startswith("demos_")},
                        "rows": cases},
         "score_curves": curves,
@@ -186,7 +187,8 @@ def clean_stress(corpora: Mapping[str, Corpus], seed: int = 0, per_task: int = 4
         out = []
         for task, c in corpora.items():
             for i in range(count):
-                sub = eef_only(_subsample(c, n_demos, make_rng(seed, stream, n_demos, i, len(task))))
+                rng = make_rng(seed, stream, n_demos, i, len(task))
+                sub = eef_only(_subsample(c, n_demos, rng))
                 r, conf, _ = _estimate(sub)
                 out.append({"task": task, "demos": n_demos, "shift": r, "confidence": conf})
             progress(f"clean stress {task}: {count} x {n_demos} demos")
@@ -242,7 +244,8 @@ def sessions(corpora: Mapping[str, Corpus], seed: int = 0,
         progress(f"sessions {task}")
     hom = [r for r in rows if r["kind"] == "homogeneous"]
     mix = [r for r in rows if r["kind"] == "mixed"]
-    return {"sessions": {"homogeneous": len(hom), "homogeneous_exact": sum(r["exact"] for r in hom),
+    return {"sessions": {"homogeneous": len(hom),
+                         "homogeneous_exact": sum(r["exact"] for r in hom),
                          "mixed": len(mix), "mixed_abstain": sum(r["abstain"] for r in mix),
                          "mixed_conflicting": sum(r["conflicting"] for r in mix), "rows": rows}}
 
@@ -255,7 +258,8 @@ FRACTIONAL = tuple(s * d for d in (0.25, 0.5, 0.75, 1.25, 1.5, 1.75, 2.25, 2.5, 
 
 def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
                noise_levels: Sequence[float] = (0.02, 0.05, 0.1, 0.15, 0.2), noise_seeds: int = 2,
-               fractional: Sequence[float] = FRACTIONAL, jitter_amplitudes: Sequence[float] = (0.5, 1.0, 1.5),
+               fractional: Sequence[float] = FRACTIONAL,
+               jitter_amplitudes: Sequence[float] = (0.5, 1.0, 1.5),
                jitter_seeds: int = 3, split_seeds: int = 50, offsets: Sequence[int] = GRID_OFFSETS,
                progress: Progress = _quiet) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -302,7 +306,7 @@ def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
     shifted = {(t, k): label_shift(c, k) for t, c in eef.items() for k in offsets}
     hits = []
     for s in range(split_seeds):
-        for (task, k), c in shifted.items():
+        for (_task, k), c in shifted.items():
             r, _, _ = _estimate(c, seed=s)
             hits.append(r + k)
         if s % 10 == 9:
@@ -314,14 +318,14 @@ def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
     rows = []
     for alpha in (1e-4, 1e-2, 1.0):
         for delta in (0.5, 1.0, 2.0):
-            for (task, k), c in shifted.items():
+            for (_task, k), c in shifted.items():
                 r, _, _ = _estimate(c, alpha=alpha, huber_delta=delta)
                 rows.append(r == -k)
     out["sweep"] = {"cases": len(rows), "exact": sum(rows),
                     "grid": {"alpha": [1e-4, 1e-2, 1.0], "huber_delta": [0.5, 1.0, 2.0]}}
     rows = []
     for pct in (50.0, 60.0, 70.0):
-        for (task, k), c in shifted.items():
+        for (_task, k), c in shifted.items():
             r, _, _ = _estimate(c, motion_percentile=pct)
             rows.append(r == -k)
     out["motion_filter"] = {"cases": len(rows), "exact": sum(rows), "percentiles": [50, 60, 70]}
