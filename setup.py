@@ -14,6 +14,8 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*")),
     ],
+    package_data={"actsync_ros.data": ["*.hdf5"]},
+    include_package_data=True,
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="actsync_ros maintainers",
@@ -24,6 +26,7 @@ setup(
         "console_scripts": [
             "actsync = actsync_ros.cli.main:main",
             "monitor = actsync_ros.ros.monitor:main",
+            "sim_teleop = actsync_ros.ros.sim_teleop:main",
         ],
     },
 )

@@ -1,10 +1,194 @@
-"""The live monitor node."""
+"""The live monitor node ``actsync_monitor`` (executable ``monitor``, also ``actsync monitor``).
+
+Subscription callbacks only validate a message and append it to its session's preallocated
+ring buffer. A worker thread wakes every ``audit_period_s`` (wall clock), audits each session's
+window (resampled onto the command grid, cut into blocks) and publishes one
+``DiagnosticStatus`` per session on ``/diagnostics`` and the JSON report on
+``/actsync/report``. The executor thread never waits for an audit.
+"""
 from __future__ import annotations
 
+import json
 import sys
+import threading
+import time
 from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import String
+
+from ..core import ConfigError
+from .config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
+from .diagnostics import to_array
+from .messages import extractor, header_stamp, message_class
+from .qos import OUTPUT_QOS, input_qos
+from .session import SessionMonitor, cross_check
+
+__all__ = ["main", "MonitorNode", "NODE_NAME"]
+
+NODE_NAME = "actsync_monitor"
+USAGE = """usage: monitor [--ros-args --params-file PARAMS.yaml [-p name:=value ...]]
+
+The actsync live monitor: audits a sliding window per session for a time shift between the
+command stream and the state stream and publishes /diagnostics and /actsync/report.
+Parameters: see config/monitor.yaml (installed under share/actsync_ros/config).
+"""
+
+
+class MonitorNode(Node):  # type: ignore[misc]
+    """Parameters are read once into a frozen :class:`MonitorConfig`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
+        given = {name: p.value for name, p in self.get_parameters_by_prefix("").items()}
+        self.config: MonitorConfig = parse_parameters(given)
+        self._declare_defaults(given)
+        self.monitors = [SessionMonitor(s, self.config) for s in self.config.sessions]
+        self._subs = []
+        for mon in self.monitors:
+            s = mon.session
+            for role, topic, mtype, fld, qos in (
+                    ("state", s.state_topic, s.state_type, s.state_field, s.state_qos),
+                    ("command", s.command_topic, s.command_type, s.command_field,
+                     s.command_qos)):
+                self._subs.append(self.create_subscription(
+                    message_class(mtype), topic,
+                    self._callback(mon, role, extractor(mtype, fld)),
+                    input_qos(qos, self.config.qos_depth)))
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
+        self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._run, name="actsync-audit", daemon=True)
+        self._last_logged: dict[str, tuple[int, str, str]] = {}
+        self.failed: str = ""
+        for mon in self.monitors:
+            s = mon.session
+            self.get_logger().info(
+                f"session {s.name}: state {s.state_topic} ({s.state_type}), commands "
+                f"{s.command_topic} ({s.command_type}); window {self.config.window_s:g} s, "
+                f"audit every {self.config.audit_period_s:g} s")
+
+    def _declare_defaults(self, given: dict[str, Any]) -> None:
+        """Declare the parameters the file left out, so ``ros2 param list`` shows them."""
+        for k, v in GLOBAL_DEFAULTS.items():
+            if k not in given:
+                self.declare_parameter(k, v)
+        for s in self.config.sessions:
+            for k, v in SESSION_DEFAULTS.items():
+                if f"{s.name}.{k}" not in given:
+                    self.declare_parameter(f"{s.name}.{k}", v)
+
+    def _callback(self, mon: SessionMonitor, role: str, extract: Any) -> Any:
+        clock = self.get_clock()
+
+        def on_message(msg: Any) -> None:
+            stamp = header_stamp(msg)
+            recv = clock.now().nanoseconds * 1e-9 if stamp is None else 0.0
+            mon.ingest(role, stamp, extract(msg), recv, time.monotonic())
+
+        return on_message
+
+    # ---- the audit thread ------------------------------------------------------------
+    def start(self) -> None:
+        self._worker.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._worker.is_alive():
+            self._worker.join(timeout=30)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.wait(self.config.audit_period_s):
+                self.audit_once()
+        except Exception as err:  # a bug must stop the node loudly, never a silent thread
+            if not self.context.ok():  # SIGINT/SIGTERM shut ROS down mid-publish: not a bug
+                return
+            self.failed = f"{type(err).__name__}: {err}"
+            self.get_logger().fatal(f"audit thread failed: {self.failed}; stopping")
+            rclpy.try_shutdown(context=self.context)
+
+    def audit_once(self) -> None:
+        now = self.get_clock().now()
+        wall = time.monotonic()
+        stamp_s = now.nanoseconds * 1e-9
+        results = [m.evaluate(wall, stamp_s) for m in self.monitors]
+        results = cross_check(results, self.config.sessions, self.monitors)
+        if self._stop.is_set():
+            return
+        self.diag_pub.publish(to_array(results, now.to_msg()))
+        for r in results:
+            if r.report is not None:
+                self.report_pub.publish(String(data=json.dumps(r.report)))
+            key = (r.level, r.values.get("decision", ""), r.values.get("shift_frames", ""))
+            if self._last_logged.get(r.name) != key:
+                self._last_logged[r.name] = key
+                self._log(r)
+
+    def _log(self, r: Any) -> None:
+        # rclpy fixes the severity per call site: one call per level
+        line = f"{r.name}: {('OK', 'WARN', 'ERROR', 'STALE')[r.level]} {r.message}"
+        log = self.get_logger()
+        if r.level == 0:
+            log.info(line)
+        elif r.level == 2:
+            log.error(line)
+        else:
+            log.warning(line)
+
+
+def _fail(message: str) -> int:
+    print(f"actsync monitor: error: {message}", file=sys.stderr)
+    return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    print("actsync monitor: the live node is not built yet", file=sys.stderr)
-    return 2
+    """Run the node until Ctrl-C / SIGTERM; 2 with one line on invalid parameters."""
+    argv = list(sys.argv if argv is None else argv)
+    if not argv:
+        argv = ["monitor"]
+    try:
+        extra = remove_ros_args(argv)[1:]
+    except Exception as err:  # rcl reports a bad params file or argument as RCLError
+        return _fail(f"could not read the ROS arguments: {str(err).splitlines()[0]}")
+    if extra and extra[0] in ("-h", "--help"):
+        print(USAGE, end="")
+        return 0
+    if extra:
+        return _fail(f"unexpected argument(s) {' '.join(extra)}; node options go after "
+                     f"--ros-args (see monitor --help)")
+    try:
+        rclpy.init(args=argv)
+    except Exception as err:  # rcl reports a bad params file or argument as RCLError
+        return _fail(f"could not start ROS: {str(err).splitlines()[0]}")
+    node = None
+    try:
+        node = MonitorNode()
+    except ConfigError as err:
+        rclpy.try_shutdown()
+        return _fail(f"invalid parameters: {err}")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    node.start()
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if node.failed:
+        return _fail(f"the audit thread failed: {node.failed}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

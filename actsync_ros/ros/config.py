@@ -1,0 +1,215 @@
+"""The monitor's parameters, validated once at start and frozen into dataclasses.
+
+Names follow the contract: global parameters (``window_s`` ...) plus, per session listed in
+``sessions``, dotted parameters ``<session>.state_topic`` and so on. Values arrive as a plain
+``{name: value}`` mapping (from the node's parameter overrides), so this module needs no rclpy
+and a typo is an error, never a silent default.
+"""
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, fields
+from typing import Any
+
+from ..core import AuditConfig, ConfigError
+from .messages import MESSAGE_TYPES, field_choices
+
+__all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULTS",
+           "SESSION_DEFAULTS", "IGNORED_PARAMETERS"]
+
+# parameters every rclpy node has; not ours to validate
+IGNORED_PARAMETERS = ("use_sim_time", "start_type_description_service")
+_IGNORED_PREFIXES = ("qos_overrides.",)
+_SESSION_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    name: str                          # session id: status name "actsync: <name>", hardware_id
+    state_topic: str                   # the robot's measured state
+    state_type: str                    # one of messages.MESSAGE_TYPES
+    command_topic: str                 # the command / action stream (defines the control grid)
+    command_type: str
+    control_period_s: float = 0.0      # 0 = median command interval
+    state_field: str = ""              # which part of the state message ("" = the type's default)
+    command_field: str = ""            # which part of the command message
+    state_qos: str = "sensor_data"     # sensor_data (best effort) | reliable
+    command_qos: str = "reliable"      # reliable | sensor_data (for best-effort publishers)
+    robot: str = ""                    # sessions of one robot must agree (else ERROR); "" = none
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    sessions: tuple[SessionConfig, ...]
+    window_s: float = 30.0             # sliding window audited per session (seconds of stamps)
+    audit_period_s: float = 2.0        # wall-clock period of the audits
+    max_shift: int = 10                # search r in [-max_shift, max_shift] control steps
+    tau: float = 0.10                  # confidence needed for a confident (non-warn) decision
+    estimator: str = "ridge"           # core estimator name
+    seed: int = 0                      # seed of the held-out block split
+    block_steps: int = 0               # control steps per pseudo-episode; 0 = auto from window
+    min_blocks: int = 4                # blocks needed before the first audit
+    stale_after_s: float = 0.0         # silence (wall clock) before STALE; 0 = auto
+    change_hold_s: float = 0.0         # how long a shift change stays ERROR; 0 = window_s
+    change_confirm: int = 2            # confident audits in a row that confirm a (new) shift
+    backjump_s: float = 0.5            # a stamp this far behind the newest resets the window
+    max_rate_hz: float = 1000.0        # highest message rate buffered in full (sizes buffers)
+    qos_depth: int = 100               # subscription queue depth
+    gap_factor: float = 3.0            # a stream silence longer than this many periods splits
+
+    @property
+    def stale_s(self) -> float:
+        if self.stale_after_s > 0:
+            return self.stale_after_s
+        return max(5.0, 3.0 * self.audit_period_s)
+
+    @property
+    def hold_s(self) -> float:
+        return self.change_hold_s if self.change_hold_s > 0 else self.window_s
+
+    @property
+    def buffer_capacity(self) -> int:
+        return int(math.ceil(self.window_s * self.max_rate_hz * 1.25)) + 64
+
+    def audit_config(self) -> AuditConfig:
+        """The core's settings for a live window: the low-data rung counts blocks, not demos."""
+        return AuditConfig(max_shift=self.max_shift, tau=self.tau, estimator=self.estimator,
+                           seed=self.seed, low_data_episodes=2)
+
+    def blocks_for(self, period_s: float) -> int:
+        """Block length: ~1/6 of the window, at least 4 * max_shift, at most 100 steps."""
+        if self.block_steps > 0:
+            return self.block_steps
+        window_steps = int(self.window_s / period_s) if period_s > 0 else 0
+        return max(4 * self.max_shift, min(100, window_steps // 6))
+
+
+GLOBAL_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(MonitorConfig)
+                                   if f.name != "sessions"}
+SESSION_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(SessionConfig)
+                                    if f.name != "name" and f.default is not MISSING}
+_REQUIRED_SESSION = ("state_topic", "state_type", "command_topic", "command_type")
+_TYPES = {f.name: f.type for f in fields(MonitorConfig)} | {
+    f.name: f.type for f in fields(SessionConfig)}
+
+
+def _coerce(name: str, key: str, value: Any) -> Any:
+    want = _TYPES[key]
+    if want in ("float", float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"parameter {name} expects a number, got {value!r}")
+        return float(value)
+    if want in ("int", int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+            raise ConfigError(f"parameter {name} expects an integer, got {value!r}")
+        return int(value)
+    if not isinstance(value, str):
+        raise ConfigError(f"parameter {name} expects a string, got {value!r}")
+    return value
+
+
+def _check_global(c: MonitorConfig) -> None:
+    positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor")
+    for key in positive:
+        if not getattr(c, key) > 0:
+            raise ConfigError(f"parameter {key} must be > 0, got {getattr(c, key)}")
+    for key in ("stale_after_s", "change_hold_s", "backjump_s"):
+        if getattr(c, key) < 0:
+            raise ConfigError(f"parameter {key} must be >= 0, got {getattr(c, key)}")
+    if c.max_shift < 1:
+        raise ConfigError(f"parameter max_shift must be >= 1, got {c.max_shift}")
+    if c.block_steps and c.block_steps <= c.max_shift:
+        raise ConfigError(f"parameter block_steps ({c.block_steps}) must exceed max_shift "
+                          f"({c.max_shift}), or be 0 for automatic")
+    if c.min_blocks < 2:
+        raise ConfigError(f"parameter min_blocks must be >= 2, got {c.min_blocks}")
+    if c.change_confirm < 1:
+        raise ConfigError(f"parameter change_confirm must be >= 1, got {c.change_confirm}")
+    if c.qos_depth < 1:
+        raise ConfigError(f"parameter qos_depth must be >= 1, got {c.qos_depth}")
+    c.audit_config()  # the core validates tau, estimator name etc.
+    from ..core import ESTIMATORS
+
+    if c.estimator not in ESTIMATORS:
+        raise ConfigError(f"parameter estimator must be one of {', '.join(ESTIMATORS)}, "
+                          f"got {c.estimator!r}")
+
+
+def _check_session(s: SessionConfig) -> None:
+    for role in ("state", "command"):
+        topic = getattr(s, f"{role}_topic")
+        mtype = getattr(s, f"{role}_type")
+        if not topic:
+            raise ConfigError(f"parameter {s.name}.{role}_topic is empty")
+        if mtype not in MESSAGE_TYPES:
+            raise ConfigError(f"parameter {s.name}.{role}_type: unsupported message type "
+                              f"{mtype!r}; supported: {', '.join(MESSAGE_TYPES)}")
+        fld = getattr(s, f"{role}_field")
+        if fld and fld not in field_choices(mtype):
+            raise ConfigError(f"parameter {s.name}.{role}_field: {fld!r} is not a field of "
+                              f"{mtype}; choose one of {', '.join(field_choices(mtype))}")
+    if s.state_topic == s.command_topic:
+        raise ConfigError(f"session {s.name}: state_topic and command_topic are the same topic")
+    if s.control_period_s < 0:
+        raise ConfigError(f"parameter {s.name}.control_period_s must be >= 0 (0 = infer), "
+                          f"got {s.control_period_s}")
+    for key in ("state_qos", "command_qos"):
+        if getattr(s, key) not in ("sensor_data", "reliable"):
+            raise ConfigError(f"parameter {s.name}.{key} must be sensor_data or reliable, "
+                              f"got {getattr(s, key)!r}")
+
+
+def parse_parameters(values: Mapping[str, Any]) -> MonitorConfig:
+    """Validate the node's parameters (name -> value) into a frozen MonitorConfig."""
+    values = {k: v for k, v in values.items()
+              if k not in IGNORED_PARAMETERS and not k.startswith(_IGNORED_PREFIXES)}
+    sessions = values.get("sessions")
+    if sessions is None:
+        raise ConfigError("parameter sessions is missing: list the session names, e.g. "
+                          "sessions: [\"arm\"] (see config/monitor.yaml)")
+    if isinstance(sessions, str) or not isinstance(sessions, (list, tuple)) or not sessions \
+            or not all(isinstance(s, str) for s in sessions):
+        raise ConfigError(f"parameter sessions expects a non-empty list of names, got "
+                          f"{sessions!r}")
+    names = list(sessions)
+    for n in names:
+        if not _SESSION_NAME.match(n):
+            raise ConfigError(f"session name {n!r} must start with a letter and hold only "
+                              f"letters, digits and _")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"parameter sessions lists a name twice: {names}")
+    known_global = set(GLOBAL_DEFAULTS) | {"sessions"}
+    per: dict[str, dict[str, Any]] = {n: {} for n in names}
+    glob: dict[str, Any] = {}
+    for key, value in values.items():
+        if key == "sessions":
+            continue
+        head, dot, tail = key.partition(".")
+        if dot and head in per:
+            if tail not in SESSION_DEFAULTS and tail not in _REQUIRED_SESSION:
+                known = sorted(set(SESSION_DEFAULTS) | set(_REQUIRED_SESSION))
+                raise ConfigError(f"unknown parameter {key}; per-session parameters are "
+                                  f"{', '.join(known)}")
+            per[head][tail] = _coerce(key, tail, value)
+        elif key in known_global:
+            glob[key] = _coerce(key, key, value)
+        elif dot:
+            raise ConfigError(f"parameter {key} names session {head!r}, which is not listed in "
+                              f"sessions {names}")
+        else:
+            raise ConfigError(f"unknown parameter {key}; known: {', '.join(sorted(known_global))}"
+                              f" and <session>.<name>")
+    built = []
+    for n in names:
+        missing = [k for k in _REQUIRED_SESSION if k not in per[n]]
+        if missing:
+            raise ConfigError(f"session {n} lacks parameter(s) "
+                              f"{', '.join(f'{n}.{k}' for k in missing)}")
+        s = SessionConfig(name=n, **per[n])
+        _check_session(s)
+        built.append(s)
+    cfg = MonitorConfig(sessions=tuple(built), **glob)
+    _check_global(cfg)
+    return cfg

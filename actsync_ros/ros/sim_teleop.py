@@ -1,0 +1,160 @@
+"""``sim_teleop``: the scripted robosuite expert in real time, published as a teleop session.
+
+Publishes, per control step (20 Hz): ``<prefix>/joint_states`` (sensor_msgs/JointState, arm
+joint positions), ``<prefix>/eef_pose`` (geometry_msgs/PoseStamped, end-effector position and
+orientation) and ``<prefix>/cmd`` (geometry_msgs/TwistStamped, the OSC delta-pose command;
+the gripper command goes to ``<prefix>/gripper_cmd`` as std_msgs/Float64MultiArray). A label
+shift ``--shift K`` publishes a_{t+K} with the state of step t (the labels lead by K steps:
+the monitor should say shift -K); ``--latency-ms L`` stamps every command L ms late (the
+labels lag). Episodes are separated by a one-second pause, which splits the monitor's window.
+
+    sim_teleop --task Lift --shift 2            # also: actsync sim-teleop ...
+    ros2 run actsync_ros sim_teleop --shift 2 --ros-args -r __ns:=/robot1
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import deque
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main", "add_arguments", "run", "shifted_steps"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", default="Lift", help="robosuite task: Lift, Can or Square")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--episodes", type=int, default=0, help="episodes to run (0 = forever)")
+    p.add_argument("--max-steps", type=int, default=400, help="steps per episode at most")
+    p.add_argument("--shift", type=int, default=0,
+                   help="label shift K: publish a_{t+K} with the state of step t")
+    p.add_argument("--latency-ms", type=float, default=0.0,
+                   help="stamp commands this many ms after the step they act on")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor (1 = real time)")
+    p.add_argument("--prefix", default="/sim", help="topic prefix (default /sim)")
+
+
+def shifted_steps(steps: Iterator[dict[str, Any]], shift: int
+                  ) -> Iterator[tuple[dict[str, Any], np.ndarray]]:
+    """(step t, label a_{t+shift}) pairs; steps whose label would fall outside the episode
+    are trimmed, as ``actsync corrupt --shift`` does."""
+    if shift >= 0:
+        ahead: deque[dict[str, Any]] = deque()
+        for s in steps:
+            ahead.append(s)
+            if len(ahead) > shift:
+                yield ahead.popleft(), np.asarray(ahead[-1]["action"] if shift else s["action"])
+        return
+    past: deque[np.ndarray] = deque(maxlen=-shift)
+    for s in steps:
+        if len(past) == -shift:
+            yield s, past[0]
+        past.append(np.asarray(s["action"]))
+
+
+def _stamp(msg_header: Any, t: float) -> None:
+    msg_header.stamp.sec = int(t)
+    msg_header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+
+
+def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
+    """Publish until the episodes are done or Ctrl-C."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from ..sim.env import CONTROL_FREQ, make_env
+    from ..sim.generate import iter_expert_episode
+
+    if args.rate <= 0:
+        print("sim_teleop: error: --rate must be > 0", file=sys.stderr)
+        return 2
+    rclpy.init(args=["sim_teleop", *ros_args])
+    node = rclpy.create_node("actsync_sim_teleop")
+    pre = args.prefix.rstrip("/")
+    joints = node.create_publisher(JointState, f"{pre}/joint_states", 10)
+    pose = node.create_publisher(PoseStamped, f"{pre}/eef_pose", 10)
+    cmd = node.create_publisher(TwistStamped, f"{pre}/cmd", 10)
+    grip = node.create_publisher(Float64MultiArray, f"{pre}/gripper_cmd", 10)
+    period = 1.0 / CONTROL_FREQ
+    log = node.get_logger()
+    log.info(f"{args.task}: publishing {pre}/joint_states, {pre}/eef_pose, {pre}/cmd at "
+             f"{CONTROL_FREQ / 1:g} Hz x{args.rate:g}; label shift {args.shift:+d}, command "
+             f"latency {args.latency_ms:g} ms")
+    env = make_env(args.task, seed=args.seed)
+    episode = 0
+    try:
+        wall0 = time.monotonic()
+        n = 0
+        while rclpy.ok() and (args.episodes <= 0 or episode < args.episodes):
+            steps = iter_expert_episode(args.task, args.seed + episode,
+                                        max_steps=args.max_steps, env=env)
+            success = False
+            for step, label in shifted_steps(iter(steps), args.shift):
+                delay = wall0 + n * period / args.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                n += 1
+                now = node.get_clock().now().nanoseconds * 1e-9
+                obs = step["obs"]
+                js = JointState()
+                _stamp(js.header, now)
+                js.name = [f"robot0_joint{i + 1}" for i in range(len(obs["robot0_joint_pos"]))]
+                js.position = [float(v) for v in obs["robot0_joint_pos"]]
+                joints.publish(js)
+                ps = PoseStamped()
+                _stamp(ps.header, now)
+                ps.header.frame_id = "world"
+                p, q = obs["robot0_eef_pos"], obs["robot0_eef_quat"]
+                ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = map(float, p)
+                (ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z,
+                 ps.pose.orientation.w) = map(float, q)
+                pose.publish(ps)
+                tw = TwistStamped()
+                _stamp(tw.header, now + args.latency_ms / 1000.0)
+                tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = map(float, label[:3])
+                tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = map(
+                    float, label[3:6])
+                cmd.publish(tw)
+                grip.publish(Float64MultiArray(data=[float(v) for v in label[6:]]))
+                success = success or bool(step["success"])
+            episode += 1
+            log.info(f"episode {episode} (seed {args.seed + episode - 1}) done, "
+                     f"{'success' if success else 'no success'}")
+            n += int(round(1.0 / period))  # a one-second pause between episodes
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        env.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``sim_teleop`` (ROS arguments after ``--ros-args`` pass through)."""
+    argv = list(sys.argv if argv is None else argv)
+    ours, ros = argv[1:], []
+    if "--ros-args" in ours:
+        i = ours.index("--ros-args")
+        ours, ros = ours[:i], ours[i:]
+    p = argparse.ArgumentParser(prog="sim_teleop", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    args = p.parse_args(ours)
+    from ..core import CoreError
+
+    try:
+        return run(args, ros)
+    except CoreError as err:
+        print(f"sim_teleop: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

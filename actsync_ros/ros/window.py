@@ -1,0 +1,105 @@
+"""One session's sliding window -> a corpus of contiguous blocks on the command grid.
+
+Pure numpy (no rclpy), so the benchmark and the tests can drive it directly. The command stream
+defines the control grid: the action a_j is the command stamped t_j and the state s_j is the
+state stream interpolated at t_j (s_T at t_{T-1} + period). Silences in either stream split the
+window; each run is cut into blocks of ``block_steps`` control steps that serve as the
+pseudo-episodes the audit's demo-level held-out split needs.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core import Corpus, Episode
+from ..io.resample import clean_stream, median_period, split_by_gaps
+
+__all__ = ["WindowCorpus", "window_corpus", "STATE_KEY"]
+
+FloatArray = NDArray[np.float64]
+STATE_KEY = "state"
+
+
+class WindowCorpus(NamedTuple):
+    corpus: Corpus | None      # None when the window holds fewer than ``min_blocks`` blocks
+    period_s: float | None     # the control period used
+    n_steps: int               # control steps in the usable blocks
+    n_blocks: int
+    reason: str                # why there is no corpus (empty when there is one)
+
+
+def _runs(t_cmd: FloatArray, t_state: FloatArray, period: float, gap_factor: float
+          ) -> list[tuple[int, int]]:
+    """Command index ranges [a, b) with no command gap and whose span the state stream covers
+    without a gap."""
+    gap = gap_factor * period
+    out = []
+    state_runs = split_by_gaps(t_state, gap)
+    for a, b in split_by_gaps(t_cmd, gap):
+        for sa, sb in state_runs:
+            lo, hi = t_state[sa], t_state[sb - 1]
+            # commands j whose grid point t_j and successor point t_j + period lie inside
+            ja = int(np.searchsorted(t_cmd, lo, side="left"))
+            jb = int(np.searchsorted(t_cmd, hi - period, side="right"))
+            ja, jb = max(ja, a), min(jb, b)
+            if jb > ja:
+                out.append((ja, jb))
+    return out
+
+
+def _clean(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The node's buffers already hold finite rows with increasing stamps: check that in one
+    vectorised pass and fall back to ``clean_stream`` only when it does not hold."""
+    t = np.asarray(t, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64).reshape(len(t), -1)
+    if np.all(np.diff(t) > 0) and np.isfinite(t).all() and np.isfinite(x).all():
+        return t, x
+    t, x, _ = clean_stream(t, x)
+    return t, x
+
+
+def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
+                  x_cmd: FloatArray, *, period_s: float = 0.0, block_steps: int = 60,
+                  min_blocks: int = 4, gap_factor: float = 3.0, session: str = "default",
+                  min_run_steps: int = 0) -> WindowCorpus:
+    """Resample one session's window onto its command grid and cut it into blocks.
+
+    ``period_s`` 0 infers the control period from the median command interval. The remainder
+    of a run is merged into its last block; a run shorter than ``block_steps`` (say one
+    teleoperation episode between pauses) is a block of its own when it has at least
+    ``min_run_steps`` steps (default: ``block_steps``), else it is dropped.
+    """
+    if len(t_state) < 2 or len(t_cmd) < 2:
+        return WindowCorpus(None, period_s or None, 0, 0, "not enough messages yet")
+    t_s, x_s = _clean(t_state, x_state)
+    t_c, x_c = _clean(t_cmd, x_cmd)
+    period = float(period_s) if period_s > 0 else median_period(t_c)
+    if period is None or len(t_s) < 2 or len(t_c) < 2:
+        return WindowCorpus(None, period, 0, 0, "not enough messages yet")
+    episodes: list[Episode] = []
+    n_steps = 0
+    min_run_steps = min_run_steps or block_steps
+    for a, b in _runs(t_c, t_s, period, gap_factor):
+        n = b - a
+        if n < min_run_steps:
+            continue
+        n_full = max(n // block_steps, 1)   # a short run (one teleop episode) is one block
+        bounds = [a + i * block_steps for i in range(n_full)] + [b]
+        for lo, hi in zip(bounds[:-1], bounds[1:]):
+            grid = np.append(t_c[lo:hi], t_c[hi - 1] + period)
+            states = np.empty((len(grid), x_s.shape[1]))
+            for j in range(x_s.shape[1]):
+                states[:, j] = np.interp(grid, t_s, x_s[:, j])
+            episodes.append(Episode(
+                states={STATE_KEY: states}, actions=np.ascontiguousarray(x_c[lo:hi]),
+                episode_id=f"{session}/{len(episodes)}", session=session,
+                timestamps=t_c[lo:hi].copy()))
+            n_steps += hi - lo
+    if len(episodes) < min_blocks:
+        return WindowCorpus(None, period, n_steps, len(episodes),
+                            f"collecting data: {len(episodes)} of {min_blocks} blocks of "
+                            f"{block_steps} steps")
+    corpus = Corpus(tuple(episodes), (STATE_KEY,), period, (f"live:{session}",))
+    return WindowCorpus(corpus, period, n_steps, len(episodes), "")

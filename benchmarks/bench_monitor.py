@@ -1,0 +1,256 @@
+"""Live monitor load benchmark: four sessions, each 1 kHz state + 50 Hz commands, 30 s windows.
+
+Starts ``actsync monitor`` as a subprocess (a random ROS_DOMAIN_ID, localhost discovery),
+publishes the streams from this process in real time for ``--seconds``, and reads back the
+node's own counters from /diagnostics. Reports: messages dropped by the node's ring buffers
+(must be 0), messages lost before the node saw them (DDS / queue), the node's CPU share (of one
+core, from /proc), and the audit time per 30-s window, both as the node measured it under load
+and offline (window -> blocks -> core audit on the same data, no ROS). Writes
+benchmarks/results/bench_monitor.json atomically.
+
+    .venv/bin/python benchmarks/bench_monitor.py [--seconds 45] [--out PATH]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SESSIONS = ("s0", "s1", "s2", "s3")
+STATE_HZ, CMD_HZ, WINDOW_S = 1000, 50, 30.0
+LEADS = (0, 1, 2, 3)
+
+
+def params_yaml() -> str:
+    lines = ["actsync_monitor:", "  ros__parameters:",
+             f"    sessions: [{', '.join(repr(s) for s in SESSIONS)}]"]
+    for s in SESSIONS:
+        lines += [f"    {s}.state_topic: /bench/{s}/eef_pose",
+                  f"    {s}.state_type: geometry_msgs/msg/PoseStamped",
+                  f"    {s}.command_topic: /bench/{s}/cmd",
+                  f"    {s}.command_type: geometry_msgs/msg/TwistStamped",
+                  f"    {s}.control_period_s: {1.0 / CMD_HZ}"]
+    lines += [f"    window_s: {WINDOW_S}", "    audit_period_s: 2.0", "    max_shift: 10",
+              "    tau: 0.10", "    max_rate_hz: 1000.0", "    qos_depth: 200"]
+    return "\n".join(lines) + "\n"
+
+
+def make_streams(seed: int, seconds: float, lead: int) -> tuple[np.ndarray, np.ndarray]:
+    """Hidden smooth actions (OU, 50 Hz) -> 1 kHz end-effector positions; labels lead by
+    ``lead`` control steps. Returns (positions (n_state, 3), labels (n_cmd, 6))."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * CMD_HZ) + 20
+    a = np.zeros((n, 6))
+    for t in range(1, n):
+        a[t] = 0.85 * a[t - 1] + 0.4 * np.sqrt(0.15) * rng.normal(size=6)
+    a = np.clip(a, -1, 1)
+    per = STATE_HZ // CMD_HZ
+    step = 0.02 * np.tanh(1.5 * a[:, :3]) / per
+    pos = np.array([0.4, 0.0, 1.0]) + np.cumsum(np.repeat(step, per, axis=0), axis=0)
+    pos += rng.normal(0, 2e-5, pos.shape)
+    labels = a[np.clip(np.arange(n) + lead, 0, n - 1)]
+    return pos, labels
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def offline_audit_ms(repeats: int = 15) -> dict[str, float]:
+    """Audit time of one full 30-s window (1 kHz state, 50 Hz commands) without ROS."""
+    from actsync_ros.ros.config import parse_parameters
+    from actsync_ros.ros.session import SessionMonitor
+
+    cfg = parse_parameters({"sessions": ["s"], "s.state_topic": "/a", "s.command_topic": "/b",
+                            "s.state_type": "geometry_msgs/msg/PoseStamped",
+                            "s.command_type": "geometry_msgs/msg/TwistStamped",
+                            "s.control_period_s": 1.0 / CMD_HZ, "window_s": WINDOW_S})
+    pos, lab = make_streams(7, WINDOW_S + 1, lead=2)
+    times = []
+    for _ in range(repeats):
+        mon = SessionMonitor(cfg.sessions[0], cfg)
+        for i, p in enumerate(pos):
+            mon.ingest("state", i / STATE_HZ, p, 0.0, 0.0)
+        for j, a in enumerate(lab[: int((WINDOW_S + 1) * CMD_HZ)]):
+            mon.ingest("command", j / CMD_HZ, a, 0.0, 0.0)
+        res = mon.evaluate(0.0, 0.0)
+        times.append(float(res.values["audit_ms"]))
+        assert res.values["shift_frames"] == "-2", res.message
+    return {"median_ms": round(float(np.median(times)), 2),
+            "p95_ms": round(float(np.percentile(times, 95)), 2),
+            "window_samples": int(res.values["window_samples"]),
+            "state_samples": int(res.values["state_samples"])}
+
+
+def run_live(seconds: float) -> dict[str, Any]:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(env)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_monitor_"))
+    (tmp / "monitor.yaml").write_text(params_yaml())
+    log = open(tmp / "node.log", "w")
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "actsync"), "monitor",
+                             "--ros-args", "--params-file", str(tmp / "monitor.yaml")],
+                            stdout=log, stderr=subprocess.STDOUT, env=env)
+    latest: dict[str, dict[str, str]] = {}
+    audit_ms: dict[str, list[float]] = {s: [] for s in SESSIONS}
+    lock = threading.Lock()
+
+    def on_diag(msg: Any) -> None:
+        with lock:
+            for st in msg.status:
+                vals = {kv.key: kv.value for kv in st.values}
+                latest[st.hardware_id] = vals | {"_level": str(st.level[0]),
+                                                 "_message": st.message}
+                if vals.get("window_span_s") and float(vals["window_span_s"]) >= WINDOW_S - 1 \
+                        and vals.get("decision") != "none":
+                    audit_ms[st.hardware_id].append(float(vals["audit_ms"]))
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("bench_publisher", context=ctx)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    qos = QoSProfile(depth=200)
+    pubs = {s: (node.create_publisher(PoseStamped, f"/bench/{s}/eef_pose", qos),
+                node.create_publisher(TwistStamped, f"/bench/{s}/cmd", qos)) for s in SESSIONS}
+    data = {s: make_streams(i, seconds + 2, LEADS[i]) for i, s in enumerate(SESSIONS)}
+    published = {s: [0, 0] for s in SESSIONS}
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end and len(latest) < len(SESSIONS):
+            time.sleep(0.1)  # the node is up and discovered
+        cpu0, wall0 = cpu_seconds(proc.pid), time.monotonic()
+        t_stamp0 = time.time()
+        per_tick = STATE_HZ // 100            # publish every 10 ms: 10 states per session
+        n_ticks = int(seconds * 100)
+        from tqdm import tqdm
+
+        for tick in tqdm(range(n_ticks), desc="publishing", unit="tick", mininterval=2,
+                         file=sys.stderr):
+            delay = wall0 + tick * 0.01 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            for s in SESSIONS:
+                pos, lab = data[s]
+                sp, cp = pubs[s]
+                for i in range(tick * per_tick, (tick + 1) * per_tick):
+                    m = PoseStamped()
+                    stamp = t_stamp0 + i / STATE_HZ
+                    m.header.stamp.sec = int(stamp)
+                    m.header.stamp.nanosec = int((stamp % 1) * 1e9)
+                    m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, pos[i])
+                    sp.publish(m)
+                    published[s][0] += 1
+                    if i % (STATE_HZ // CMD_HZ) == 0:
+                        j = i // (STATE_HZ // CMD_HZ)
+                        c = TwistStamped()
+                        c.header.stamp = m.header.stamp
+                        c.twist.linear.x, c.twist.linear.y, c.twist.linear.z = map(
+                            float, lab[j, :3])
+                        c.twist.angular.x, c.twist.angular.y, c.twist.angular.z = map(
+                            float, lab[j, 3:])
+                        cp.publish(c)
+                        published[s][1] += 1
+        wall = time.monotonic() - wall0
+        cpu = cpu_seconds(proc.pid) - cpu0
+        time.sleep(2.5)  # one more audit reports the final counters
+        with lock:
+            final = {s: dict(latest[s]) for s in SESSIONS}
+            ams = {s: list(v) for s, v in audit_ms.items()}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    per_session = {}
+    for i, s in enumerate(SESSIONS):
+        v = final[s]
+        per_session[s] = {
+            "label_lead": LEADS[i], "shift_frames": v["shift_frames"], "decision": v["decision"],
+            "level": int(v["_level"]), "message": v["_message"],
+            "state_published": published[s][0], "state_received": int(v["state_received"]),
+            "command_published": published[s][1],
+            "command_received": int(v["command_received"]),
+            "buffer_drops": int(v["buffer_drops"]), "window_samples": int(v["window_samples"]),
+            "state_samples_in_window": int(v["state_samples"]),
+            "audit_ms_median": round(float(np.median(ams[s])), 2) if ams[s] else None,
+            "audit_ms_max": round(max(ams[s]), 2) if ams[s] else None,
+            "n_full_window_audits": len(ams[s]),
+        }
+    all_ms = [x for v in ams.values() for x in v]
+    return {
+        "seconds_published": round(wall, 1),
+        "node_cpu_share_of_one_core": round(cpu / wall, 3),
+        "buffer_drops_total": sum(p["buffer_drops"] for p in per_session.values()),
+        "messages_lost_before_node": sum(
+            p["state_published"] - p["state_received"] + p["command_published"]
+            - p["command_received"] for p in per_session.values()),
+        "audit_ms_per_window_under_load": {
+            "median": round(float(np.median(all_ms)), 2) if all_ms else None,
+            "p95": round(float(np.percentile(all_ms, 95)), 2) if all_ms else None,
+            "n": len(all_ms)},
+        "sessions": per_session,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=45.0, help="real-time seconds to publish")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_monitor.json")
+    args = p.parse_args(argv)
+    load0 = os.getloadavg()
+    offline = offline_audit_ms()
+    live = run_live(args.seconds)
+    result = {
+        "benchmark": "bench_monitor",
+        "command": "python benchmarks/bench_monitor.py " + " ".join(argv or sys.argv[1:]),
+        "setup": {"sessions": len(SESSIONS), "state_hz": STATE_HZ, "command_hz": CMD_HZ,
+                  "window_s": WINDOW_S, "audit_period_s": 2.0,
+                  "state_msg": "geometry_msgs/msg/PoseStamped",
+                  "command_msg": "geometry_msgs/msg/TwistStamped"},
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "loadavg_at_start": [round(x, 2) for x in load0],
+                    "note": "2 cores shared with other work; the publisher runs on the same "
+                            "machine"},
+        "offline_audit_ms_per_window": offline,
+        "target_audit_ms": 20.0,
+        "live": live,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(tmp, args.out)
+    print(json.dumps({k: result[k] for k in ("offline_audit_ms_per_window",)}, indent=1))
+    print(json.dumps({k: v for k, v in live.items() if k != "sessions"}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

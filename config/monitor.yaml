@@ -1,0 +1,33 @@
+# Parameters of the actsync live monitor (node actsync_monitor).
+#   ros2 run actsync_ros monitor --ros-args --params-file config/monitor.yaml
+#   actsync monitor --ros-args --params-file config/monitor.yaml
+# A session is one state topic and one command topic; list the sessions by name and configure
+# each with dotted parameters. Unknown or malformed parameters stop the node at start.
+actsync_monitor:
+  ros__parameters:
+    sessions: ["arm"]
+    arm.state_topic: /arm/eef_pose
+    arm.state_type: geometry_msgs/msg/PoseStamped     # or sensor_msgs/msg/JointState, std_msgs/msg/Float64MultiArray
+    arm.command_topic: /arm/cmd
+    arm.command_type: geometry_msgs/msg/TwistStamped  # or std_msgs/msg/Float64MultiArray, sensor_msgs/msg/JointState
+    arm.control_period_s: 0.05                        # 0 = infer from the command stream
+    # optional per session:
+    # arm.state_field: position      # PoseStamped: position | pose; JointState: position | velocity | effort
+    # arm.command_field: twist       # TwistStamped: twist | linear; JointState: position | velocity | effort
+    # arm.state_qos: sensor_data     # sensor_data (best effort) | reliable
+    # arm.command_qos: reliable      # reliable | sensor_data (for best-effort publishers)
+    # arm.robot: ""                  # sessions naming the same robot must agree, else ERROR
+    window_s: 30.0                   # sliding window audited per session, seconds
+    audit_period_s: 2.0              # how often the window is audited (wall clock)
+    max_shift: 10                    # shifts searched: -max_shift..max_shift control steps
+    tau: 0.10                        # confidence needed for a confident verdict
+    # further settings (defaults shown):
+    # estimator: ridge               # core estimator: ridge | insample | correlation | vote | random
+    # block_steps: 0                 # steps per pseudo-episode of the held-out split; 0 = auto
+    # min_blocks: 4                  # blocks needed before the first audit
+    # stale_after_s: 0.0             # silence before STALE; 0 = max(5 s, 3 audit periods)
+    # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
+    # change_confirm: 2              # confident audits in a row that confirm a new shift
+    # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window
+    # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
+    # qos_depth: 100                 # subscription queue depth

@@ -1,0 +1,133 @@
+"""Real DDS for the monitor tests: one random ROS_DOMAIN_ID per test run, localhost only."""
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from typing import Any, NamedTuple
+
+import pytest
+
+from .streams import Event
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ros_domain() -> Iterator[int]:
+    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    domain = random.SystemRandom().randint(1, 101)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    yield domain
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def to_message(type_name: str, stamp: float | None, value: Any) -> Any:
+    """A message of ``type_name`` carrying ``value`` (None stamp = leave the header empty)."""
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from std_msgs.msg import Float64MultiArray
+
+    if type_name == "std_msgs/msg/Float64MultiArray":
+        return Float64MultiArray(data=[float(v) for v in value])
+    msg: Any
+    if type_name == "geometry_msgs/msg/PoseStamped":
+        msg = PoseStamped()
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, value[:3])
+        msg.pose.orientation.w = 1.0
+    elif type_name == "geometry_msgs/msg/TwistStamped":
+        msg = TwistStamped()
+        msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = map(float, value[:3])
+        msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = map(float, value[3:6])
+    else:
+        raise ValueError(type_name)
+    if stamp is not None:
+        msg.header.stamp.sec = int(stamp)
+        msg.header.stamp.nanosec = int(round((stamp - int(stamp)) * 1e9)) % 1_000_000_000
+    return msg
+
+
+class Collector:
+    """Subscribes to /diagnostics and /actsync/report and keeps everything, per session."""
+
+    def __init__(self, node: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import String
+
+        self.lock = threading.Lock()
+        self.statuses: dict[str, list[Any]] = {}
+        self.reports: list[str] = []
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 50)
+        node.create_subscription(String, "/actsync/report", self._report, 50)
+
+    def _diag(self, msg: Any) -> None:
+        with self.lock:
+            for st in msg.status:
+                self.statuses.setdefault(st.hardware_id, []).append(st)
+
+    def _report(self, msg: Any) -> None:
+        with self.lock:
+            self.reports.append(msg.data)
+
+    def history(self, session: str) -> list[tuple[int, str, dict[str, str]]]:
+        """(level, message, values) of every status of ``session``, oldest first."""
+        with self.lock:
+            return [(st.level[0] if isinstance(st.level, bytes) else int(st.level), st.message,
+                     {kv.key: kv.value for kv in st.values})
+                    for st in self.statuses.get(session, [])]
+
+    def wait_for(self, predicate: Any, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            time.sleep(0.05)
+        return predicate()
+
+
+class Stream(NamedTuple):
+    state_topic: str
+    state_type: str
+    command_topic: str
+    command_type: str
+    events: Sequence[Event]
+    header: bool = True                       # False: leave header stamps empty
+    pause: tuple[float, float] | None = None  # publish nothing in this interval
+
+
+def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
+    """Publish the streams interleaved by publish time (``Event.at`` or its stamp), at
+    ``speed`` times real time. Header stamps are offset by 1000 s."""
+    from rclpy.qos import QoSProfile
+
+    qos = QoSProfile(depth=200)
+    merged = []
+    for s in streams:
+        pubs = {"state": (node.create_publisher(_cls(s.state_type), s.state_topic, qos),
+                          s.state_type, s.header),
+                "command": (node.create_publisher(_cls(s.command_type), s.command_topic, qos),
+                            s.command_type, s.header)}
+        for i, e in enumerate(s.events):
+            at = e.stamp if e.at is None else e.at
+            if s.pause and s.pause[0] <= at < s.pause[1]:
+                continue
+            merged.append((at, i, pubs[e.role], e))
+    merged.sort(key=lambda m: (m[0], m[1]))
+    time.sleep(0.5)  # discovery
+    start_stamp = merged[0][0]
+    start = time.monotonic()
+    for at, _, (pub, mtype, header), e in merged:
+        delay = start + (at - start_stamp) / speed - time.monotonic()
+        if delay > 0.002:
+            time.sleep(delay)
+        pub.publish(to_message(mtype, 1000.0 + e.stamp if header else None, e.value))
+
+
+def _cls(type_name: str) -> type:
+    from actsync_ros.ros.messages import message_class
+
+    return message_class(type_name)

@@ -1,0 +1,77 @@
+"""Monitor parameters -> frozen config: the contract's example works, mistakes are errors."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from actsync_ros.core import ConfigError
+from actsync_ros.ros.config import MonitorConfig, parse_parameters
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _example() -> dict[str, Any]:
+    doc = yaml.safe_load((ROOT / "config" / "monitor.yaml").read_text())
+    return dict(doc["actsync_monitor"]["ros__parameters"])
+
+
+def test_documented_example_parses() -> None:
+    cfg = parse_parameters(_example())
+    assert isinstance(cfg, MonitorConfig)
+    (arm,) = cfg.sessions
+    assert (arm.name, arm.state_topic, arm.command_type, arm.control_period_s) == (
+        "arm", "/arm/eef_pose", "geometry_msgs/msg/TwistStamped", 0.05)
+    assert (cfg.window_s, cfg.audit_period_s, cfg.max_shift, cfg.tau) == (30.0, 2.0, 10, 0.1)
+    with pytest.raises(AttributeError):
+        cfg.window_s = 1.0  # type: ignore[misc]
+
+
+def test_integer_values_for_float_parameters_are_accepted() -> None:
+    cfg = parse_parameters(_example() | {"window_s": 20, "arm.control_period_s": 0})
+    assert cfg.window_s == 20.0 and cfg.sessions[0].control_period_s == 0.0
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"arm.state_topc": "/x"}, r"unknown parameter arm.state_topc; per-session parameters"),
+    ({"windw_s": 3.0}, r"unknown parameter windw_s; known:"),
+    ({"gripper.state_topic": "/g"}, r"names session 'gripper', which is not listed"),
+    ({"window_s": -1.0}, r"window_s must be > 0, got -1.0"),
+    ({"window_s": "long"}, r"window_s expects a number, got 'long'"),
+    ({"max_shift": 2.5}, r"max_shift expects an integer, got 2.5"),
+    ({"tau": 1.5}, r"tau must lie in \[0, 1\)"),
+    ({"estimator": "magic"}, r"estimator must be one of"),
+    ({"arm.state_type": "nav_msgs/msg/Odometry"}, r"unsupported message type 'nav_msgs/msg/Od"),
+    ({"arm.state_field": "velocity"}, r"'velocity' is not a field of geometry_msgs/msg/Pose"),
+    ({"arm.state_qos": "fast"}, r"arm.state_qos must be sensor_data or reliable"),
+    ({"arm.control_period_s": -0.1}, r"control_period_s must be >= 0"),
+    ({"arm.command_topic": "/arm/eef_pose"}, r"state_topic and command_topic are the same"),
+    ({"sessions": "arm"}, r"sessions expects a non-empty list of names"),
+    ({"sessions": ["arm", "arm"]}, r"lists a name twice"),
+    ({"sessions": ["arm", "2nd"]}, r"session name '2nd' must start with a letter"),
+    ({"block_steps": 5}, r"block_steps \(5\) must exceed max_shift \(10\)"),
+])
+def test_invalid_parameters_are_rejected(change: dict[str, Any], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        parse_parameters(_example() | change)
+
+
+def test_missing_sessions_or_topics_are_named() -> None:
+    params = _example()
+    with pytest.raises(ConfigError, match=r"parameter sessions is missing"):
+        parse_parameters({k: v for k, v in params.items() if k != "sessions"})
+    with pytest.raises(ConfigError, match=r"session arm lacks parameter\(s\) arm.command_topic"):
+        parse_parameters({k: v for k, v in params.items() if k != "arm.command_topic"})
+
+
+def test_node_parameters_of_rclpy_are_ignored() -> None:
+    assert parse_parameters(_example() | {"use_sim_time": True,
+                                          "qos_overrides./x.depth": 3}).sessions
+
+
+def test_auto_block_length_scales_with_the_window() -> None:
+    cfg = parse_parameters(_example())
+    assert cfg.blocks_for(0.05) == 100          # 30 s / 0.05 s = 600 steps -> capped at 100
+    assert parse_parameters(_example() | {"window_s": 8.0}).blocks_for(0.05) == 40  # 4 * K

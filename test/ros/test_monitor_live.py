@@ -1,0 +1,181 @@
+"""The monitor node in-process over real DDS: one run, many sessions, one behaviour per test.
+
+Streams are published at twice real time (header stamps drive the window; STALE uses the wall
+clock). Window 8 s, audits every 0.5 s.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from .conftest import Collector, Stream, publish_paced
+from .streams import PERIOD, Event, teleop
+
+rclpy = pytest.importorskip("rclpy")
+
+POSE, TWIST, ARRAY = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped",
+                      "std_msgs/msg/Float64MultiArray")
+SECONDS = 20.0
+SPEED = 2.0
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+def _malformed(events: list[Event]) -> list[Event]:
+    """Valid stream plus junk: NaN rows, empty commands, wrong-length states."""
+    out = []
+    for i, e in enumerate(events):
+        out.append(e)
+        if e.role == "state" and i % 9 == 0:
+            out.append(e._replace(value=np.full(3, np.nan)))
+        if e.role == "state" and i % 17 == 0:
+            out.append(e._replace(value=np.ones(4)))
+        if e.role == "command" and i % 13 == 0:
+            out.append(e._replace(value=np.zeros(0)))
+    return out
+
+
+def _looped(events: list[Event], at: float) -> list[Event]:
+    """Header stamps jump back by ``at`` seconds half way (a bag replay that loops)."""
+    return [e if e.stamp < at else e._replace(stamp=e.stamp - at, at=e.stamp) for e in events]
+
+
+SESSIONS: dict[str, dict[str, Any]] = {
+    "lead3": dict(events=teleop(1, SECONDS, lead=3)),
+    "zero": dict(events=teleop(2, SECONDS, lead=0)),
+    "noise": dict(events=teleop(3, SECONDS, noise=True)),
+    "change": dict(events=teleop(4, SECONDS, lead=[(0.0, 0), (10.0, 3)])),
+    "flaky": dict(events=teleop(5, SECONDS, lead=2), pause=(6.0, 11.0)),
+    "junk": dict(events=_malformed(teleop(6, SECONDS, lead=2)), types=(ARRAY, ARRAY),
+                 header=False, period=0.0),
+    "left": dict(events=teleop(7, SECONDS, lead=1), robot="dual"),
+    "right": dict(events=teleop(8, SECONDS, lead=3), robot="dual"),
+    "loop": dict(events=_looped(teleop(9, SECONDS, lead=2), 8.0)),
+}
+
+
+@pytest.fixture(scope="module")
+def run() -> Collector:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from actsync_ros.ros.monitor import MonitorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    params = [Parameter("sessions", value=list(SESSIONS)),
+              Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
+              Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8)]
+    streams = []
+    for name, spec in SESSIONS.items():
+        st_type, cmd_type = spec.get("types", (POSE, TWIST))
+        params += [Parameter(f"{name}.state_topic", value=f"/t/{name}/state"),
+                   Parameter(f"{name}.state_type", value=st_type),
+                   Parameter(f"{name}.command_topic", value=f"/t/{name}/cmd"),
+                   Parameter(f"{name}.command_type", value=cmd_type),
+                   Parameter(f"{name}.control_period_s", value=spec.get("period", PERIOD))]
+        if "robot" in spec:
+            params.append(Parameter(f"{name}.robot", value=spec["robot"]))
+        streams.append(Stream(f"/t/{name}/state", st_type, f"/t/{name}/cmd", cmd_type,
+                              spec["events"], spec.get("header", True), spec.get("pause")))
+    monitor = MonitorNode(context=ctx, parameter_overrides=params)
+    helper = rclpy.create_node("test_publisher", context=ctx)
+    collector = Collector(helper)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(monitor)
+    ex.add_node(helper)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    monitor.start()
+    try:
+        publish_paced(helper, streams, SPEED)
+        time.sleep(1.2)  # a last audit or two; shorter than stale_after_s
+    finally:
+        monitor.stop()
+        ex.shutdown()
+        monitor.destroy_node()
+        helper.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        spinner.join(5)
+    return collector
+
+
+def _last(run: Collector, name: str) -> tuple[int, str, dict[str, str]]:
+    hist = run.history(name)
+    assert hist, f"no status for {name}"
+    return hist[-1]
+
+
+def test_known_shift_is_found_with_warn_level(run: Collector) -> None:
+    level, message, values = _last(run, "lead3")
+    assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "inspect")
+    assert "commands lead the state by 3 frames (150 ms)" in message
+    assert float(values["shift_s"]) == pytest.approx(-0.15)
+    audited = [h for h in run.history("lead3") if h[2]["decision"] != "none"]
+    assert all(h[2]["shift_frames"] == "-3" for h in audited[2:])  # found within a few audits
+
+
+def test_zero_shift_is_ok(run: Collector) -> None:
+    level, message, values = _last(run, "zero")
+    assert (level, values["shift_frames"], values["decision"]) == (OK, "0", "clean")
+    assert message.startswith("aligned")
+
+
+def test_white_noise_commands_abstain_with_warn(run: Collector) -> None:
+    level, message, values = _last(run, "noise")
+    assert (level, values["decision"]) == (WARN, "abstain")
+    assert message.startswith("abstain: ")
+
+
+def test_mid_run_change_raises_error(run: Collector) -> None:
+    hist = run.history("change")
+    assert any(h[0] == OK and h[2]["shift_frames"] == "0" for h in hist)
+    errors = [h for h in hist if h[0] == ERROR]
+    assert errors and "shift changed from +0 to -3" in errors[-1][1]
+    assert hist[-1][2]["last_confident_shift"] == "-3"
+
+
+def test_silent_session_goes_stale_and_recovers(run: Collector) -> None:
+    hist = run.history("flaky")
+    levels = [h[0] for h in hist]
+    first_stale = levels.index(STALE, next(i for i, lv in enumerate(levels) if lv != STALE))
+    assert "no messages on /t/flaky/state, /t/flaky/cmd for" in hist[first_stale][1]
+    assert levels[-1] == WARN and hist[-1][2]["shift_frames"] == "-2"
+
+
+def test_malformed_messages_are_counted_and_skipped(run: Collector) -> None:
+    level, _, values = _last(run, "junk")
+    assert (level, values["shift_frames"]) == (WARN, "-2")
+    assert int(values["state_non_finite"]) > 0 and int(values["state_wrong_length"]) > 0
+    assert int(values["command_empty"]) > 0
+    # no header: the receive time was used, and said so
+    assert values["state_stamp_source"] == values["command_stamp_source"] == "receive"
+
+
+def test_sessions_each_get_their_own_status(run: Collector) -> None:
+    assert set(run.statuses) == set(SESSIONS)
+    st = run.statuses["lead3"][-1]
+    assert (st.name, st.hardware_id) == ("actsync: lead3", "lead3")
+
+
+def test_sessions_of_one_robot_that_disagree_raise_error(run: Collector) -> None:
+    for name in ("left", "right"):
+        level, message, _ = _last(run, name)
+        assert level == ERROR and "sessions of robot dual disagree (left -1, right -3)" in message
+
+
+def test_time_going_backwards_resets_the_window(run: Collector) -> None:
+    level, _, values = _last(run, "loop")
+    assert int(values["resets"]) == 1
+    assert (level, values["shift_frames"]) == (WARN, "-2")
+
+
+def test_reports_carry_session_and_stamp(run: Collector) -> None:
+    reports = [json.loads(r) for r in run.reports]
+    mine = [r for r in reports if r["session"] == "lead3"]
+    assert mine and mine[-1]["schema"] == "actsync.audit/1" and mine[-1]["shift"] == -3
+    assert isinstance(mine[-1]["stamp"], float)
