@@ -1,17 +1,53 @@
-"""`actsync generate`."""
+"""`actsync generate`: scripted robosuite demonstrations in RoboMimic HDF5."""
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
-__all__ = ["register"]
+from .common import info
+
+__all__ = ["register", "run"]
+
+TASK_CHOICES = ("Lift", "Can", "Square")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.errors import CoreError
+    from ..sim.generate import generate_dataset
 
-    raise CoreError("actsync generate is not built yet")
+    report = generate_dataset(args.task, args.demos, Path(args.output), seed=args.seed,
+                              workers=args.workers, progress=not args.quiet,
+                              compression="gzip" if args.compress else None)
+    if args.report is not None:
+        text = json.dumps(report, indent=2) + "\n"
+        if str(args.report) == "-":
+            print(text, end="")
+        else:
+            from ..io import atomic_output
+
+            with atomic_output(Path(args.report)) as tmp:
+                Path(tmp).write_text(text)
+    info(f"actsync generate: wrote {args.output}: {report['n_demos']} {args.task} demos from "
+         f"{report['attempts']} attempts (success rate {report['success_rate']:.1%}), "
+         f"{report['demos_per_min']:.1f} demos/min, median length "
+         f"{report['episode_length']['median']:.0f} steps")
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("generate", help="(not built yet)")
+    p = sub.add_parser(
+        "generate", help="scripted robosuite demonstrations in RoboMimic HDF5",
+        description="Run a scripted expert (Panda, OSC_POSE delta control, 20 Hz, horizon 400) "
+                    "and write the successful episodes as a RoboMimic low-dim dataset.")
+    p.add_argument("--task", required=True, choices=TASK_CHOICES, help="robosuite task")
+    p.add_argument("--demos", required=True, type=int, metavar="N",
+                   help="number of successful demos to keep")
+    p.add_argument("-o", "--output", required=True, metavar="OUTPUT.hdf5", help="dataset to write")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="run seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="worker processes (default 1)")
+    p.add_argument("--report", metavar="PATH|-",
+                   help="also write the generation report as JSON (- for stdout)")
+    p.add_argument("--compress", action="store_true", help="gzip-compress the datasets")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
