@@ -12,6 +12,7 @@ audit:
   action_lags: 0            # extra covariates: earlier actions
   state_covariate: false    # extra covariate: the current state
   velocity_covariate: true  # extra covariate: the previous state change (the robot's momentum)
+  ensemble: true            # with covariates: average with the actions-only model's curve
   tau: 0.10                 # confidence needed to inspect or repair
   abstain_confidence: 0.05  # below this, abstain
   min_episodes: 2           # fewer episodes: abstain

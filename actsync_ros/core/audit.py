@@ -42,7 +42,13 @@ def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
     if sel is None:
         return Estimate(est.shifts_, est.scores_, 0, 0.0, None, n_pairs)
     coupling = None
-    if est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
+    comps = getattr(est, "components_", None)
+    if comps is not None:  # several models: the best coupling any of them shows at the estimate
+        j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
+        gains = [1.0 - c[j] / b for c, b in zip(comps, est.component_baselines_)
+                 if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
+        coupling = float(max(gains)) if gains else None
+    elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
         coupling = float(1.0 - sel.best / est.baseline_)
     return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, n_pairs)
 

@@ -28,6 +28,7 @@ class AuditConfig:
     action_lags: int = 0                # extra covariates: earlier actions a_{t+r-1..}
     state_covariate: bool = False       # extra covariate: the current state s_t
     velocity_covariate: bool = True     # extra covariate: the previous change s_t - s_{t-1}
+    ensemble: bool = True               # with covariates: average with the actions-only model
     # the decision ladder
     tau: float = 0.10                   # confidence needed to inspect or repair
     abstain_confidence: float = 0.05    # below this the audit abstains
@@ -88,7 +89,8 @@ class AuditConfig:
                     "motion_percentile": self.motion_percentile, "train_frac": self.train_frac,
                     "seed": self.seed, "n_splits": self.n_splits,
                     "action_lags": self.action_lags, "state_covariate": self.state_covariate,
-                    "velocity_covariate": self.velocity_covariate}
+                    "velocity_covariate": self.velocity_covariate,
+                    "ensemble": self.ensemble}
         if self.estimator == "random":
             return {"seed": self.seed}
         return {}

@@ -75,8 +75,9 @@ def _shifted_actions(design: ShiftDesign, a_std: FloatArray, rows: NDArray[np.in
 
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
                              y_std: FloatArray, tr: NDArray[np.int64], va: NDArray[np.int64],
-                             shifts: NDArray[np.int64], lags: int, alpha: float, delta: float
-                             ) -> FloatArray:
+                             shifts: NDArray[np.int64], lags: int, alpha: float, delta: float,
+                             with_submodel: bool = False
+                             ) -> tuple[FloatArray, FloatArray | None]:
     """Held-out Huber score of a ridge fit from [shifted actions, covariates z] to y, for all
     shifts at once: per-shift sufficient statistics by batched matrix products, one batched
     solve. Equivalent to fitting each shift separately on its valid rows."""
@@ -109,15 +110,25 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
     # Held-out rows.
     Av, mv = _shifted_actions(design, a_std, va, shifts, lags)
     Zv, Yv = z_std[va], y_std[va]
+    nv = mv.sum(axis=1)
+
+    def score(pred: FloatArray) -> FloatArray:
+        e = np.abs(Yv[None] - pred)
+        loss = np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum(axis=2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = (loss * mv).sum(axis=1) / (nv * dy)
+        out[~ok | (nv == 0)] = np.nan
+        return np.asarray(out, dtype=np.float64)
+
     pred = np.matmul(Av, W[:, :pa]) + np.matmul(Zv, W[:, pa:])               # S x Nv x dy
     pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]
-    e = np.abs(Yv[None] - pred)
-    loss = np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum(axis=2)
-    nv = mv.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scores = (loss * mv).sum(axis=1) / (nv * dy)
-    scores[~ok | (nv == 0)] = np.nan
-    return np.asarray(scores, dtype=np.float64)
+    full = score(pred)
+    if not with_submodel or q == 0:
+        return full, None
+    # The actions-only model is a sub-block of the same centred system: no new statistics.
+    Wa = np.linalg.solve(G[:, :pa, :pa], B[:, :pa])
+    pred_a = np.matmul(Av, Wa) + (ym - np.einsum("sp,spy->sy", xm[:, :pa], Wa))[:, None, :]
+    return full, score(pred_a)
 
 
 class _Base:
@@ -128,6 +139,17 @@ class _Base:
         if design.n_rows == 0:
             raise ConfigError("the design has no rows")
         return shifts
+
+
+def combine_curves(curves: FloatArray) -> FloatArray:
+    """One score curve from several models' curves: each divided by its lowest finite value
+    (so each counts as relative excess loss), then averaged. A single curve is returned as is."""
+    if len(curves) == 1:
+        return np.asarray(curves[0], dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mins = np.array([np.nanmin(c) if np.isfinite(c).any() else np.nan for c in curves])
+        out = np.mean(curves / mins[:, None], axis=0)
+    return np.asarray(out, dtype=np.float64)
 
 
 class RidgeHuberEstimator(_Base):
@@ -145,7 +167,7 @@ class RidgeHuberEstimator(_Base):
     def __init__(self, alpha: float = 0.01, delta: float = 1.0, motion_percentile: float = 60.0,
                  train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1,
                  action_lags: int = 0, state_covariate: bool = False,
-                 velocity_covariate: bool = False) -> None:
+                 velocity_covariate: bool = False, ensemble: bool = True) -> None:
         self.alpha = alpha
         self.delta = delta
         self.motion_percentile = motion_percentile
@@ -155,6 +177,7 @@ class RidgeHuberEstimator(_Base):
         self.action_lags = action_lags
         self.state_covariate = state_covariate
         self.velocity_covariate = velocity_covariate
+        self.ensemble = ensemble
 
     def _validate(self) -> None:
         if not self.alpha >= 0:
@@ -170,20 +193,21 @@ class RidgeHuberEstimator(_Base):
         self._validate()
         shifts = self._check_common(design, max_shift)
         moving = design.motion_mask(self.motion_percentile)
-        totals = np.zeros(len(shifts))
-        counts = np.zeros(len(shifts))
-        base_total = 0.0
-        for k in range(int(self.n_splits)):
+        n_splits = int(self.n_splits)
+        comps: list[FloatArray] = []
+        bases: list[FloatArray] = []
+        for k in range(n_splits):
             train_ep = demo_split(design.n_episodes, self.train_frac, self.seed, k)
-            scores, base = self._score_split(design, shifts, moving, design.rows_of(train_ep))
-            ok = np.isfinite(scores)
-            totals[ok] += scores[ok]
-            counts[ok] += 1
-            base_total += base
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.scores_ = np.where(counts == int(self.n_splits), totals / counts, np.nan)
+            c, b = self._score_split(design, shifts, moving, design.rows_of(train_ep))
+            comps.append(np.array(c))
+            bases.append(np.array(b))
+        # Average over splits (a shift not finite in every split is not finite).
+        self.components_ = np.mean(np.stack(comps), axis=0)            # C x S
+        self.component_baselines_ = np.mean(np.stack(bases), axis=0)   # C
+        self.scores_ = combine_curves(self.components_)
         self.shifts_ = shifts
-        self.baseline_ = base_total / int(self.n_splits)
+        self.baseline_ = (float(self.component_baselines_[0])
+                          if len(self.components_) == 1 else None)
         return self
 
     def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64],
@@ -208,8 +232,9 @@ class RidgeHuberEstimator(_Base):
         z_std = np.concatenate(extra, axis=1) if extra else np.zeros((design.n_rows, 0))
         tr_all = np.flatnonzero(usable & train_rows)
         va_all = np.flatnonzero(usable & ~train_rows)
-        scores = _ridge_scores_all_shifts(design, a_std, z_std, y_std, tr_all, va_all, shifts,
-                                          lags, self.alpha, self.delta)
+        scores, sub_scores = _ridge_scores_all_shifts(
+            design, a_std, z_std, y_std, tr_all, va_all, shifts, lags, self.alpha, self.delta,
+            with_submodel=self.velocity_covariate and self.ensemble)
         # Coupling baseline: the same model without the actions (the train mean, or a ridge
         # on the non-action covariates) on the zero-shift rows.
         ok0 = design.pair_mask(0, lags) & usable
@@ -226,7 +251,11 @@ class RidgeHuberEstimator(_Base):
                 W0 = np.linalg.solve(G0, (Z - zm).T @ (y_std[tr0] - ym0))
                 pred = (Zv - zm) @ W0 + ym0
             base = huber(y_std[va0] - pred, self.delta)
-        return scores, float(base)
+        if sub_scores is None:
+            return [scores], [float(base)]
+        mean_only = (huber(y_std[va0] - y_std[tr0].mean(axis=0), self.delta)
+                     if len(va0) and len(tr0) else np.nan)
+        return [scores, sub_scores], [float(base), float(mean_only)]
 
 
 class InSampleLagEstimator(RidgeHuberEstimator):

@@ -39,7 +39,8 @@ def reference_scores(corpus: Corpus, config: AuditConfig | None = None) -> np.nd
     y_mu, y_sd = y_train.mean(axis=0), y_train.std(axis=0)
     y_sd[y_sd <= 1e-12] = 1.0
     vel = cfg.velocity_covariate  # the previous state change as a covariate
-    scores = []
+    both = vel and cfg.ensemble    # and the actions-only model on the same rows
+    scores, scores_a = [], []
     for r in range(-K, K + 1):
         parts: dict[bool, tuple[list[np.ndarray], list[np.ndarray]]] = {True: ([], []),
                                                                          False: ([], [])}
@@ -55,7 +56,17 @@ def reference_scores(corpus: Corpus, config: AuditConfig | None = None) -> np.nd
         (xt, yt), (xv, yv) = parts[True], parts[False]
         if len(xt) <= len(xt[0] if xt else a_mu) + 1 or not xv:
             scores.append(np.nan)
+            scores_a.append(np.nan)
             continue
-        model = Ridge(alpha=cfg.alpha).fit(np.array(xt), np.array(yt))
-        scores.append(_huber(np.array(yv) - model.predict(np.array(xv)), cfg.huber_delta))
-    return np.array(scores)
+        xt_, xv_ = np.array(xt), np.array(xv)
+        model = Ridge(alpha=cfg.alpha).fit(xt_, np.array(yt))
+        scores.append(_huber(np.array(yv) - model.predict(xv_), cfg.huber_delta))
+        if both:
+            na = len(a_mu)
+            model_a = Ridge(alpha=cfg.alpha).fit(xt_[:, :na], np.array(yt))
+            scores_a.append(_huber(np.array(yv) - model_a.predict(xv_[:, :na]),
+                                   cfg.huber_delta))
+    if not both:
+        return np.array(scores)
+    full, only_a = np.array(scores), np.array(scores_a)
+    return (full / np.nanmin(full) + only_a / np.nanmin(only_a)) / 2
