@@ -10,8 +10,8 @@ __all__ = ["register"]
 
 SECTION_NAMES = ("grid", "wrong-direction", "negative-controls", "clean-stress", "sessions",
                  "robustness", "chunking", "runtime", "human")
-DEFAULT_DATA = {"lift": "out/datasets/lift_200.hdf5", "can": "out/datasets/can_200.hdf5",
-                "square": "out/datasets/square_200.hdf5"}
+DEFAULT_DATA = {"lift": "out/gen/lift200.hdf5", "can": "out/gen/can200.hdf5",
+                "square": "out/gen/square200.hdf5"}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     missing = [f"{t}: {p}" for t, p in paths.items() if not Path(p).exists()]
     if missing:
         raise ConfigError("dataset(s) not found (" + "; ".join(missing) + "); make them with "
-                          "`actsync generate --task Lift --demos 200 -o out/datasets/lift_200.hdf5`"
+                          "`actsync generate --task Lift --demos 200 -o out/gen/lift200.hdf5`"
                           " (and Can, Square) or pass --data TASK=PATH")
     corpora = load_task_corpora({t: Path(p) for t, p in paths.items()})
     sections = list(SECTION_NAMES) if args.section == "all" else [args.section]
@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("section", choices=("all", *SECTION_NAMES))
     p.add_argument("-o", "--output", default="benchmarks/results", metavar="DIR")
     p.add_argument("--data", action="append", metavar="TASK=PATH",
-                   help="dataset per task (default out/datasets/<task>_200.hdf5)")
+                   help="dataset per task (default out/gen/<task>200.hdf5)")
     p.add_argument("--tasks", metavar="T1,T2", help="only these tasks")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--toy", action="store_true", help="tiny case counts (for tests)")

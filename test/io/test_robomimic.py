@@ -140,3 +140,14 @@ def test_unreadable_inputs_raise_reader_errors(tmp_path, maker, match):
 def test_unknown_state_key_names_what_is_available(clean_file):
     with pytest.raises(ReaderError, match="unknown state key.*robot0_eef_pos"):
         load(clean_file, state_keys=["joint_torque"])
+
+
+def test_written_files_get_normal_permissions(tmp_path, clean_file):
+    import os
+    import stat
+
+    out = tmp_path / "c.hdf5"
+    write_relabelled(clean_file, out, 1, {})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
