@@ -83,6 +83,36 @@ def _fmt_rate(x: Any) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
 
+def _shortfalls(res: dict[str, Any]) -> list[str]:
+    out = []
+    rb = res.get("robustness", {})
+    for key, label in (("sweep", "loss/regularisation sweep"),
+                       ("motion_filter", "motion-filter sweep")):
+        sec = rb.get(key)
+        if sec and sec["exact"] < sec["cases"]:
+            miss = "; ".join(", ".join(f"{k} {v}" for k, v in m.items())
+                             for m in sec.get("misses", []))
+            out.append(f"{label}: {sec['cases'] - sec['exact']} of {sec['cases']} cases not "
+                       f"exact ({miss}).")
+    cs = res.get("clean_stress", {}).get("small", {})
+    for n, t in cs.items():
+        big = t["tau_0.05"]["largest_repair"]
+        if big > 1:
+            out.append(f"clean {n}-demo subsamples: at tau 0.05 the largest kept non-zero "
+                       f"estimate is {big} frames ({t['tau_0.05']['kept']} of {t['cases']} kept, "
+                       f"exactness {t['tau_0.05']['exactness']}); the paper reports none above "
+                       f"one frame. The decision ladder still never rewrites these: below 20 "
+                       f"episodes every estimate is `warn`.")
+    hu = res.get("human", {}).get("tasks", {})
+    weak = [f"{t} {v['exact']}/{v['cases']} ({v['episodes']} pseudo-episodes)"
+            for t, v in hu.items() if v["exact"] < v["cases"]]
+    if weak:
+        out.append("real human demos: relative recovery not exact in " + ", ".join(weak) +
+                   "; these are one demonstration each, cut into 60-step pieces, and Door's "
+                   "action-state coupling is nearly flat (its audits abstain).")
+    return out
+
+
 def write_report(res: dict[str, Any], out_dir: Path) -> Path:
     plots = _plots(res, out_dir)
     L: list[str] = ["# Audit evidence: our figures beside the paper's", "",
@@ -96,12 +126,22 @@ def write_report(res: dict[str, Any], out_dir: Path) -> Path:
         L += ["## Shift grid (Table II)", "",
               f"{grid['cases']} task-offset cases (offsets {grid['offsets']}; the paper's "
               f"{PAPER['grid_cases']} cases use 7 offsets per task).", "",
-              "| setting | exact (ours) | within 1 (ours) | exact (paper) | within 1 (paper) |",
-              "|---|---|---|---|---|"]
+              "| setting | exact (ours) | within 1 (ours) | exact relative to its own unshifted"
+              " estimate (ours) | exact (paper) | within 1 (paper) |",
+              "|---|---|---|---|---|---|"]
         for name, v in {**grid["estimators"], **grid["subsamples"]}.items():
             p = PAPER["estimators"].get(name) or PAPER["subsamples"].get(name) or (None, None)
             L.append(f"| {name} | {_fmt_rate(v['exact'])} | {_fmt_rate(v['within1'])} | "
+                     f"{_fmt_rate(v.get('relative_exact'))} | "
                      f"{_fmt_rate(p[0])} | {_fmt_rate(p[1])} |")
+        L += ["", "The single-action baselines (correlation, in-sample lag, per-demo vote) are "
+              "biased by one frame on our robosuite data: under the OSC_POSE controller the "
+              "end effector's displacement in step t depends on a_{t-1} about as much as on a_t "
+              "(the arm's momentum), so their unshifted estimate is -1 and every shifted "
+              "estimate inherits that offset (within one frame in all cases, and mostly exact "
+              "relative to their own unshifted answer). The default ridge adds the previous "
+              "state change as a covariate and averages with the actions-only model, which "
+              "removes the bias (see README, 'How the audit works')."]
         L.append("")
     cf = res.get("clean_full")
     if cf:
@@ -179,9 +219,10 @@ def write_report(res: dict[str, Any], out_dir: Path) -> Path:
               "| experiment | ours | paper |", "|---|---|---|"]
         L += [f"| {a} | {b} | {c} |" for a, b, c in rows]
         L.append("")
-    notes = res.get("notes")
-    if notes:
-        L += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    short = _shortfalls(res)
+    if short:
+        L += ["## Where we fall short of the paper, and why", ""] + [f"- {n}" for n in short]
+        L.append("")
     for p in plots:
         L += [f"![{p}](results/{p})", ""]
     path = out_dir.parent / "REPORT.md"

@@ -77,6 +77,11 @@ def shift_grid(corpora: Mapping[str, Corpus], seed: int = 0, offsets: Sequence[i
                ) -> dict[str, Any]:
     cases = []
     for task, c in corpora.items():
+        zero = {}  # each estimator's own estimate on the unshifted data
+        for name, (est, keys, params) in ESTIMATOR_SETTINGS.items():
+            extra = {"seed": seed + 1000 * 10} if est == "random" else {}
+            zero[name] = _estimate(dataclasses.replace(c, state_keys=keys), est, **params,
+                                   **extra)[0]
         for k in offsets:
             shifted = label_shift(c, k)
             row: dict[str, Any] = {"task": task, "label_shift": k, "expected": -k}
@@ -84,7 +89,8 @@ def shift_grid(corpora: Mapping[str, Corpus], seed: int = 0, offsets: Sequence[i
                 cc = dataclasses.replace(shifted, state_keys=keys)
                 extra = {"seed": seed + 1000 * (k + 10)} if est == "random" else {}
                 r, conf, _ = _estimate(cc, est, **params, **extra)
-                row[name] = {"shift": r, "confidence": round(conf, 4)}
+                row[name] = {"shift": r, "confidence": round(conf, 4),
+                             "unshifted": zero[name]}
             for n in subsample_sizes:
                 rng = make_rng(seed, 11, n, abs(k), int(k > 0), len(task))
                 r, conf, _ = _estimate(eef_only(_subsample(shifted, n, rng)))
@@ -95,6 +101,9 @@ def shift_grid(corpora: Mapping[str, Corpus], seed: int = 0, offsets: Sequence[i
     summary = {name: {"exact": _rate(c[name]["shift"] == c["expected"] for c in cases),
                       "within1": _rate(abs(c[name]["shift"] - c["expected"]) <= 1 for c in cases)}
                for name in names}
+    for name in ESTIMATOR_SETTINGS:  # exact relative to the estimator's own unshifted answer
+        summary[name]["relative_exact"] = _rate(
+            c[name]["shift"] - c[name]["unshifted"] == c["expected"] for c in cases)
     curves = {}
     for task, c in corpora.items():
         _, _, sc = _estimate(eef_only(label_shift(c, 4)))
@@ -315,20 +324,26 @@ def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
                           "within1": sum(abs(h) <= 1 for h in hits),
                           "exactness": _rate(h == 0 for h in hits)}
     # loss / regularisation sweep
-    rows = []
+    rows, misses = [], []
     for alpha in (1e-4, 1e-2, 1.0):
         for delta in (0.5, 1.0, 2.0):
-            for (_task, k), c in shifted.items():
+            for (task, k), c in shifted.items():
                 r, _, _ = _estimate(c, alpha=alpha, huber_delta=delta)
                 rows.append(r == -k)
-    out["sweep"] = {"cases": len(rows), "exact": sum(rows),
+                if r != -k:
+                    misses.append({"task": task, "label_shift": k, "alpha": alpha,
+                                   "huber_delta": delta, "shift": r})
+    out["sweep"] = {"cases": len(rows), "exact": sum(rows), "misses": misses,
                     "grid": {"alpha": [1e-4, 1e-2, 1.0], "huber_delta": [0.5, 1.0, 2.0]}}
-    rows = []
+    rows, misses = [], []
     for pct in (50.0, 60.0, 70.0):
-        for (_task, k), c in shifted.items():
+        for (task, k), c in shifted.items():
             r, _, _ = _estimate(c, motion_percentile=pct)
             rows.append(r == -k)
-    out["motion_filter"] = {"cases": len(rows), "exact": sum(rows), "percentiles": [50, 60, 70]}
+            if r != -k:
+                misses.append({"task": task, "label_shift": k, "percentile": pct, "shift": r})
+    out["motion_filter"] = {"cases": len(rows), "exact": sum(rows), "misses": misses,
+                            "percentiles": [50, 60, 70]}
     progress("robustness: sweeps")
     return {"robustness": out}
 
