@@ -101,8 +101,9 @@ def _shortfalls(res: dict[str, Any]) -> list[str]:
             out.append(f"clean {n}-demo subsamples: at tau 0.05 the largest kept non-zero "
                        f"estimate is {big} frames ({t['tau_0.05']['kept']} of {t['cases']} kept, "
                        f"exactness {t['tau_0.05']['exactness']}); the paper reports none above "
-                       f"one frame. The decision ladder still never rewrites these: below 20 "
-                       f"episodes every estimate is `warn`.")
+                       f"one frame. The decision ladder never rewrites these automatically: "
+                       + ("below 20 episodes every estimate is `warn`." if int(n) < 20 else
+                          "below 100 episodes a confident estimate is `inspect` at most."))
     hu = res.get("human", {}).get("tasks", {})
     weak = [f"{t} {v['exact']}/{v['cases']} ({v['episodes']} pseudo-episodes)"
             for t, v in hu.items() if v["exact"] < v["cases"]]
