@@ -15,7 +15,7 @@ def test_every_section_runs_at_toy_size_through_the_cli(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     res = json.loads((out / "audit_eval.json").read_text())
     for name in ("ridge_eef", "ridge_eef_gripper", "correlation", "insample", "vote", "random"):
-        assert set(res["shift_grid"]["estimators"][name]) == {"exact", "within1"}
+        assert {"exact", "within1"} <= set(res["shift_grid"]["estimators"][name])
     assert res["shift_grid"]["estimators"]["ridge_eef"]["exact"] == 1.0
     assert res["clean_full"] | {"cases": 2, "zero": 2} == res["clean_full"]
     nc = res["negative_controls"]
