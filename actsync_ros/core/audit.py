@@ -45,7 +45,7 @@ def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
     comps = getattr(est, "components_", None)
     if comps is not None:  # several models: the best coupling any of them shows at the estimate
         j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
-        gains = [1.0 - c[j] / b for c, b in zip(comps, est.component_baselines_)
+        gains = [1.0 - c[j] / b for c, b in zip(comps, est.component_baselines_)  # type: ignore[attr-defined]
                  if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
         coupling = float(max(gains)) if gains else None
     elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:

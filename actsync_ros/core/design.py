@@ -93,36 +93,33 @@ class ShiftDesign:
 
 
 def build_design(corpus: Corpus) -> ShiftDesign:
-    acts, sts, dels, has, loc, lens, epi = [], [], [], [], [], [], []
-    for i, e in enumerate(corpus.episodes):
-        a = np.asarray(e.actions, dtype=np.float64)
-        s = e.state_matrix(corpus.state_keys)
-        T = a.shape[0]
-        nd = e.n_deltas
-        d = np.zeros((T, s.shape[1]))
-        d[:nd] = s[1:nd + 1] - s[:nd]
-        cur = np.zeros((T, s.shape[1]))
-        m = min(T, s.shape[0])
-        cur[:m] = s[:m]
-        h = np.zeros(T, dtype=bool)
-        h[:nd] = True
-        acts.append(a)
-        sts.append(cur)
-        dels.append(d)
-        has.append(h)
-        loc.append(np.arange(T, dtype=np.int64))
-        lens.append(np.full(T, T, dtype=np.int64))
-        epi.append(np.full(T, i, dtype=np.int64))
-    actions = np.concatenate(acts)
-    deltas = np.concatenate(dels)
-    has_delta = np.concatenate(has)
+    eps = corpus.episodes
+    T = np.array([e.n_steps for e in eps], dtype=np.int64)           # actions per episode
+    mats = [e.state_matrix(corpus.state_keys) for e in eps]
+    Ts = np.array([m.shape[0] for m in mats], dtype=np.int64)        # states per episode
+    nd = np.minimum(Ts - 1, T)                                       # observed changes
+    actions = np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps])
+    s_all = np.concatenate(mats)
+    n = int(T.sum())
+    # Row r of episode e, local step t: its state is s_all[s_start[e] + t] when t < Ts[e].
+    episode = np.repeat(np.arange(len(eps), dtype=np.int64), T)
+    a_start = np.cumsum(T) - T
+    s_start = np.cumsum(Ts) - Ts
+    local_t = np.arange(n, dtype=np.int64) - a_start[episode]
+    ep_len = T[episode]
+    has_delta = local_t < nd[episode]
+    src = s_start[episode] + local_t
+    states = np.zeros((n, s_all.shape[1]))
+    has_state = local_t < Ts[episode]
+    states[has_state] = s_all[src[has_state]]
+    deltas = np.zeros_like(states)
+    deltas[has_delta] = s_all[src[has_delta] + 1] - s_all[src[has_delta]]
     if not has_delta.any():
         raise CorpusError("no episode has an observed state change")
     sd = deltas[has_delta].std(axis=0)
     sd = np.where(sd > 0, sd, 1.0)
     motion = np.linalg.norm(deltas / sd, axis=1)
     motion[~has_delta] = 0.0
-    return ShiftDesign(actions=actions, states=np.concatenate(sts), deltas=deltas,
-                       has_delta=has_delta, local_t=np.concatenate(loc),
-                       ep_len=np.concatenate(lens), episode=np.concatenate(epi),
-                       motion=motion, n_episodes=corpus.n_episodes)
+    return ShiftDesign(actions=actions, states=states, deltas=deltas, has_delta=has_delta,
+                       local_t=local_t, ep_len=ep_len, episode=episode, motion=motion,
+                       n_episodes=corpus.n_episodes)

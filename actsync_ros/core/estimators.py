@@ -62,15 +62,26 @@ def _features(design: ShiftDesign, a_std: FloatArray, s_std: FloatArray | None,
 def _shifted_actions(design: ShiftDesign, a_std: FloatArray, rows: NDArray[np.int64],
                      shifts: NDArray[np.int64], lags: int
                      ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """For every row and shift: [a_{t+r}, a_{t+r-1}, ..., a_{t+r-lags}] (zeros where any index
-    leaves the episode) and the validity mask. Shapes (S, N, p) and (S, N)."""
+    """For every shift and row: [a_{t+r}, a_{t+r-1}, ..., a_{t+r-lags}], zeros where any index
+    leaves the episode, and the validity mask. Shapes (S, N, p) and (S, N)."""
+    a_pad = np.concatenate([a_std, np.zeros((1, a_std.shape[1]))])  # invalid -> the zero row
     off = shifts[:, None, None] - np.arange(lags + 1)[None, None, :]          # S x 1 x L
     t = design.local_t[rows][None, :, None] + off                             # S x N x L
-    valid = ((t >= 0) & (t < design.ep_len[rows][None, :, None])).all(axis=2)
-    idx = np.clip(rows[None, :, None] + off, 0, design.n_rows - 1)
-    A = a_std[idx].reshape(len(shifts), len(rows), -1)                       # S x N x p
-    A *= valid[:, :, None]
+    inside = (t >= 0) & (t < design.ep_len[rows][None, :, None])
+    valid = inside.all(axis=2)
+    idx = np.where(valid[:, :, None], rows[None, :, None] + off, len(a_pad) - 1)
+    A = np.take(a_pad, idx.ravel(), axis=0).reshape(len(shifts), len(rows), -1)
     return A, valid
+
+
+def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
+    """Huber loss summed over the last axis: with q = min(|e|, delta), q * (|e| - q / 2)."""
+    a = np.abs(e)
+    q = np.minimum(a, delta)
+    a -= 0.5 * q
+    a *= q
+    out: FloatArray = a.sum(axis=-1)
+    return out
 
 
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
@@ -88,17 +99,17 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
     pa, q, dy = A.shape[2], Z.shape[1], Y.shape[1]
     p = pa + q
     n = w.sum(axis=1)                                                         # S
-    # Uncentred moments of X = [A, Z] and X'Y per shift.
+    At = A.transpose(0, 2, 1)
+    # Uncentred moments of X = [A, Z] and X'Y per shift; Z-only blocks from per-row products.
     XX = np.empty((S, p, p))
-    XX[:, :pa, :pa] = np.matmul(A.transpose(0, 2, 1), A)
-    ZW = w[:, :, None] * Z[None]                                              # S x N x q
-    XX[:, :pa, pa:] = np.matmul(A.transpose(0, 2, 1), Z)
+    XX[:, :pa, :pa] = np.matmul(At, A)
+    XX[:, :pa, pa:] = np.matmul(At, Z)
     XX[:, pa:, :pa] = XX[:, :pa, pa:].transpose(0, 2, 1)
-    XX[:, pa:, pa:] = np.matmul(ZW.transpose(0, 2, 1), Z)
+    XX[:, pa:, pa:] = (w @ (Z[:, :, None] * Z[:, None, :]).reshape(len(tr), -1)).reshape(S, q, q)
     XY = np.empty((S, p, dy))
-    XY[:, :pa] = np.matmul(A.transpose(0, 2, 1), Y)
-    XY[:, pa:] = np.matmul(ZW.transpose(0, 2, 1), Y)
-    sx = np.concatenate([A.sum(axis=1), w @ Z], axis=1)                      # S x p
+    XY[:, :pa] = np.matmul(At, Y)
+    XY[:, pa:] = (w @ (Z[:, :, None] * Y[:, None, :]).reshape(len(tr), -1)).reshape(S, q, dy)
+    sx = np.concatenate([np.matmul(w[:, None, :], A)[:, 0, :], w @ Z], axis=1)   # S x p
     sy = w @ Y                                                                # S x dy
     ok = n > p + 1
     nn = np.where(ok, n, 1.0)
@@ -113,10 +124,10 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
     nv = mv.sum(axis=1)
 
     def score(pred: FloatArray) -> FloatArray:
-        e = np.abs(Yv[None] - pred)
-        loss = np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum(axis=2)
+        pred -= Yv[None]
+        loss = _huber_sum(pred, delta)
         with np.errstate(invalid="ignore", divide="ignore"):
-            out = (loss * mv).sum(axis=1) / (nv * dy)
+            out = np.einsum("sn,sn->s", loss, mv.astype(np.float64)) / (nv * dy)
         out[~ok | (nv == 0)] = np.nan
         return np.asarray(out, dtype=np.float64)
 
@@ -212,7 +223,7 @@ class RidgeHuberEstimator(_Base):
 
     def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64],
                      moving: NDArray[np.bool_], train_rows: NDArray[np.bool_]
-                     ) -> tuple[FloatArray, float]:
+                     ) -> tuple[list[FloatArray], list[float]]:
         lags = int(self.action_lags)
         a_mu, a_sd = _scale(design.actions[train_rows])
         a_std = (design.actions - a_mu) / a_sd
