@@ -91,6 +91,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     episode = 0
     try:
         wall0 = time.monotonic()
+        ros0 = node.get_clock().now().nanoseconds * 1e-9
         n = 0
         while rclpy.ok() and (args.episodes <= 0 or episode < args.episodes):
             steps = iter_expert_episode(args.task, args.seed + episode,
@@ -100,8 +101,10 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
                 delay = wall0 + n * period / args.rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+                # Stamp with the control tick, as a robot's controller does: the simulator's
+                # own compute time (which varies with machine load) must not become jitter.
+                now = ros0 + n * period / args.rate
                 n += 1
-                now = node.get_clock().now().nanoseconds * 1e-9
                 obs = step["obs"]
                 js = JointState()
                 _stamp(js.header, now)
