@@ -439,7 +439,8 @@ def _covered(ts: FloatArray, g: FloatArray, gap_s: float) -> NDArray[np.bool_]:
     if len(ts) < 2:
         return np.zeros(len(g), dtype=bool)
     i = np.clip(np.searchsorted(ts, g, side="left"), 1, len(ts) - 1)
-    return (g >= ts[0]) & (g <= ts[-1]) & ((ts[i] - ts[i - 1]) <= gap_s)
+    out: NDArray[np.bool_] = (g >= ts[0]) & (g <= ts[-1]) & ((ts[i] - ts[i - 1]) <= gap_s)
+    return out
 
 
 def _nearest(ts: FloatArray, g: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
@@ -584,7 +585,7 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     segments = split_by_gaps(cmd.t, cfg.gap_s)
     if marker is not None and len(marker.t):
         cuts = np.unique(np.searchsorted(cmd.t, marker.t, side="left"))
-        seg2 = []
+        seg2: list[tuple[int, int]] = []
         for a, b in segments:
             inner = [int(c) for c in cuts if a < c < b]
             edges = [a, *inner, b]

@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import ReaderError
 
@@ -108,5 +109,5 @@ def extractor(msgtype: str, topic: str, field: str | None, role: str) -> tuple[s
     return name, table.fields[name]
 
 
-def as_row(values: Sequence[float]) -> np.ndarray:
+def as_row(values: Sequence[float]) -> NDArray[Any]:
     return np.asarray(values, dtype=np.float64).ravel()

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import WriterError
 
@@ -34,7 +35,7 @@ def _typestore(ros1: bool) -> Any:
     return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
 
 
-def make_message(ts: Any, msgtype: str, stamp_ns: int, values: Sequence[float] | np.ndarray,
+def make_message(ts: Any, msgtype: str, stamp_ns: int, values: Sequence[float] | NDArray[Any],
                  ros1: bool = False, names: Sequence[str] | None = None) -> Any:
     """A message of a supported type carrying ``values`` (stamped ``stamp_ns`` if it has a
     header). PoseStamped takes 3 (position) or 7 (position + xyzw quaternion) values;
@@ -132,7 +133,7 @@ class BagWriter:
     def string(self, text: str) -> Any:
         return self.typestore.types["std_msgs/msg/String"](data=text)
 
-    def message(self, msgtype: str, stamp_ns: int, values: Sequence[float] | np.ndarray,
+    def message(self, msgtype: str, stamp_ns: int, values: Sequence[float] | NDArray[Any],
                 names: Sequence[str] | None = None) -> Any:
         return make_message(self.typestore, msgtype, stamp_ns, values, self.ros1, names)
 

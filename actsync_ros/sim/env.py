@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.errors import CoreError
 
@@ -119,7 +120,7 @@ def make_env(task: str, seed: int | None = None) -> Any:
     return make_robosuite_env(task_env_name(task), seed=seed)
 
 
-def observation(raw: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+def observation(raw: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
     """robosuite's observation dict reduced to the dataset's low-dim keys (robomimic names:
     ``object-state`` becomes ``object``)."""
     out = {}

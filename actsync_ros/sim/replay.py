@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
 from ..io.errors import ReaderError
@@ -47,7 +48,7 @@ class ForwardKinematics:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __call__(self, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, joints: NDArray[Any]) -> tuple[NDArray[Any], NDArray[Any]]:
         """(positions (T, 3), quaternions xyzw (T, 4)) for joint rows (T, 7). The quaternion is
         the end-effector body's, as robosuite's ``robot0_eef_quat`` observation reports it."""
         import mujoco
@@ -159,7 +160,7 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
                   {"format": "robosuite-raw", "env_name": env_name, "chunk": chunk})
 
 
-def reset_to_state(env: Any, state: np.ndarray) -> None:
+def reset_to_state(env: Any, state: NDArray[Any]) -> None:
     """Set a flattened MuJoCo state and re-anchor the controllers to it.
 
     robosuite's OSC keeps the joint configuration it was reset in as the posture its null-space
@@ -179,8 +180,8 @@ def reset_to_state(env: Any, state: np.ndarray) -> None:
                     ctrl.reset_goal()
 
 
-def replay_actions(task_or_env: str, initial_state: np.ndarray, actions: np.ndarray,
-                   ) -> dict[str, np.ndarray]:
+def replay_actions(task_or_env: str, initial_state: NDArray[Any], actions: NDArray[Any],
+                   ) -> dict[str, NDArray[Any]]:
     """Reset an environment to a flattened MuJoCo state and step the given actions; returns the
     observations after each action (T rows per key). Used to check robomimic's convention."""
     from .env import make_env, observation, task_env_name
@@ -192,7 +193,7 @@ def replay_actions(task_or_env: str, initial_state: np.ndarray, actions: np.ndar
     try:
         env.reset()
         reset_to_state(env, initial_state)
-        rows: dict[str, list[np.ndarray]] = {}
+        rows: dict[str, list[NDArray[Any]]] = {}
         for a in np.asarray(actions, dtype=np.float64):
             raw, _, _, _ = env.step(a)
             for k, v in observation(raw).items():
