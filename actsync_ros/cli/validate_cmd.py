@@ -1,17 +1,114 @@
-"""`actsync validate`."""
+"""`actsync validate`: the bundled BC + robosuite validation of a label shift and its repair."""
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from .common import info
 
 __all__ = ["register"]
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..core.errors import CoreError
+def _stop(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # a terminated run stops its rollout workers; the cache keeps work
 
-    raise CoreError("actsync validate is not built yet")
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import signal
+
+    from ..learn.errors import LearnError
+    from ..learn.validate import PROFILES, ValidateConfig, run_validation
+
+    prof = PROFILES[args.profile]
+    budget = prof["budget"]
+    over = {k: getattr(args, k) for k in ("hidden", "layers", "steps", "batch", "lr")
+            if getattr(args, k) is not None}
+    if over:
+        budget = dataclasses.replace(budget, **over)
+    n_seeds = prof["seeds"] if args.seeds is None else args.seeds
+    if n_seeds < 1:
+        raise LearnError(f"--seeds must be >= 1, got {n_seeds}")
+    optional = tuple(x.strip().replace("-", "_") for x in (args.extra or "").split(",")
+                     if x.strip())
+    cfg = ValidateConfig(
+        shift=args.shift, seeds=tuple(range(args.first_seed, args.first_seed + n_seeds)),
+        rollouts=prof["rollouts"] if args.rollouts is None else args.rollouts,
+        horizon=args.horizon, workers=args.workers, budget=budget, optional=optional,
+        max_shift=args.max_shift,
+        audit_state_keys=tuple(k for k in (args.state_keys or "").split(",") if k),
+        command="actsync " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    out = Path(args.output)
+    results = None if args.results is None else Path(args.results)
+    info(f"actsync validate: {args.dataset}, label shift {cfg.shift:+d}, seeds "
+         f"{cfg.seeds[0]}..{cfg.seeds[-1]}, {cfg.rollouts} rollouts x {cfg.horizon} steps, "
+         f"MLP {budget.layers}x{budget.hidden}, {budget.steps} steps")
+    cache = out / "cache" if args.cache is None else Path(args.cache)
+    signal.signal(signal.SIGTERM, _stop)
+    summary = run_validation(Path(args.dataset), out, cfg, results=results, cache_dir=cache)
+    _print_summary(summary)
+    return 0
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    st = s["stats"]
+    print(f"actsync validate: {s['task']}, label shift {s['shift']:+d}: audit estimate "
+          f"{s['actsync_shift']:+d} ({s['actsync_decision']}), {st['complete_seeds']} seeds x "
+          f"{s['rollouts_per_seed']} rollouts")
+    if st.get("totals"):
+        m = st["complete_seeds"] * s["rollouts_per_seed"]
+        print("  " + ", ".join(f"{c} {st['totals'][c]}/{m}" for c in st["totals"]))
+        rec = st["recovery"]
+        a = st["actsync_vs_corrupt"]
+        print(f"  recovery {'n/a' if rec is None else f'{rec:.3f}'}; ActSync > corrupt in "
+              f"{a['n_pos']}/{st['complete_seeds']} seeds, sign test p = {a['sign_test_p']:.4f}"
+              f"; clean gate: {st['clean_gate']}")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("validate", help="(not built yet)")
+    p = sub.add_parser(
+        "validate", help="behaviour-cloning validation of a label shift and its repair",
+        description="Train BC policies on four matched conditions built from one clean "
+        "RoboMimic dataset (clean-trim, corrupted by a label shift K, repaired by the audit's "
+        "own estimate, repaired by the true -K), roll them out in the robosuite environment "
+        "of the file's env_args and report successes per seed, recovery, a sign test and a 95%% "
+        "interval. Resumes from DIR/cache.")
+    p.add_argument("--dataset", required=True, metavar="CLEAN.hdf5",
+                   help="clean RoboMimic low-dim dataset with env_args")
+    p.add_argument("--shift", type=int, required=True, metavar="K",
+                   help="label shift to inject (a_t <- a_(t+K))")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="output folder (validation.json/.csv/.md/.png and cache/)")
+    p.add_argument("--profile", choices=("quick", "paper"), default="paper",
+                   help="defaults: quick = 1 seed, 2 rollouts, MLP 2x64, 300 steps; paper = "
+                        "8 seeds, 100 rollouts, MLP 2x512, 20000 steps (default)")
+    p.add_argument("--seeds", type=int, metavar="N", help="number of seeds")
+    p.add_argument("--first-seed", type=int, default=0, metavar="S",
+                   help="seeds are S..S+N-1 (default 0)")
+    p.add_argument("--rollouts", type=int, metavar="N", help="rollouts per policy")
+    p.add_argument("--horizon", type=int, default=400, metavar="STEPS",
+                   help="control steps before a rollout counts as failed (default 400)")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="rollout processes (default 1)")
+    p.add_argument("--hidden", type=int, metavar="H", help="MLP width")
+    p.add_argument("--layers", type=int, metavar="L", help="MLP hidden layers")
+    p.add_argument("--steps", type=int, metavar="N", help="gradient steps per policy")
+    p.add_argument("--batch", type=int, metavar="B", help="minibatch size")
+    p.add_argument("--lr", type=float, metavar="LR", help="Adam learning rate")
+    p.add_argument("--extra", metavar="LIST",
+                   help="optional conditions, comma-separated: wrong-sign, corrupt-2x")
+    p.add_argument("--max-shift", type=int, default=10, metavar="K",
+                   help="the audit's search range (default 10)")
+    p.add_argument("--state-keys", metavar="K1,K2",
+                   help="state features the audit uses (default: as actsync audit)")
+    p.add_argument("--cache", metavar="DIR",
+                   help="cache of trained policies and rollouts (default DIR/cache); runs "
+                        "that share it reuse every identical policy, e.g. +K and -K share "
+                        "the clean-trim one")
+    p.add_argument("--results", metavar="JSON",
+                   help="also insert this run into an actsync.bc/1 results file (e.g. "
+                        "benchmarks/results/bc_validation.json) and rewrite its .csv/.md/.png")
     p.set_defaults(func=run)

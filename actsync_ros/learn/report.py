@@ -1,0 +1,166 @@
+"""Tables and plots of ``actsync.bc/1`` results: CSV, markdown and a bar plot with the
+per-seed points. Everything is computed from the per-seed success counts alone, so the files
+next to ``bc_validation.json`` can always be regenerated from it."""
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .stats import clean_gate, paired_interval, recovery, sign_test
+
+__all__ = ["run_stats", "markdown", "write_table_files", "plot_runs", "CONDITIONS"]
+
+CONDITIONS = ("clean", "corrupt", "actsync", "oracle")
+LABELS = {"clean": "clean-trim", "corrupt": "corrupted", "actsync": "ActSync-repaired",
+          "oracle": "oracle-repaired"}
+
+
+def run_stats(run: Mapping[str, Any]) -> dict[str, Any]:
+    """Totals, rates, recovery, sign test and 95% interval over the seeds with all four cells."""
+    n = int(run["rollouts_per_seed"])
+    rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in CONDITIONS)]
+    out: dict[str, Any] = {"seeds": len(rows), "rollouts": n}
+    if not rows:
+        return out
+    tot = {c: sum(int(r[c]) for r in rows) for c in CONDITIONS}
+    rate = {c: tot[c] / (n * len(rows)) for c in CONDITIONS}
+    d = [(int(r["actsync"]) - int(r["corrupt"])) / n for r in rows]
+    st, ci = sign_test(d), paired_interval(d)
+    dmg = paired_interval([(int(r["clean"]) - int(r["corrupt"])) / n for r in rows])
+    out.update(damage=dmg.mean, damage_ci=(dmg.low, dmg.high),
+               damage_p=sign_test([int(r["clean"]) - int(r["corrupt"]) for r in rows]).p_value)
+    out.update(totals=tot, rates=rate,
+               recovery=recovery(rate["clean"], rate["corrupt"], rate["actsync"]),
+               gate=clean_gate(rate["clean"]), sign_p=st.p_value, n_pos=st.n_pos,
+               mean_delta=ci.mean, ci=(ci.low, ci.high),
+               every_seed=all(int(r["actsync"]) > int(r["corrupt"]) for r in rows))
+    return out
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}%"
+
+
+def _fmt(x: float | None, nd: int = 3) -> str:
+    return "n/a" if x is None else f"{x:.{nd}f}"
+
+
+def _delta(mean: float, ci: tuple[float | None, float | None]) -> str:
+    lo, hi = ci
+    band = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+    return f"{100 * mean:+.1f} pp{band}"
+
+
+def markdown(doc: Mapping[str, Any]) -> str:
+    """A summary table (one row per run) and a per-seed table for each run."""
+    lines = ["| task | shift | seeds x rollouts | clean-trim | corrupted | ActSync (r, decision) "
+             "| oracle | damage: clean - corrupted [95% CI], sign p | recovery "
+             "| ActSync > corrupted | ActSync - corrupted [95% CI], sign p | clean gate |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    per_seed = []
+    for run in doc["runs"]:
+        s = run_stats(run)
+        if s.get("totals"):
+            tot, rate, m = s["totals"], s["rates"], s["seeds"] * s["rollouts"]
+            cell = {c: f"{tot[c]}/{m} ({_pct(rate[c])})" for c in CONDITIONS}
+            lines.append(
+                f"| {run['task']} | {int(run['shift']):+d} | {s['seeds']} x {s['rollouts']} "
+                f"| {cell['clean']} | {cell['corrupt']} | {cell['actsync']} "
+                f"(r={int(run['actsync_shift']):+d}, {run['actsync_decision']}) "
+                f"| {cell['oracle']} | {_delta(s['damage'], s['damage_ci'])}, "
+                f"p={s['damage_p']:.4f} | {_fmt(s['recovery'])} "
+                f"| {s['n_pos']}/{s['seeds']} seeds | {_delta(s['mean_delta'], s['ci'])}, "
+                f"p={s['sign_p']:.4f} | {s['gate']} |")
+        if not any(r.get(c) is not None for r in run["seeds"] for c in CONDITIONS):
+            continue
+        per_seed.append(f"\n{run['task']}, shift {int(run['shift']):+d}, successes out of "
+                        f"{int(run['rollouts_per_seed'])} rollouts per seed:\n")
+        per_seed.append("| seed | " + " | ".join(LABELS[c] for c in CONDITIONS) + " |")
+        per_seed.append("|---|" + "---|" * len(CONDITIONS))
+        for r in run["seeds"]:
+            vals = ["-" if r.get(c) is None else str(r[c]) for c in CONDITIONS]
+            per_seed.append(f"| {r['seed']} | " + " | ".join(vals) + " |")
+    return "\n".join(lines + per_seed) + "\n"
+
+
+def _csv(doc: Mapping[str, Any]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["task", "shift", "horizon", "rollouts", "seed", "condition", "successes",
+                "success_rate", "actsync_shift", "actsync_decision"])
+    for run in doc["runs"]:
+        n = int(run["rollouts_per_seed"])
+        for r in run["seeds"]:
+            for c in CONDITIONS:
+                if r.get(c) is None:
+                    continue
+                w.writerow([run["task"], run["shift"], run["horizon"], n, r["seed"], c, r[c],
+                            f"{int(r[c]) / n:.4f}", run["actsync_shift"],
+                            run["actsync_decision"]])
+    return buf.getvalue()
+
+
+def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
+    """Success rate per condition (bars: mean over seeds) with each seed as a point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    runs = [r for r in doc["runs"] if run_stats(r).get("totals")]
+    if not runs:
+        return
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs) + 0.6, 3.4), squeeze=False,
+                             sharey=True)
+    colors = {"clean": "#4c72b0", "corrupt": "#c44e52", "actsync": "#55a868",
+              "oracle": "#8172b2"}
+    rng = np.random.default_rng(0)
+    for ax, run in zip(axes[0], runs):
+        s = run_stats(run)
+        n = s["rollouts"]
+        rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in CONDITIONS)]
+        for i, c in enumerate(CONDITIONS):
+            ax.bar(i, s["rates"][c], color=colors[c], alpha=0.55, width=0.7)
+            pts = np.array([int(r[c]) / n for r in rows])
+            ax.scatter(i + rng.uniform(-0.18, 0.18, pts.size), pts, color=colors[c],
+                       edgecolor="black", linewidth=0.5, s=18, zorder=3)
+        act = "ActSync\n(abstained)" if run["actsync_decision"] == "abstain" else \
+            f"ActSync\n(r={int(run['actsync_shift']):+d})"
+        ax.set_xticks(range(len(CONDITIONS)),
+                      ["clean", f"{int(run['shift']):+d}", act, "oracle"])
+        rec = s["recovery"]
+        ax.set_title(f"{run['task']}, label shift {int(run['shift']):+d}\n"
+                     f"{s['seeds']} seeds x {n} rollouts, recovery {_fmt(rec, 2)}", fontsize=9)
+        ax.set_ylim(0, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("success rate")
+    fig.tight_layout()
+    from ..io.atomic import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+
+
+def write_table_files(doc: Mapping[str, Any], stem: Path, plot: bool = True) -> list[Path]:
+    """Write ``stem``.csv, .md and (when any seed is complete) .png atomically."""
+    from ..io.atomic import atomic_output
+
+    stem = Path(stem)
+    written: list[Path] = []
+    for suffix, text in ((".csv", _csv(doc)), (".md", markdown(doc))):
+        p = stem.with_name(stem.name + suffix)
+        with atomic_output(p) as tmp:
+            tmp.write_text(text)
+        written.append(p)
+    if plot:
+        p = stem.with_name(stem.name + ".png")
+        plot_runs(doc, p)
+        if p.exists():
+            written.append(p)
+    return written
+
