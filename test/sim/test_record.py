@@ -15,11 +15,9 @@ from actsync_ros.io.bags import bag_topics
 from actsync_ros.sim.record import TOPICS, record_sim
 
 ACTSYNC = str(Path(sys.executable).parent / "actsync")
-# the OSC controller answers a command over about two control steps: earlier actions as
-# covariates (action_lags) keep that physical lag from biasing the estimate; few demos, so the
-# data thresholds are lowered to let a test-sized recording be repaired
-AUDIT = ("audit:\n  action_lags: 2\n  repair_min_episodes: 8\n  low_data_episodes: 4\n"
-         "  min_episodes: 2\n")
+# default audit model (momentum covariate averaged with the actions-only model); few demos,
+# so the data thresholds are lowered to let a test-sized recording be repaired
+AUDIT = "audit:\n  repair_min_episodes: 8\n  low_data_episodes: 4\n  min_episodes: 2\n"
 
 
 def actsync(*args: object) -> subprocess.CompletedProcess[str]:
