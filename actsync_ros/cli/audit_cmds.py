@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from .common import (add_audit_options, add_input_options, audit_config, info, load_inputs,
-                     write_json)
+                     refusal, write_json)
 
 __all__ = ["register"]
 
@@ -32,7 +32,8 @@ def cmd_repair(args: argparse.Namespace) -> int:
     from ..io import WriterError, refuse_same_file, write_relabelled
 
     src, dst = Path(args.input), Path(args.output)
-    refuse_same_file(src, dst) if src.exists() else None
+    if src.exists():
+        refuse_same_file(src, dst)
     forced = args.shift != "auto" and args.force
     if args.force and args.shift == "auto":
         raise WriterError("--force needs an explicit --shift N (the audit's estimate is only "
@@ -44,9 +45,7 @@ def cmd_repair(args: argparse.Namespace) -> int:
     if not forced:
         report = audit(corpus, config=cfg)
         if report.decision != "repair":
-            info(f"actsync repair: refused, nothing written: decision {report.decision} "
-                 f"(shift {report.shift:+d}, confidence {report.confidence:.3f}): "
-                 + "; ".join(report.reasons or ("the corpus is clean",)))
+            info(refusal("repair", report))
             return EXIT_REFUSED
         if wanted is not None and wanted != report.shift:
             info(f"actsync repair: refused, nothing written: the audit estimates "

@@ -11,7 +11,7 @@ from ..core.config import AuditConfig
 from ..core.errors import ConfigError
 
 __all__ = ["add_audit_options", "add_input_options", "audit_config", "load_inputs",
-           "read_config_file", "write_json", "info"]
+           "read_config_file", "refusal", "write_json", "info"]
 
 CONFIG_SECTIONS = ("audit", "bags")
 
@@ -83,6 +83,13 @@ def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
     return load(*inputs, state_keys=keys, state_topic=args.state_topic,
                 action_topic=args.action_topic, sessions=args.sessions,
                 bag_config=doc.get("bags"))
+
+
+def refusal(command: str, report: Any) -> str:
+    """The one-line reason a writing command gives when the audit does not decide repair."""
+    return (f"actsync {command}: refused, nothing written: decision {report.decision} "
+            f"(shift {report.shift:+d}, confidence {report.confidence:.3f}): "
+            + "; ".join(report.reasons or ("the corpus is clean",)))
 
 
 def write_json(obj: Any, dest: str) -> None:

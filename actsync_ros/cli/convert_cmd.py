@@ -5,7 +5,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .common import add_audit_options, add_input_options, audit_config, info, load_inputs
+from .common import (add_audit_options, add_input_options, audit_config, info, load_inputs,
+                     refusal)
 
 __all__ = ["register", "run"]
 
@@ -59,9 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if args.repair:
         report = audit(corpus, config=cfg)
         if report.decision != "repair":
-            info(f"actsync convert: refused, nothing written: decision {report.decision} "
-                 f"(shift {report.shift:+d}, confidence {report.confidence:.3f}): "
-                 + "; ".join(report.reasons or ("the corpus is clean",)))
+            info(refusal("convert", report))
             return EXIT_REFUSED
         corpus = repair(corpus, report.shift)
         prov.update(shift=report.shift, shift_s=report.shift_s,

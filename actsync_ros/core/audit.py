@@ -1,7 +1,6 @@
 """The audit: shift search per corpus and per session, then the decision ladder."""
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -156,6 +155,3 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
         n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
         extras={"input_meta": dict(corpus.meta)} if corpus.meta else {})
 
-
-def replace_config(config: AuditConfig, **changes: Any) -> AuditConfig:
-    return dataclasses.replace(config, **changes)

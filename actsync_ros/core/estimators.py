@@ -36,8 +36,7 @@ class ShiftEstimator(Protocol):
 
 def huber(residual: FloatArray, delta: float) -> float:
     """Mean Huber loss over all residual elements."""
-    a = np.abs(residual)
-    return float(np.mean(np.where(a <= delta, 0.5 * a * a, delta * (a - 0.5 * delta))))
+    return float(_huber_sum(np.asarray(residual, dtype=np.float64), delta).sum() / residual.size)
 
 
 def _scale(x: FloatArray) -> tuple[FloatArray, FloatArray]:
