@@ -28,6 +28,7 @@ from .diagnostics import to_array
 from .messages import extractor, header_stamp, message_class
 from .qos import OUTPUT_QOS, input_qos
 from .session import SessionMonitor, cross_check
+from .shutdown import stopped_by_shutdown
 
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
 
@@ -180,6 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError as err:
+        if not stopped_by_shutdown(err):
+            raise
     finally:
         node.stop()
         executor.shutdown()

@@ -71,6 +71,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
     from ..sim.env import CONTROL_FREQ, make_env
     from ..sim.generate import iter_expert_episode
+    from .shutdown import stopped_by_shutdown
 
     if args.rate <= 0:
         print("sim_teleop: error: --rate must be > 0", file=sys.stderr)
@@ -133,6 +134,9 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
             n += int(round(1.0 / period))  # a one-second pause between episodes
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError as err:
+        if not stopped_by_shutdown(err):
+            raise
     finally:
         env.close()
         node.destroy_node()

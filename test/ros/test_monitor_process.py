@@ -92,7 +92,7 @@ def test_actsync_monitor_subprocess_finds_the_shift(tmp_path: Path, helper: Any)
     level, message, values = col.history("arm")[-1]
     assert (level, values["decision"]) == (1, "inspect")
     assert "commands lead the state by 2 frames (100 ms)" in message
-    assert rc == 0 and "Traceback" not in out
+    assert rc == 0 and "Traceback" not in out, out[-3000:]
 
 
 def test_colcon_build_installs_a_monitor_that_ros2_run_finds(tmp_path: Path,

@@ -1,0 +1,17 @@
+"""Telling a Ctrl-C/SIGTERM shutdown apart from a real failure.
+
+rclpy's signal handler shuts the context down from wherever the main thread is. If that is
+inside `Executor.spin()` while it builds its wait set, or inside a `publish()`, rclpy raises
+`RCLError` ("the given context is not valid") instead of `ExternalShutdownException`. That is a
+normal stop, not a crash, and must exit 0 like any other Ctrl-C.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+
+def stopped_by_shutdown(err: BaseException, context: Any = None) -> bool:
+    """True when `err` is rclpy reporting that the context was shut down under it."""
+    import rclpy
+
+    return isinstance(err, RuntimeError) and not rclpy.ok(context=context)
