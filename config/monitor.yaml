@@ -27,7 +27,8 @@ actsync_monitor:
     # min_blocks: 4                  # blocks needed before the first audit
     # stale_after_s: 0.0             # silence before STALE; 0 = max(5 s, 3 audit periods)
     # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
-    # change_confirm: 2              # confident audits in a row that confirm a new shift
+    # change_confirm: 2              # votes (confident audits) a shift needs, with a strict majority
+    # change_vote_s: 0.0             # how far back (seconds of stamps) audits vote; 0 = window_s
     # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window
     # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
     # qos_depth: 100                 # subscription queue depth

@@ -53,7 +53,8 @@ class MonitorConfig:
     min_blocks: int = 4                # blocks needed before the first audit
     stale_after_s: float = 0.0         # silence (wall clock) before STALE; 0 = auto
     change_hold_s: float = 0.0         # how long a shift change stays ERROR; 0 = window_s
-    change_confirm: int = 2            # confident audits in a row that confirm a (new) shift
+    change_confirm: int = 2            # votes a shift needs (and a strict majority of them)
+    change_vote_s: float = 0.0         # how far back confident audits vote; 0 = window_s
     backjump_s: float = 0.5            # a stamp this far behind the newest resets the window
     max_rate_hz: float = 1000.0        # highest message rate buffered in full (sizes buffers)
     qos_depth: int = 100               # subscription queue depth
@@ -68,6 +69,10 @@ class MonitorConfig:
     @property
     def hold_s(self) -> float:
         return self.change_hold_s if self.change_hold_s > 0 else self.window_s
+
+    @property
+    def vote_s(self) -> float:
+        return self.change_vote_s if self.change_vote_s > 0 else self.window_s
 
     @property
     def buffer_capacity(self) -> int:
@@ -115,7 +120,7 @@ def _check_global(c: MonitorConfig) -> None:
     for key in positive:
         if not getattr(c, key) > 0:
             raise ConfigError(f"parameter {key} must be > 0, got {getattr(c, key)}")
-    for key in ("stale_after_s", "change_hold_s", "backjump_s"):
+    for key in ("stale_after_s", "change_hold_s", "change_vote_s", "backjump_s"):
         if getattr(c, key) < 0:
             raise ConfigError(f"parameter {key} must be >= 0, got {getattr(c, key)}")
     if c.max_shift < 1:

@@ -67,6 +67,7 @@ class MonitorNode(Node):  # type: ignore[misc]
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run, name="actsync-audit", daemon=True)
         self._last_logged: dict[str, tuple[int, str, str]] = {}
+        self._last_confirmed: dict[str, tuple[str, str]] = {}
         self.failed: str = ""
         for mon in self.monitors:
             s = mon.session
@@ -131,6 +132,11 @@ class MonitorNode(Node):  # type: ignore[misc]
             if self._last_logged.get(r.name) != key:
                 self._last_logged[r.name] = key
                 self._log(r)
+            confirmed = (r.values.get("last_confident_shift", "none"),
+                         r.values.get("last_confident_final", "False"))
+            if confirmed[0] != "none" and self._last_confirmed.get(r.name) != confirmed:
+                self._last_confirmed[r.name] = confirmed
+                self.get_logger().info(confirmation_line(r.name, r.values))
 
     def _log(self, r: Any) -> None:
         # rclpy fixes the severity per call site: one call per level
@@ -142,6 +148,17 @@ class MonitorNode(Node):  # type: ignore[misc]
             log.error(line)
         else:
             log.warning(line)
+
+
+def confirmation_line(name: str, values: dict[str, str]) -> str:
+    """The log line for a newly confirmed shift (provisional while the window fills)."""
+    shift = int(values["last_confident_shift"])
+    if values.get("last_confident_final") == "True":
+        how = "on full windows; a different confirmed shift from now on raises ERROR"
+    else:
+        how = "provisionally while the window fills"
+    note = values.get("last_confident_note", "")
+    return f"{name}: shift {shift:+d} confirmed {how}" + (f" ({note})" if note else "")
 
 
 def _fail(message: str) -> int:

@@ -7,6 +7,7 @@ directly. Levels use the ``diagnostic_msgs/DiagnosticStatus`` numbers.
 from __future__ import annotations
 
 import time
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -56,7 +57,9 @@ class _Verdict:
     window_samples: int = 0
     reason: str = ""
     last_confident: int | None = None    # the confirmed confident shift
-    streak: tuple[int | None, int] = (None, 0)  # latest confident shift, times seen in a row
+    votes: deque[tuple[float, int, bool]] = field(default_factory=deque)  # (wall, shift, full)
+    final: bool = False                  # confirmed by full windows: a change now is an ERROR
+    settled: str = ""                    # what the first full window corrected, if anything
     change: str = ""
     changed_at: float = -np.inf
     seen: tuple[int, int] = (-1, -1)     # accepted counts the last verdict was computed on
@@ -90,6 +93,7 @@ class SessionMonitor:
         self.counts = {"state": Counters(), "command": Counters()}
         self.last_receive = {"state": -np.inf, "command": -np.inf}
         self.resets = 0
+        self.first_stamp = np.inf          # oldest command stamp since start or the last reset
         self._verdict = _Verdict()
 
     # ---- callback side: cheap, never raises on bad data ------------------------------------
@@ -118,6 +122,8 @@ class SessionMonitor:
                 c.out_of_order += 1
                 return False
         buf.append(stamp, x)
+        if role == "command" and stamp < self.first_stamp:
+            self.first_stamp = stamp
         c.accepted += 1
         self.last_receive[role] = wall_time
         return True
@@ -130,7 +136,16 @@ class SessionMonitor:
     def reset(self) -> None:
         self.state.clear()
         self.command.clear()
+        self.first_stamp = np.inf
         self.resets += 1
+        # stamps went back: the votes' clock is gone, and the window grows again from empty
+        self._verdict.votes.clear()
+        self._verdict.final = False
+
+    @property
+    def window_full(self) -> bool:
+        """True once the commands span the whole window (data has started to slide out)."""
+        return self.command.newest - self.first_stamp >= self.config.window_s
 
     # ---- audit side --------------------------------------------------------------------------
     def _audit(self) -> None:
@@ -163,18 +178,46 @@ class SessionMonitor:
         v.audit_ms = (time.perf_counter() - t0) * 1000
 
     def _confirm(self, r: int, wall_time: float) -> None:
-        """A confident shift counts once seen in ``change_confirm`` confident audits in a row
-        (audits too weak to decide neither count nor break the run); a confirmed shift that
-        differs from the previous confirmed one is a change."""
+        """Confident audits vote on the shift over the last ``vote_s`` seconds. A shift is
+        confirmed when it holds a strict majority of those votes and at least
+        ``change_confirm`` of them. Audits too weak to decide do not vote.
+
+        Successive windows overlap almost entirely, so one wrong estimate on a short window
+        tends to repeat for an audit or two: "N in a row" then confirms it and raises a false
+        change, whereas a majority over a window has to be outvoted by fresh data.
+
+        Until the votes of full windows alone confirm it, the confirmed shift is provisional:
+        while the window grows, each audit sees the data of the earlier ones plus more, and a
+        new majority is the estimate settling with more data (short windows of 20 Hz arm data
+        are biased by a frame), not the logging changing. Once final, a new confirmed shift is
+        a change and raises ERROR. Votes are kept on the data clock (the newest command
+        stamp), like the window itself."""
         v = self._verdict
-        last, n = v.streak
-        v.streak = (r, n + 1) if r == last else (r, 1)
-        if v.streak[1] < self.config.change_confirm or r == v.last_confident:
-            return
-        if v.last_confident is not None:
-            v.change = f"shift changed from {v.last_confident:+d} to {r:+d}"
-            v.changed_at = wall_time
-        v.last_confident = r
+        now = self.command.newest           # the data clock, like the window (replays at x2)
+        v.votes.append((now, r, self.window_full))
+        while v.votes and v.votes[0][0] < now - self.config.vote_s:
+            v.votes.popleft()
+        best, confirmed = self._majority([s for _, s, _ in v.votes])
+        if confirmed and best != v.last_confident:
+            if v.last_confident is not None:
+                if v.final:
+                    v.change = f"shift changed from {v.last_confident:+d} to {best:+d}"
+                    v.changed_at = wall_time
+                    v.settled = ""
+                else:
+                    v.settled = f"moved from {v.last_confident:+d} to {best:+d} with more data"
+            v.last_confident = best
+        if confirmed and not v.final:  # final once full windows alone confirm it too
+            full_best, full_confirmed = self._majority([s for _, s, full in v.votes if full])
+            v.final = full_confirmed and full_best == best
+
+    def _majority(self, shifts: list[int]) -> tuple[int, bool]:
+        """The most frequent shift, and whether it holds a strict majority of ``shifts`` and
+        at least ``change_confirm`` of them."""
+        if not shifts:
+            return 0, False
+        (best, n), = Counter(shifts).most_common(1)
+        return best, n >= self.config.change_confirm and 2 * n > len(shifts)
 
     def evaluate(self, wall_time: float, stamp: float) -> SessionResult:
         """Audit the current window (when new data arrived) and turn it into a status."""
@@ -229,6 +272,7 @@ class SessionMonitor:
             "blocks": v.n_blocks,
             "audit_ms": round(v.audit_ms, 2),
             "last_confident_shift": "none" if v.last_confident is None else v.last_confident,
+            "last_confident_final": v.final,
             "resets": self.resets,
             "state_topic": self.session.state_topic,
             "command_topic": self.session.command_topic,
@@ -236,6 +280,8 @@ class SessionMonitor:
         }
         if rep is not None and rep.reasons:
             out["reason"] = rep.reasons[0]
+        if v.settled:
+            out["last_confident_note"] = v.settled
         out.update(v.extra)
         for role, c in self.counts.items():
             for k, n in vars(c).items():

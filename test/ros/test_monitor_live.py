@@ -69,7 +69,8 @@ def run() -> Collector:
     rclpy.init(context=ctx)
     params = [Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
-              Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8)]
+              Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8),
+              Parameter("change_vote_s", value=4.0)]
     streams = []
     for name, spec in SESSIONS.items():
         st_type, cmd_type = spec.get("types", (POSE, TWIST))

@@ -93,6 +93,7 @@ def test_actsync_monitor_subprocess_finds_the_shift(tmp_path: Path, helper: Any)
     assert (level, values["decision"]) == (1, "inspect")
     assert "commands lead the state by 2 frames (100 ms)" in message
     assert rc == 0 and "Traceback" not in out, out[-3000:]
+    assert "arm: shift -2 confirmed" in out, out[-3000:]   # the confirmation is logged
 
 
 def test_colcon_build_installs_a_monitor_that_ros2_run_finds(tmp_path: Path,
