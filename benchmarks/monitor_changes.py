@@ -10,6 +10,7 @@ control steps. The streams go straight into `SessionMonitor` (no DDS), audited e
 (false alarms), and, on a stream whose lead goes from 2 to 4 half-way, whether and how fast
 the change is reported. Writes JSON (default benchmarks/results/monitor_changes.json).
 
+    .venv/bin/actsync generate --task Lift --demos 200 -o out/lift_200.hdf5 --seed 0 --workers 1
     .venv/bin/python benchmarks/monitor_changes.py --dataset out/lift_200.hdf5 [--runs 24]
 """
 from __future__ import annotations
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         wrong = [m for t, m in found if not (t >= switch and m.endswith("to -4"))]
         change_runs.append({"run": run, "switch_s": switch,
                             "detected": bool(right),
-                            "delay_s": (right[0] - switch) if right else None,
+                            "delay_s": round(right[0] - switch, 2) if right else None,
                             "other_alarms": wrong})
         print(f"run {run} change -2 -> -4 at {switch:.0f}s: "
               f"{'detected after %.0f s' % (right[0] - switch) if right else 'missed'}; "
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                              "per_run": v} for k, v in steady.items()},
         "change": {"detected": sum(r["detected"] for r in change_runs),
                    "of": len(change_runs),
-                   "median_delay_s": float(np.median(delays)) if delays else None,
+                   "median_delay_s": round(float(np.median(delays)), 2) if delays else None,
                    "max_delay_s": max(delays) if delays else None,
                    "runs": change_runs},
     }
