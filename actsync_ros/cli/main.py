@@ -33,9 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["monitor"]:  # ROS arguments are not ours to parse
-        from ..ros.monitor import main as monitor_main
+        try:
+            from ..ros.monitor import main as monitor_main
 
-        return int(monitor_main(["monitor", *argv[1:]]) or 0)
+            return int(monitor_main(["monitor", *argv[1:]]) or 0)
+        except KeyboardInterrupt:  # Ctrl-C before ROS took over the signal
+            return 130
     args = build_parser().parse_args(argv)
     from ..core.errors import CoreError
 

@@ -68,7 +68,8 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
         return "abstain", [f"too little usable data: {est.n_pairs} high-motion steps, "
                            f"need at least {config.min_pairs}"]
     if not np.isfinite(est.scores).any():
-        return "abstain", ["no shift could be scored (no usable state changes)"]
+        return "abstain", ["no shift could be scored: the training or the held-out demos of "
+                           "the split have too few high-motion steps"]
     if not sessions_agree:
         confident = [s for s in sessions if s.shift is not None
                      and (s.confidence or 0) >= config.abstain_confidence]

@@ -69,7 +69,8 @@ def _shifted_actions(design: ShiftDesign, a_std: FloatArray, rows: NDArray[np.in
     inside = (t >= 0) & (t < design.ep_len[rows][None, :, None])
     valid = inside.all(axis=2)
     idx = np.where(valid[:, :, None], rows[None, :, None] + off, len(a_pad) - 1)
-    A = np.take(a_pad, idx.ravel(), axis=0).reshape(len(shifts), len(rows), -1)
+    width = a_std.shape[1] * (lags + 1)     # explicit: `rows` may be empty
+    A = np.take(a_pad, idx.ravel(), axis=0).reshape(len(shifts), len(rows), width)
     return A, valid
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
@@ -28,7 +28,7 @@ from .diagnostics import to_array
 from .messages import extractor, header_stamp, message_class
 from .qos import OUTPUT_QOS, input_qos
 from .session import SessionMonitor, cross_check
-from .shutdown import stopped_by_shutdown
+from .shutdown import stop_quietly
 
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
 
@@ -185,28 +185,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         rclpy.init(args=argv)
     except Exception as err:  # rcl reports a bad params file or argument as RCLError
         return _fail(f"could not start ROS: {str(err).splitlines()[0]}")
-    node = None
+    node: MonitorNode | None = None
+    executor = None
     try:
-        node = MonitorNode()
-    except ConfigError as err:
-        rclpy.try_shutdown()
-        return _fail(f"invalid parameters: {err}")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    node.start()
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError as err:
-        if not stopped_by_shutdown(err):
-            raise
+        with stop_quietly():  # Ctrl-C may land anywhere, even while the node is being built
+            try:
+                node = MonitorNode()
+            except ConfigError as err:
+                return _fail(f"invalid parameters: {err}")
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            node.start()
+            executor.spin()
     finally:
-        node.stop()
-        executor.shutdown()
-        node.destroy_node()
+        if node is not None:
+            node.stop()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
-    if node.failed:
+    if node is not None and node.failed:
         return _fail(f"the audit thread failed: {node.failed}")
     return 0
 

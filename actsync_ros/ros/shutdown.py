@@ -7,6 +7,8 @@ normal stop, not a crash, and must exit 0 like any other Ctrl-C.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 
@@ -15,3 +17,18 @@ def stopped_by_shutdown(err: BaseException, context: Any = None) -> bool:
     import rclpy
 
     return isinstance(err, RuntimeError) and not rclpy.ok(context=context)
+
+
+@contextmanager
+def stop_quietly(context: Any = None) -> Iterator[None]:
+    """Run a spin or publish loop; Ctrl-C, SIGTERM and their rclpy aftermath end it quietly,
+    anything else propagates."""
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        yield
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError as err:
+        if not stopped_by_shutdown(err, context):
+            raise

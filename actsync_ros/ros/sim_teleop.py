@@ -65,81 +65,80 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Publish until the episodes are done or Ctrl-C."""
     import rclpy
     from geometry_msgs.msg import PoseStamped, TwistStamped
-    from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from ..sim.env import CONTROL_FREQ, make_env
     from ..sim.generate import iter_expert_episode
-    from .shutdown import stopped_by_shutdown
+    from .shutdown import stop_quietly
 
     if args.rate <= 0:
         print("sim_teleop: error: --rate must be > 0", file=sys.stderr)
         return 2
     rclpy.init(args=["sim_teleop", *ros_args])
-    node = rclpy.create_node("actsync_sim_teleop")
-    pre = args.prefix.rstrip("/")
-    joints = node.create_publisher(JointState, f"{pre}/joint_states", 10)
-    pose = node.create_publisher(PoseStamped, f"{pre}/eef_pose", 10)
-    cmd = node.create_publisher(TwistStamped, f"{pre}/cmd", 10)
-    grip = node.create_publisher(Float64MultiArray, f"{pre}/gripper_cmd", 10)
-    period = 1.0 / CONTROL_FREQ
-    log = node.get_logger()
-    log.info(f"{args.task}: publishing {pre}/joint_states, {pre}/eef_pose, {pre}/cmd at "
-             f"{CONTROL_FREQ / 1:g} Hz x{args.rate:g}; label shift {args.shift:+d}, command "
-             f"latency {args.latency_ms:g} ms")
-    env = make_env(args.task, seed=args.seed)
-    episode = 0
+    node: Any = None
+    env: Any = None
     try:
-        wall0 = time.monotonic()
-        ros0 = node.get_clock().now().nanoseconds * 1e-9
-        n = 0
-        while rclpy.ok() and (args.episodes <= 0 or episode < args.episodes):
-            steps = iter_expert_episode(args.task, args.seed + episode,
-                                        max_steps=args.max_steps, env=env)
-            success = False
-            for step, label in shifted_steps(iter(steps), args.shift):
-                delay = wall0 + n * period / args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                # Stamp with the control tick, as a robot's controller does: the simulator's
-                # own compute time (which varies with machine load) must not become jitter.
-                now = ros0 + n * period / args.rate
-                n += 1
-                obs = step["obs"]
-                js = JointState()
-                _stamp(js.header, now)
-                js.name = [f"robot0_joint{i + 1}" for i in range(len(obs["robot0_joint_pos"]))]
-                js.position = [float(v) for v in obs["robot0_joint_pos"]]
-                joints.publish(js)
-                ps = PoseStamped()
-                _stamp(ps.header, now)
-                ps.header.frame_id = "world"
-                p, q = obs["robot0_eef_pos"], obs["robot0_eef_quat"]
-                ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = map(float, p)
-                (ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z,
-                 ps.pose.orientation.w) = map(float, q)
-                pose.publish(ps)
-                tw = TwistStamped()
-                _stamp(tw.header, now + args.latency_ms / 1000.0)
-                tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = map(float, label[:3])
-                tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = map(
-                    float, label[3:6])
-                cmd.publish(tw)
-                grip.publish(Float64MultiArray(data=[float(v) for v in label[6:]]))
-                success = success or bool(step["success"])
-            episode += 1
-            log.info(f"episode {episode} (seed {args.seed + episode - 1}) done, "
-                     f"{'success' if success else 'no success'}")
-            n += int(round(1.0 / period))  # a one-second pause between episodes
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError as err:
-        if not stopped_by_shutdown(err):
-            raise
+        with stop_quietly():  # Ctrl-C may land anywhere, even while the env is built
+            node = rclpy.create_node("actsync_sim_teleop")
+            pre = args.prefix.rstrip("/")
+            joints = node.create_publisher(JointState, f"{pre}/joint_states", 10)
+            pose = node.create_publisher(PoseStamped, f"{pre}/eef_pose", 10)
+            cmd = node.create_publisher(TwistStamped, f"{pre}/cmd", 10)
+            grip = node.create_publisher(Float64MultiArray, f"{pre}/gripper_cmd", 10)
+            period = 1.0 / CONTROL_FREQ
+            log = node.get_logger()
+            log.info(f"{args.task}: publishing {pre}/joint_states, {pre}/eef_pose, {pre}/cmd "
+                     f"at {CONTROL_FREQ / 1:g} Hz x{args.rate:g}; label shift {args.shift:+d}, "
+                     f"command latency {args.latency_ms:g} ms")
+            env = make_env(args.task, seed=args.seed)
+            episode = 0
+            wall0 = time.monotonic()
+            ros0 = node.get_clock().now().nanoseconds * 1e-9
+            n = 0
+            while rclpy.ok() and (args.episodes <= 0 or episode < args.episodes):
+                steps = iter_expert_episode(args.task, args.seed + episode,
+                                            max_steps=args.max_steps, env=env)
+                success = False
+                for step, label in shifted_steps(iter(steps), args.shift):
+                    delay = wall0 + n * period / args.rate - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                    # Stamp with the control tick, as a robot's controller does: the simulator's
+                    # own compute time (which varies with machine load) must not become jitter.
+                    now = ros0 + n * period / args.rate
+                    n += 1
+                    obs = step["obs"]
+                    js = JointState()
+                    _stamp(js.header, now)
+                    js.name = [f"robot0_joint{i + 1}" for i in range(len(obs["robot0_joint_pos"]))]
+                    js.position = [float(v) for v in obs["robot0_joint_pos"]]
+                    joints.publish(js)
+                    ps = PoseStamped()
+                    _stamp(ps.header, now)
+                    ps.header.frame_id = "world"
+                    p, q = obs["robot0_eef_pos"], obs["robot0_eef_quat"]
+                    ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = map(float, p)
+                    (ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z,
+                     ps.pose.orientation.w) = map(float, q)
+                    pose.publish(ps)
+                    tw = TwistStamped()
+                    _stamp(tw.header, now + args.latency_ms / 1000.0)
+                    tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = map(float, label[:3])
+                    tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = map(
+                        float, label[3:6])
+                    cmd.publish(tw)
+                    grip.publish(Float64MultiArray(data=[float(v) for v in label[6:]]))
+                    success = success or bool(step["success"])
+                episode += 1
+                log.info(f"episode {episode} (seed {args.seed + episode - 1}) done, "
+                         f"{'success' if success else 'no success'}")
+                n += int(round(1.0 / period))  # a one-second pause between episodes
     finally:
-        env.close()
-        node.destroy_node()
+        if env is not None:
+            env.close()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 

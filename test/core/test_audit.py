@@ -132,3 +132,21 @@ def test_config_file_matches_dataclass_defaults():
 
     doc = yaml.safe_load((ROOT / "config" / "audit.yaml").read_text())
     assert AuditConfig.from_mapping(doc["audit"]) == AuditConfig()
+
+
+def test_held_out_demos_without_motion_abstain_instead_of_failing():
+    # the live monitor met this: a window whose held-out blocks are all below the motion cut
+    from dataclasses import replace
+
+    from actsync_ros.core.design import demo_split
+
+    c = synthetic_corpus(10, seed=4)
+    cfg = AuditConfig()
+    train = demo_split(c.n_episodes, cfg.train_frac, cfg.seed, 0)
+    eps = [e if train[i] else replace(e, states={k: np.repeat(v[:1], len(v), axis=0)
+                                                  for k, v in e.states.items()})
+           for i, e in enumerate(c.episodes)]
+    report = audit(replace(c, episodes=tuple(eps)), config=cfg)
+    assert report.decision == "abstain"
+    assert report.reasons == ("no shift could be scored: the training or the held-out demos "
+                              "of the split have too few high-motion steps",)

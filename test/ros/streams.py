@@ -1,10 +1,14 @@
 """Synthetic teleoperation streams for the monitor tests: a hidden smooth operator action
-drives an end effector; the logged command at control tick j is the action of tick j + lead."""
+drives an end effector; the logged command at control tick j is the action of tick j + lead.
+Also the one-session monitor those tests drive without DDS."""
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
+
+from actsync_ros.ros.config import parse_parameters
+from actsync_ros.ros.session import SessionMonitor
 
 PERIOD = 0.05
 
@@ -47,3 +51,15 @@ def teleop(seed: int, seconds: float, lead: int | list[tuple[float, int]] = 0,
         p = p + step
     out.sort(key=lambda e: (e.stamp, e.role != "state"))
     return out
+
+
+def session_monitor(**extra: object) -> SessionMonitor:
+    """Session "arm" (PoseStamped state on /s, TwistStamped commands on /c, 20 Hz), window
+    8 s, shifts up to 8; ``extra`` overrides any parameter."""
+    cfg = parse_parameters({"sessions": ["arm"], "arm.state_topic": "/s",
+                            "arm.command_topic": "/c",
+                            "arm.state_type": "geometry_msgs/msg/PoseStamped",
+                            "arm.command_type": "geometry_msgs/msg/TwistStamped",
+                            "arm.control_period_s": PERIOD, "window_s": 8.0, "max_shift": 8,
+                            **extra})
+    return SessionMonitor(cfg.sessions[0], cfg)

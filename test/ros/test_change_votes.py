@@ -13,10 +13,9 @@ import pytest
 from actsync_ros.data import sample_path
 from actsync_ros.eval.monitor_replay import (change_alarms, load_episodes, monitor_params,
                                              replay, teleop_stream)
-from actsync_ros.ros.config import parse_parameters
-from actsync_ros.ros.session import ERROR, SessionMonitor
+from actsync_ros.ros.session import ERROR
 
-from .streams import teleop
+from .streams import session_monitor, teleop
 
 
 @pytest.fixture(scope="module")
@@ -52,16 +51,6 @@ def test_a_latency_change_half_way_is_reported_once(episodes: list) -> None:
     assert rows[-1]["last_confident_shift"] == "-4"
 
 
-def _monitor(**extra: object) -> SessionMonitor:
-    cfg = parse_parameters({"sessions": ["arm"], "arm.state_topic": "/s",
-                            "arm.command_topic": "/c",
-                            "arm.state_type": "geometry_msgs/msg/PoseStamped",
-                            "arm.command_type": "geometry_msgs/msg/TwistStamped",
-                            "arm.control_period_s": 0.05, "window_s": 8.0, "max_shift": 8,
-                            **extra})
-    return SessionMonitor(cfg.sessions[0], cfg)
-
-
 def test_an_early_estimate_that_settles_as_the_window_fills_is_not_a_change(
         episodes: list) -> None:
     # in this order the first ~20 s of data say -3; a full window says -2, the true shift
@@ -77,7 +66,7 @@ def test_an_early_estimate_that_settles_as_the_window_fills_is_not_a_change(
 
 
 def test_stamps_jumping_back_make_the_confirmed_shift_provisional_again() -> None:
-    mon = _monitor()
+    mon = session_monitor()
     events = teleop(0, 20.0, lead=2)
     for hi in np.arange(10.0, 20.01, 0.5):
         for e in [e for e in events if hi - (10.0 if hi == 10.0 else 0.5) <= e.stamp < hi]:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,20 @@ def test_invalid_parameters_exit_2_with_one_line(tmp_path: Path) -> None:
     assert res.returncode == 2
     assert res.stderr.strip() == ("actsync monitor: error: invalid parameters: parameter "
                                   "window_s must be > 0, got -1.0")
+
+
+@pytest.mark.parametrize("after_s", [0.05, 0.4, 1.0, 2.5])
+def test_ctrl_c_at_any_moment_stops_quietly(tmp_path: Path, after_s: float) -> None:
+    """Ctrl-C while Python starts, while the node is built, or while it spins: no traceback,
+    exit 0 (130 when it lands before ROS took over the signal)."""
+    params = tmp_path / "monitor.yaml"
+    params.write_text(PARAMS.replace("audit_period_s: 0.5", "audit_period_s: 0.05"))
+    proc = subprocess.Popen([str(BIN / "actsync"), "monitor", "--ros-args", "--params-file",
+                             str(params)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    time.sleep(after_s)
+    rc, out = _stop(proc)
+    assert rc in (0, 130) and "Traceback" not in out, out[-3000:]
 
 
 def test_actsync_monitor_subprocess_finds_the_shift(tmp_path: Path, helper: Any) -> None:

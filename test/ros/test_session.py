@@ -4,21 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actsync_ros.ros.config import parse_parameters
 from actsync_ros.ros.session import ERROR, OK, STALE, WARN, SessionMonitor
 from actsync_ros.ros.window import window_corpus
 
-from .streams import teleop
-
-
-def _monitor(**extra: object) -> SessionMonitor:
-    cfg = parse_parameters({"sessions": ["arm"], "arm.state_topic": "/s",
-                            "arm.command_topic": "/c",
-                            "arm.state_type": "geometry_msgs/msg/PoseStamped",
-                            "arm.command_type": "geometry_msgs/msg/TwistStamped",
-                            "arm.control_period_s": 0.05, "window_s": 8.0, "max_shift": 8,
-                            **extra})
-    return SessionMonitor(cfg.sessions[0], cfg)
+from .streams import session_monitor, teleop
 
 
 def _feed(mon: SessionMonitor, events: list, wall: float = 0.0, offset: float = 0.0) -> None:
@@ -54,7 +43,7 @@ def test_too_little_data_says_so() -> None:
 
 
 def test_a_confirmed_change_of_shift_is_an_error() -> None:
-    mon = _monitor()
+    mon = session_monitor()
     ev = teleop(0, 26.0, lead=[(0.0, 0), (15.0, 4)])
 
     def upto(lo: float, hi: float, wall: float) -> object:
@@ -75,7 +64,7 @@ def test_a_confirmed_change_of_shift_is_an_error() -> None:
 
 
 def test_bad_messages_are_counted_and_skipped() -> None:
-    mon = _monitor()
+    mon = session_monitor()
     assert mon.ingest("state", 1.0, np.array([1.0, 2.0, 3.0]), 0.0, 0.0)
     assert not mon.ingest("state", 1.1, np.array([np.nan, 2.0, 3.0]), 0.0, 0.0)
     assert not mon.ingest("state", 1.2, np.zeros(0), 0.0, 0.0)
@@ -88,7 +77,7 @@ def test_bad_messages_are_counted_and_skipped() -> None:
 
 
 def test_silence_is_stale_then_recovers() -> None:
-    mon = _monitor(stale_after_s=2.0)
+    mon = session_monitor(stale_after_s=2.0)
     assert mon.evaluate(0.0, 0.0).level == STALE
     _feed(mon, teleop(0, 10.0, lead=2), wall=1.0)
     assert mon.evaluate(2.0, 0.0).level == WARN
@@ -100,7 +89,7 @@ def test_silence_is_stale_then_recovers() -> None:
 
 @pytest.mark.parametrize("lead", [1, -2])
 def test_sign_of_the_message(lead: int) -> None:
-    mon = _monitor()
+    mon = session_monitor()
     _feed(mon, teleop(3, 10.0, lead=lead))
     msg = mon.evaluate(0.0, 0.0).message
     assert msg.startswith(f"commands {'lead' if lead > 0 else 'lag'} the state by {abs(lead)} "
