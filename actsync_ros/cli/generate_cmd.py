@@ -5,11 +5,10 @@ import argparse
 import json
 from pathlib import Path
 
+from ..sim.tasks import TASKS
 from .common import info
 
 __all__ = ["register", "run"]
-
-TASK_CHOICES = ("Lift", "Can", "Square")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "generate", help="scripted robosuite demonstrations in RoboMimic HDF5",
         description="Run a scripted expert (Panda, OSC_POSE delta control, 20 Hz, horizon 400) "
                     "and write the successful episodes as a RoboMimic low-dim dataset.")
-    p.add_argument("--task", required=True, choices=TASK_CHOICES, help="robosuite task")
+    p.add_argument("--task", required=True, choices=tuple(TASKS), help="robosuite task")
     p.add_argument("--demos", required=True, type=int, metavar="N",
                    help="number of successful demos to keep")
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT.hdf5", help="dataset to write")

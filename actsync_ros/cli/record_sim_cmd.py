@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..sim.tasks import TASKS
+
 __all__ = ["register", "run"]
 
 
@@ -26,7 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                     "default) with joint states and end-effector pose at --state-hz, 20 Hz "
                     "commands stamped --latency-ms late, a gripper command and the flattened "
                     "MuJoCo state. `actsync convert OUT` turns it into RoboMimic HDF5.")
-    p.add_argument("--task", default="Lift", help="Lift (default), Can or Square")
+    p.add_argument("--task", default="Lift", choices=tuple(TASKS),
+                   help="robosuite task (default Lift)")
     p.add_argument("--demos", type=int, required=True, metavar="N",
                    help="successful demos to record")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="L",

@@ -22,11 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from ..sim.tasks import TASKS
+
 __all__ = ["main", "add_arguments", "run", "shifted_steps"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", default="Lift", help="robosuite task: Lift, Can or Square")
+    p.add_argument("--task", default="Lift", choices=tuple(TASKS),
+                   help="robosuite task (default Lift)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument("--episodes", type=int, default=0, help="episodes to run (0 = forever)")
     p.add_argument("--max-steps", type=int, default=400, help="steps per episode at most")

@@ -17,12 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import CoreError
+from .tasks import TASKS
 
 __all__ = ["TASKS", "CONTROL_FREQ", "HORIZON", "OBS_KEYS", "SimError", "env_kwargs",
            "env_args", "make_env", "make_robosuite_env", "observation", "import_robosuite"]
 
 #: task name on the command line -> robosuite environment name
-TASKS: dict[str, str] = {"Lift": "Lift", "Can": "PickPlaceCan", "Square": "NutAssemblySquare"}
 CONTROL_FREQ = 20
 HORIZON = 400
 #: the low-dim observation keys every generated dataset holds (robomimic's names)

@@ -125,3 +125,14 @@ def test_package_config_file_is_accepted(clean_file):
     proc = run_cli("audit", str(clean_file), "--config", str(ROOT / "config" / "audit.yaml"),
                    "--json", "-")
     assert proc.returncode == 0 and json.loads(proc.stdout)["decision"] == "clean"
+
+
+@pytest.mark.parametrize("command", [["generate", "--demos", "1", "-o", "x.hdf5"],
+                                     ["record-sim", "--demos", "1", "-o", "x_bag"],
+                                     ["sim-teleop"]])
+def test_an_unknown_task_is_one_line_before_anything_starts(command):
+    proc = run_cli(*command, "--task", "Stack")
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [
+        "actsync: error: argument --task: invalid choice: 'Stack' (choose from 'Lift', 'Can', "
+        "'Square') (see actsync --help)"]
