@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.actsync-installed
 
-.PHONY: demo test venv lint bench clean
+.PHONY: demo test fuzz venv lint bench clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,14 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# The long fuzz run: >= 1000 generated and mutated inputs per reader; counts in
+# benchmarks/results/fuzz.json (the bounded run is part of `make test`).
+FUZZ_EXAMPLES ?= 1000
+fuzz: $(STAMP)
+	ACTSYNC_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) ACTSYNC_FUZZ_REPORT=benchmarks/results/fuzz.json \
+		$(PY) -m pytest test/fuzz -q
+	@cat benchmarks/results/fuzz.json
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check actsync_ros test benchmarks
