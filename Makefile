@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.actsync-installed
 
-.PHONY: demo test fuzz venv lint bench clean
+.PHONY: demo test fuzz venv lint bench clean browser
 
 venv: $(STAMP)
 
@@ -13,6 +13,13 @@ $(STAMP): requirements.txt setup.py package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps robomimic==0.3.0
+	@# the `datasets` client LeRobot loads with (test/io/test_lerobot_client.py); --no-deps: its
+	@# own pins (fsspec, huggingface-hub) conflict with ours, and these are all it imports here
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps datasets==4.8.5 \
+		huggingface-hub==0.35.3 pandas==2.3.3 pytz==2025.2 dill==0.4.0 multiprocess==0.70.18 \
+		xxhash==3.6.0 requests==2.32.5 urllib3==2.5.0 certifi==2025.10.5 idna==3.11 \
+		charset-normalizer==3.4.4 httpx==0.28.1 httpcore==1.0.9 h11==0.16.0 anyio==4.11.0 \
+		sniffio==1.3.1
 	@$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e . \
 		> $(VENV)/install-editable.log 2>&1 || { cat $(VENV)/install-editable.log; exit 1; }
 	@touch $(STAMP)
@@ -20,8 +27,18 @@ $(STAMP): requirements.txt setup.py package.xml
 demo: $(STAMP)
 	@bash scripts/demo.sh
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(PY) -m pytest
+
+# Headless Chromium for the dashboard and HTML-report browser tests (Debian's package).
+# Installed only when missing and only as root; otherwise those tests skip and say why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	      { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	          --no-install-recommends chromium fonts-dejavu-core >/dev/null; } || \
+	      echo "chromium could not be installed: the browser tests will skip"; \
+	    else echo "chromium not found and not root: the browser tests will skip"; fi; }
 
 # The long fuzz run: >= 1000 generated and mutated inputs per reader; counts in
 # benchmarks/results/fuzz.json (the bounded run is part of `make test`).

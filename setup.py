@@ -11,7 +11,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config", glob("config/*.yaml") + glob("config/*.json")),
         ("share/" + package_name + "/launch", glob("launch/*")),
     ],
     package_data={"actsync_ros.data": ["*.hdf5"]},
@@ -27,6 +27,7 @@ setup(
             "actsync = actsync_ros.cli.main:main",
             "monitor = actsync_ros.ros.monitor:main",
             "sim_teleop = actsync_ros.ros.sim_teleop:main",
+            "dashboard = actsync_ros.ros.dashboard:main",
         ],
     },
 )

@@ -1,21 +1,33 @@
-"""actsync_ros: audit and repair temporal action-label misalignment in robot demonstrations."""
+"""actsync_ros: audit and repair temporal action-label misalignment in robot demonstrations.
+
+``load(*inputs, state_keys=None, state_topic=None, action_topic=None, sessions=None,
+bag_config=None)`` reads any supported input into a ``Corpus``;
+``audit(corpus, max_shift=None, estimator=None, tau=None, seed=None, config=None, ...)``
+returns an ``AuditReport``. ``help(actsync_ros.load)`` and ``help(actsync_ros.audit)`` list
+every keyword with its default. Bad input raises only ``ReaderError`` (actsync_ros.io),
+``CorpusError`` or ``ConfigError`` (actsync_ros.core), all subclasses of ``CoreError``.
+"""
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 __all__ = ["load", "audit", "__version__"]
 
-
-def load(*inputs: Any, **options: Any) -> Any:
-    """Read one or more inputs (any supported format) into a ``Corpus``. No auditing."""
-    from .io import load as _load
-
-    return _load(*inputs, **options)
+if TYPE_CHECKING:
+    from .core.audit import audit
+    from .io.load import load
 
 
-def audit(corpus: Any, **options: Any) -> Any:
-    """Audit a corpus; returns an ``AuditReport`` (``report.to_dict()`` is the JSON report)."""
-    from .core import audit as _audit
+def __getattr__(name: str) -> Any:
+    # The real functions, imported on first use so that `import actsync_ros` stays light
+    # (no numpy, h5py or scipy until they are needed).
+    if name == "load":
+        from .io.load import load as _load
 
-    return _audit(corpus, **options)
+        return _load
+    if name == "audit":
+        from .core.audit import audit as _audit
+
+        return _audit
+    raise AttributeError(f"module 'actsync_ros' has no attribute {name!r}")

@@ -1,7 +1,7 @@
 # actsync audit settings: `actsync audit --config config/audit.yaml`.
 # These are the defaults (actsync_ros.core.config.AuditConfig); a test keeps them equal.
 audit:
-  max_shift: 10             # search repair shifts r in [-10, 10] frames
+  max_shift: 10             # search repair shifts r in [-10, 10] frames when the period is unknown
   estimator: ridge          # ridge | insample | correlation | vote | random
   seed: 0                   # seed of the demo-level split
   alpha: 0.01               # ridge penalty on standardised actions
@@ -20,3 +20,7 @@ audit:
   min_coupling: 0.05        # held-out gain over an action-blind model, else abstain
   low_data_episodes: 20     # fewer episodes: warn, never inspect or repair
   repair_min_episodes: 100  # fewer episodes: inspect instead of repair
+  action_model: auto        # auto | delta | target (absolute position targets, e.g. LeRobot)
+  max_shift_s: 0.5          # search range in seconds when the period is known (max_shift overrides)
+  expected_shift: null      # target data: declared offset in frames (decisions relative to it)
+  expected_shift_s: null    # ... or in seconds

@@ -17,6 +17,8 @@ actsync_monitor:
     # arm.state_qos: sensor_data     # sensor_data (best effort) | reliable
     # arm.command_qos: reliable      # reliable | sensor_data (for best-effort publishers)
     # arm.robot: ""                  # sessions naming the same robot must agree, else ERROR
+    # arm.action_model: auto         # auto | delta | target (absolute position targets, e.g. JointState)
+    # arm.expected_shift_s: .nan     # target commands: the robot's known offset (s); decisions relative to it
     window_s: 30.0                   # sliding window audited per session, seconds
     audit_period_s: 2.0              # how often the window is audited (wall clock)
     max_shift: 10                    # shifts searched: -max_shift..max_shift control steps

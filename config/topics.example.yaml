@@ -26,5 +26,7 @@ bags:
   gap_s: 0.5                      # a command silence longer than this ends an episode
   block_steps: 200                # one continuous run longer than 3x this is cut into blocks
   min_steps: 20                   # shorter episodes are dropped (counted in the report)
+  block_s: 5.0                    # blocks last at least this long (matters above ~40 Hz)
+  min_s: 1.0                      # episodes shorter than this are dropped too (high rates)
   use_log_time: false             # true: ignore header stamps, use the bag's log (receive) time
   session: null                   # session name of this bag (default: the bag's name)

@@ -10,10 +10,11 @@ OUT=${OUT:-out/demo}
 mkdir -p "$OUT"
 SAMPLE=$(.venv/bin/python -c "from actsync_ros.data import sample_path; print(sample_path())")
 step() { printf '\n\033[1m$ %s\033[0m\n' "$*"; "$@"; }
+# outputs are never replaced without --overwrite: start from a clean slate
+rm -f "$OUT/shifted.hdf5" "$OUT/repaired.hdf5"
 step $ACTSYNC audit "$SAMPLE"
 step $ACTSYNC corrupt "$SAMPLE" "$OUT/shifted.hdf5" --shift 4
 step $ACTSYNC audit "$OUT/shifted.hdf5"
-rm -f "$OUT/repaired.hdf5"
 set +e
 step $ACTSYNC repair "$OUT/shifted.hdf5" "$OUT/repaired.hdf5"
 rc=$?

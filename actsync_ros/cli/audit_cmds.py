@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
-from .common import (add_audit_options, add_input_options, audit_config, info, load_inputs,
-                     refusal, write_json)
+from .common import (add_audit_options, add_input_options, add_overwrite_option, audit_config,
+                     baseline_refusal, check_paths, info, load_inputs, refusal, write_json)
 
 __all__ = ["register"]
 
@@ -15,9 +16,14 @@ EXIT_REFUSED = 3
 def cmd_audit(args: argparse.Namespace) -> int:
     from ..core import audit
 
+    check_paths(args, args.inputs, writes=[args.json, args.html])
     cfg = audit_config(args)
     corpus = load_inputs(args, args.inputs)
     report = audit(corpus, config=cfg)
+    if args.html is not None:
+        from ..eval.html_report import write_html
+
+        write_html(report.to_dict(), Path(args.html))
     if args.json is not None:
         write_json(report.to_dict(), args.json)
         if args.json == "-":
@@ -29,52 +35,97 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 def cmd_repair(args: argparse.Namespace) -> int:
     from ..core import audit
-    from ..io import WriterError, refuse_same_file, write_relabelled
+    from ..core.errors import CoreError
+    from ..io import WriterError
 
     src, dst = Path(args.input), Path(args.output)
-    if src.exists():
-        refuse_same_file(src, dst)
+    check_paths(args, [args.input], **_outputs(src, args.output))
     forced = args.shift != "auto" and args.force
     if args.force and args.shift == "auto":
         raise WriterError("--force needs an explicit --shift N (the audit's estimate is only "
                           "written automatically when its decision is repair)")
     wanted = None if args.shift == "auto" else _int_shift(args.shift)
     cfg = audit_config(args)
-    corpus = load_inputs(args, [args.input])
-    report = None
     if not forced:
+        refused = baseline_refusal("repair", cfg)
+        if refused is not None:
+            info(refused)
+            return EXIT_REFUSED
+    corpus = load_inputs(args, [args.input])
+    report, audit_error = None, None
+    try:
         report = audit(corpus, config=cfg)
+    except CoreError as err:
+        if not forced:
+            raise
+        audit_error = str(err)  # a forced write of a reviewed shift needs no audit
+    if not forced and report is not None:
         if report.decision != "repair":
             info(refusal("repair", report))
             return EXIT_REFUSED
-        if wanted is not None and wanted != report.shift:
+        if wanted is not None and wanted != report.repair_shift:
             info(f"actsync repair: refused, nothing written: the audit estimates "
-                 f"{report.shift:+d}, not {wanted:+d}; add --force to write {wanted:+d} anyway")
+                 f"{report.repair_shift:+d}, not {wanted:+d}; add --force to write {wanted:+d} "
+                 f"anyway")
             return EXIT_REFUSED
-    shift = report.shift if wanted is None and report is not None else int(wanted or 0)
+    shift = report.repair_shift if wanted is None and report is not None else int(wanted or 0)
     prov = {"operation": "repair", "shift": shift, "forced": forced,
             "confidence": None if report is None else report.confidence,
-            "decision": None if report is None else report.decision}
-    write_relabelled(src, dst, shift, prov)
+            "decision": None if report is None else report.decision,
+            "audit_shift": None if report is None else report.shift,
+            "estimator": cfg.estimator}
+    if audit_error is not None:
+        prov["audit_error"] = audit_error
+    _write_relabelled(src, dst, shift, prov, args)
+    seen = ("audit failed" if report is None else
+            f"audit: {report.decision}, shift {report.shift:+d}, "
+            f"confidence {report.confidence:.3f}")
     print(f"actsync repair: wrote {dst} (repair shift {shift:+d}"
-          + (", forced)" if forced else f", confidence {report.confidence:.3f})"))  # type: ignore[union-attr]
+          + (f", forced; {seen})" if forced else f", confidence {prov['confidence']:.3f})"))
     return 0
 
 
-def _int_shift(text: str) -> int:
+def _int_shift(text: object) -> int:
     from ..core.errors import ConfigError
 
-    try:
-        return int(text)
-    except ValueError:
-        raise ConfigError(f"--shift expects 'auto' or an integer, got {text!r}") from None
+    # argparse hands `--shift=--` over as a list, not a string
+    if isinstance(text, str):
+        with contextlib.suppress(ValueError):
+            return int(text)
+    shown = "--" if isinstance(text, list) else text
+    raise ConfigError(f"--shift expects 'auto' or an integer, got {shown!r}")
+
+
+def _outputs(src: Path, out: str) -> dict[str, list[str]]:
+    """A LeRobot input is repaired into an output directory, the rest into a file."""
+    from ..io.lerobot import is_lerobot
+
+    return {"out_dirs": [out]} if is_lerobot(src) else {"writes": [out]}
+
+
+def _write_relabelled(src: Path, dst: Path, shift: int, prov: dict[str, object],
+                      args: argparse.Namespace) -> None:
+    """A LeRobot directory becomes a LeRobot dataset of the same version; the rest HDF5."""
+    from ..io import write_relabelled
+    from ..io.load import detect_format
+
+    if src.is_dir() and detect_format(src) == "lerobot":
+        from ..io.lerobot_write import write_lerobot_relabelled
+
+        check_paths(args, [str(src)], out_dirs=[dst])
+        keys = getattr(args, "state_keys", None)
+        write_lerobot_relabelled(src, dst, shift, prov,
+                                 action_key=getattr(args, "action_key", None),
+                                 overwrite=bool(getattr(args, "overwrite", False)),
+                                 state_keys=[k for k in keys.split(",") if k] if keys else None)
+        return
+    write_relabelled(src, dst, shift, prov)
 
 
 def cmd_corrupt(args: argparse.Namespace) -> int:
-    from ..io import write_relabelled
-
-    write_relabelled(Path(args.input), Path(args.output), args.shift,
-                     {"operation": "corrupt", "label_shift": args.shift})
+    check_paths(args, [args.input], **_outputs(Path(args.input), args.output))
+    _write_relabelled(Path(args.input), Path(args.output), args.shift,
+                      {"operation": "corrupt", "label_shift": args.shift}, args)
     print(f"actsync corrupt: wrote {args.output} (label shift {args.shift:+d}: "
           f"a_t <- a_(t{args.shift:+d}))")
     return 0
@@ -85,6 +136,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        description="Audit one or more inputs as one corpus.")
     p.add_argument("inputs", nargs="+", metavar="INPUT")
     p.add_argument("--json", metavar="PATH|-", help="write the JSON report (- = stdout)")
+    p.add_argument("--html", metavar="PATH",
+                   help="also write the report as a self-contained HTML page")
+    add_overwrite_option(p, "the --json file")
     add_audit_options(p)
     add_input_options(p)
     p.set_defaults(func=cmd_audit)
@@ -98,6 +152,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="repair shift r (default auto: the audit's estimate)")
     p.add_argument("--force", action="store_true",
                    help="with --shift N: write even when the audit does not decide repair")
+    add_overwrite_option(p)
     add_audit_options(p)
     add_input_options(p)
     p.set_defaults(func=cmd_repair)
@@ -107,4 +162,5 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("input", metavar="INPUT")
     p.add_argument("output", metavar="OUTPUT")
     p.add_argument("--shift", type=int, required=True, metavar="K")
+    add_overwrite_option(p)
     p.set_defaults(func=cmd_corrupt)

@@ -11,9 +11,12 @@ from ..core.config import AuditConfig
 from ..core.errors import ConfigError
 
 __all__ = ["add_audit_options", "add_input_options", "audit_config", "load_inputs",
-           "read_config_file", "refusal", "write_json", "info"]
+           "read_config_file", "refusal", "write_json", "info", "add_overwrite_option",
+           "check_paths", "baseline_refusal", "DEFAULT_ESTIMATOR"]
 
 CONFIG_SECTIONS = ("audit", "bags")
+#: the one estimator whose confidence the decision ladder is calibrated for
+DEFAULT_ESTIMATOR = "ridge"
 
 
 def info(msg: str) -> None:
@@ -25,6 +28,9 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
                    help="observation keys used as state (default: robot0_eef_pos)")
     p.add_argument("--state-topic", metavar="T", help="bag/MCAP topic carrying the state")
     p.add_argument("--action-topic", metavar="T", help="bag/MCAP topic carrying the commands")
+    p.add_argument("--action-key", metavar="FEATURE",
+                   help="LeRobot action feature (default: action; FEATURE:NAME+NAME picks "
+                        "dimensions by name, fnmatch patterns)")
     p.add_argument("--sessions", metavar="MAP", type=Path,
                    help="JSON/YAML file mapping episode ids to session names")
     p.add_argument("--config", metavar="YAML", type=Path,
@@ -32,12 +38,26 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_audit_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--max-shift", type=int, metavar="K", help="search shifts -K..K (default 10)")
+    p.add_argument("--max-shift", type=int, metavar="K",
+                   help="search shifts -K..K frames (default: 0.5 s worth, or 10 when the "
+                        "period is unknown)")
     p.add_argument("--estimator", metavar="NAME",
                    help="ridge (default), insample, correlation, vote, random")
     p.add_argument("--tau", type=float, metavar="T",
                    help="confidence needed to inspect or repair (default 0.10)")
     p.add_argument("--seed", type=int, metavar="N", help="seed of the demo-level split")
+    p.add_argument("--action-model", choices=("auto", "delta", "target"),
+                   help="what the actions are: delta commands, absolute position targets, or "
+                        "auto (default: target when state and action name the same "
+                        "dimensions and it fits better)")
+    p.add_argument("--max-shift-s", type=float, metavar="S",
+                   help="search range in seconds when the period is known (default 0.5; "
+                        "--max-shift K overrides)")
+    p.add_argument("--expected-shift", type=int, metavar="N",
+                   help="target data: the offset (frames) the robot is expected to show; "
+                        "decisions become relative to it")
+    p.add_argument("--expected-shift-s", type=float, metavar="S",
+                   help="the same in seconds")
 
 
 def read_config_file(path: Path | None) -> dict[str, dict[str, Any]]:
@@ -45,17 +65,23 @@ def read_config_file(path: Path | None) -> dict[str, dict[str, Any]]:
         return {}
     import yaml
 
+    from ..io.paths import read_small_text
+
+    text = read_small_text(path, "config file", error=ConfigError)
     try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read config ({err.strerror})") from err
+        doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from err
+    except RecursionError as err:
+        raise ConfigError(f"{path}: not a config file (YAML nested too deeply)") from err
+    except ValueError as err:  # a YAML scalar that cannot be built: 2001-02-30, a 5000-digit int
+        raise ConfigError(f"{path}: not valid YAML ({str(err).splitlines()[0][:120]})") from err
     if doc is None:
         return {}
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: expected a mapping with sections {', '.join(CONFIG_SECTIONS)}")
-    unknown = sorted(set(doc) - set(CONFIG_SECTIONS))
+    unknown = sorted(k if isinstance(k, str) and k.isidentifier() else repr(k)[:40]
+                     for k in doc if k not in CONFIG_SECTIONS)
     if unknown:
         raise ConfigError(f"{path}: unknown section(s) {', '.join(unknown)}; "
                           f"known: {', '.join(CONFIG_SECTIONS)}")
@@ -72,6 +98,13 @@ def audit_config(args: argparse.Namespace) -> AuditConfig:
                               ("estimator", getattr(args, "estimator", None)),
                               ("tau", getattr(args, "tau", None)),
                               ("seed", getattr(args, "seed", None))) if v is not None}
+    for key in ("action_model", "max_shift_s", "expected_shift", "expected_shift_s"):
+        v = getattr(args, key, None)
+        if v is not None and not (key == "max_shift_s" and "max_shift" in over):
+            over[key] = v
+    if "expected_shift" in over or "expected_shift_s" in over:  # one declaration wins
+        over.setdefault("expected_shift", None)
+        over.setdefault("expected_shift_s", None)
     return AuditConfig.from_mapping(over, base=cfg) if over else cfg
 
 
@@ -82,14 +115,48 @@ def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
     doc = read_config_file(getattr(args, "config", None))
     return load(*inputs, state_keys=keys, state_topic=args.state_topic,
                 action_topic=args.action_topic, sessions=args.sessions,
-                bag_config=doc.get("bags"))
+                bag_config=doc.get("bags"), action_key=getattr(args, "action_key", None))
 
 
 def refusal(command: str, report: Any) -> str:
-    """The one-line reason a writing command gives when the audit does not decide repair."""
+    """The one-line reason a writing command gives when the audit does not decide repair;
+    a non-zero estimate also says how to write it after review."""
+    reasons = list(report.reasons or ("the corpus is clean",))
+    if (command == "repair" and report.decision in ("warn", "inspect") and report.shift != 0
+            and not any("--force" in r for r in reasons)):
+        reasons.append(f"to write it after review: --shift {report.shift} --force")
     return (f"actsync {command}: refused, nothing written: decision {report.decision} "
             f"(shift {report.shift:+d}, confidence {report.confidence:.3f}): "
-            + "; ".join(report.reasons or ("the corpus is clean",)))
+            + "; ".join(reasons))
+
+
+def baseline_refusal(command: str, cfg: AuditConfig) -> str | None:
+    """The refusal line when ``cfg`` names a baseline estimator: only the default one's
+    confidence means what the decision ladder assumes, so only it may write unattended."""
+    if cfg.estimator == DEFAULT_ESTIMATOR:
+        return None
+    return (f"actsync {command}: refused, nothing written: estimator {cfg.estimator} is a "
+            f"baseline for ablations and its confidence is not calibrated for the repair "
+            f"decision; only the default estimator ({DEFAULT_ESTIMATOR}) writes automatically "
+            f"(see its estimate with `actsync audit --estimator {cfg.estimator}`; write a "
+            f"reviewed shift with --shift N --force)")
+
+
+def add_overwrite_option(p: argparse.ArgumentParser, what: str = "OUTPUT") -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"replace {what} if it exists (an input is never replaced)")
+
+
+def check_paths(args: argparse.Namespace, inputs: list[str] | tuple[str, ...],
+                writes: list[Any] | tuple[Any, ...] = (),
+                out_dirs: list[Any] | tuple[Any, ...] = ()) -> None:
+    """The one rule for outputs (see ``io.paths.check_outputs``), with the command's config
+    file and session map counted as inputs and its ``--overwrite`` flag."""
+    from ..io.paths import check_outputs
+
+    reads = [*inputs, getattr(args, "config", None), getattr(args, "sessions", None)]
+    check_outputs(reads, writes, overwrite=bool(getattr(args, "overwrite", False)),
+                  out_dirs=out_dirs)
 
 
 def write_json(obj: Any, dest: str) -> None:
@@ -97,7 +164,12 @@ def write_json(obj: Any, dest: str) -> None:
     if dest == "-":
         sys.stdout.write(text)
         return
+    from ..io import WriterError
     from ..io.atomic import atomic_output
 
-    with atomic_output(Path(dest)) as tmp:
-        tmp.write_text(text)
+    try:
+        with atomic_output(Path(dest)) as tmp:
+            tmp.write_text(text)
+    except OSError as err:
+        raise WriterError(f"{dest}: could not write ({err.strerror or err}); nothing was "
+                          f"written") from err

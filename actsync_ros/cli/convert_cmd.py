@@ -5,8 +5,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .common import (add_audit_options, add_input_options, audit_config, info, load_inputs,
-                     refusal)
+from .common import (add_audit_options, add_input_options, add_overwrite_option, audit_config,
+                     baseline_refusal, check_paths, info, load_inputs, refusal)
 
 __all__ = ["register", "run"]
 
@@ -45,16 +45,22 @@ def _env_args(corpus: Any) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from ..core import audit
     from ..core.repair import repair
-    from ..io import WriterError, write_demos
+    from ..io import write_demos
 
     out = Path(args.output)
-    for raw in args.inputs:
-        src = Path(raw)
-        if src.exists() and (src.resolve() == out.resolve()
-                             or (out.exists() and out.samefile(src))):
-            raise WriterError(f"output {out} is one of the inputs; choose a different -o path")
+    check_paths(args, args.inputs, writes=[out])
     cfg = audit_config(args) if args.repair else None
+    if cfg is not None:
+        refused = baseline_refusal("convert", cfg)
+        if refused is not None:
+            info(refused)
+            return EXIT_REFUSED
     corpus = load_inputs(args, args.inputs)
+    if corpus.n_episodes == 0:  # read fine, nothing usable: no demos to write
+        from ..io import ReaderError
+
+        raise ReaderError("nothing to convert: " + "; ".join(
+            map(str, corpus.meta.get("unusable") or ["no episodes"])))
     prov: dict[str, Any] = {"operation": "convert", "inputs": [str(i) for i in args.inputs],
                             "repaired": bool(args.repair)}
     if args.repair:
@@ -62,8 +68,10 @@ def run(args: argparse.Namespace) -> int:
         if report.decision != "repair":
             info(refusal("convert", report))
             return EXIT_REFUSED
-        corpus = repair(corpus, report.shift)
-        prov.update(shift=report.shift, shift_s=report.shift_s,
+        corpus = repair(corpus, report.repair_shift)  # relative to a declared expected shift
+        prov.update(shift=report.repair_shift,
+                    shift_s=(None if report.period_s is None
+                             else round(report.repair_shift * report.period_s, 9)),
                     confidence=report.confidence, decision=report.decision)
     prov["bags"] = corpus.meta.get("bags") if corpus.meta else None
     demos = _demos(corpus)
@@ -84,6 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT.hdf5")
     p.add_argument("--repair", action="store_true",
                    help="audit and write the repaired corpus only when the decision is repair")
+    add_overwrite_option(p)
     add_audit_options(p)
     add_input_options(p)
     p.set_defaults(func=run)

@@ -13,3 +13,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     for mod in (convert_cmd, generate_cmd, validate_cmd, eval_cmd, monitor_cmd, record_sim_cmd,
                 sim_teleop_cmd):
         mod.register(sub)
+    from . import dashboard_cmd, report_cmd  # the live dashboard; an audit as an HTML page
+    for extra in (dashboard_cmd, report_cmd):
+        extra.register(sub)

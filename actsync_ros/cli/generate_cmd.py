@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ..sim.tasks import TASKS
-from .common import info
+from .common import add_overwrite_option, check_paths, info
 
 __all__ = ["register", "run"]
 
@@ -14,6 +14,7 @@ __all__ = ["register", "run"]
 def run(args: argparse.Namespace) -> int:
     from ..sim.generate import generate_dataset
 
+    check_paths(args, [], writes=[args.output, args.report])
     report = generate_dataset(args.task, args.demos, Path(args.output), seed=args.seed,
                               workers=args.workers, progress=not args.quiet,
                               compression="gzip" if args.compress else None)
@@ -49,4 +50,5 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="also write the generation report as JSON (- for stdout)")
     p.add_argument("--compress", action="store_true", help="gzip-compress the datasets")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_overwrite_option(p, "OUTPUT and the --report file")
     p.set_defaults(func=run)

@@ -39,22 +39,49 @@ def main(argv: Sequence[str] | None = None) -> int:
             return int(monitor_main(["monitor", *argv[1:]]) or 0)
         except KeyboardInterrupt:  # Ctrl-C before ROS took over the signal
             return 130
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the subcommands' modules are still importing
+        print("actsync: interrupted; nothing was written", file=sys.stderr)
+        return 130
     from ..core.errors import CoreError
+    from ..io.interrupt import InterruptGuard, Interrupted, raise_if_interrupted
 
     try:
-        return int(args.func(args) or 0)
+        with InterruptGuard():  # SIGINT and SIGTERM stop the run: exit 130 / 143
+            code = int(args.func(args) or 0)
+            raise_if_interrupted()  # one swallowed by an extension's cleanup still counts
+            return code
+    except Interrupted as err:
+        print(f"actsync: interrupted ({err}); nothing half-written was left behind",
+              file=sys.stderr)
+        return err.exit_code
     except CoreError as err:
         print(f"actsync: error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # `actsync audit X --json - | head`: the reader left, not an error
+        _silence_stdout()
+        return 0
     except OSError as err:
-        print(f"actsync: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"actsync: error: {where}{err.strerror or err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("actsync: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        return 0
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush finds no broken pipe."""
+    import os
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return  # not a real file (captured output)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

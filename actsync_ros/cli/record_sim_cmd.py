@@ -10,12 +10,28 @@ __all__ = ["register", "run"]
 
 
 def run(args: argparse.Namespace) -> int:
+    import shutil
+
+    from ..io.atomic import replace_tree, sibling_tmp
+    from ..io.paths import refuse_existing
     from ..sim.record import record_sim
 
-    res = record_sim(args.task, args.demos, Path(args.output), latency_s=args.latency_ms / 1000.0,
-                     seed=args.seed, container=args.storage, state_hz=args.state_hz)
+    out = Path(args.output)
+    refuse_existing(out, args.overwrite)
+    target = sibling_tmp(out, "new") if out.exists() else out
+    try:
+        res = record_sim(args.task, args.demos, target, latency_s=args.latency_ms / 1000.0,
+                         seed=args.seed, container=args.storage, state_hz=args.state_hz,
+                         progress=not args.quiet)
+        if target != out:
+            replace_tree(target, out)
+    finally:  # a failed or interrupted replacement leaves the old OUT as it was
+        if target != out and target.is_dir():
+            shutil.rmtree(target, ignore_errors=True)
+        elif target != out and target.exists():
+            target.unlink()
     steps = sum(len(d.actions) for d in res.demos)
-    print(f"actsync record-sim: wrote {res.path} ({len(res.demos)} demos of {args.task}, "
+    print(f"actsync record-sim: wrote {out} ({len(res.demos)} demos of {args.task}, "
           f"{steps} control steps, {res.attempts} attempts, commands stamped "
           f"{args.latency_ms:+g} ms late)")
     return 0
@@ -41,4 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="container (default: ROS 2 bag with MCAP storage)")
     p.add_argument("--state-hz", type=float, default=100.0, metavar="HZ",
                    help="rate of the state topics, a multiple of 20 (default 100)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (default: a bar on a terminal, else a line "
+                        "per tenth of the demos)")
     p.set_defaults(func=run)

@@ -7,18 +7,73 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .common import info
+from .common import add_overwrite_option, info
 
 __all__ = ["register"]
 
+#: what validate writes into its output folder; a folder holding only these is resumed
+_OWN = ("cache", "validation.json", "validation.csv", "validation.md", "validation.png")
 
-def _stop(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt  # a terminated run stops its rollout workers; the cache keeps work
+
+def _check_output_folder(args: argparse.Namespace, out: Path, cache: Path,
+                         results: Path | None) -> None:
+    """The dataset is never written; an existing output folder is resumed when it holds this
+    same validation (same dataset and shift), else replaced only with --overwrite. The cache
+    and the --results file accumulate by design (collision with the dataset still refused)."""
+    import json
+
+    from ..io import WriterError
+    from ..io.paths import OVERWRITE_HINT, check_outputs
+
+    from ..learn.bc import load_bc_dataset
+
+    check_outputs([args.dataset], [])  # a FIFO or device is refused before it is opened
+    load_bc_dataset(Path(args.dataset))  # an unusable dataset is one line before the run
+    check_outputs([args.dataset], [results], overwrite=True, out_dirs=[out, cache],
+                  make_parents=True)
+    if args.overwrite or not out.is_dir() or not any(out.iterdir()):
+        return
+    names = {p.name for p in out.iterdir()}
+    prev: dict[str, Any] = {}
+    if "validation.json" in names:
+        try:
+            prev = json.loads((out / "validation.json").read_text())
+        except (OSError, ValueError):
+            prev = {}
+        prev = prev if isinstance(prev, dict) else {}
+    same = (prev.get("dataset") == str(args.dataset) and prev.get("shift") == args.shift
+            if prev else "validation.json" not in names)
+    if names <= set(_OWN) and same:
+        return  # the same validation, resumed from its cache
+    what = (f"holds a validation of {prev.get('dataset')} at shift {prev.get('shift')}"
+            if prev else "already exists and is not empty")
+    raise WriterError(f"output folder {out} {what}; {OVERWRITE_HINT}")
+
+
+def _first_missing(path: Path) -> Path:
+    """The outermost folder of ``path`` that does not exist yet (the run creates it)."""
+    path = path.absolute()
+    while not path.parent.exists():
+        path = path.parent
+    return path
+
+
+def _remove_empty_dirs(root: Path) -> None:
+    """Remove ``root`` and the folders under it when no file was written into them."""
+    import os
+
+    if not root.is_dir():
+        return
+    for dirpath, _, files in os.walk(root, topdown=False):
+        if not files:
+            try:
+                os.rmdir(dirpath)
+            except OSError:
+                return  # something is left in it: keep it
 
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
-    import signal
 
     from ..learn.errors import LearnError
     from ..learn.validate import PROFILES, ValidateConfig, run_validation
@@ -43,12 +98,21 @@ def run(args: argparse.Namespace) -> int:
         command="actsync " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     out = Path(args.output)
     results = None if args.results is None else Path(args.results)
+    cache = out / "cache" if args.cache is None else Path(args.cache)
+    _check_output_folder(args, out, cache, results)
     info(f"actsync validate: {args.dataset}, label shift {cfg.shift:+d}, seeds "
          f"{cfg.seeds[0]}..{cfg.seeds[-1]}, {cfg.rollouts} rollouts x {cfg.horizon} steps, "
          f"MLP {budget.layers}x{budget.hidden}, {budget.steps} steps")
-    cache = out / "cache" if args.cache is None else Path(args.cache)
-    signal.signal(signal.SIGTERM, _stop)
-    summary = run_validation(Path(args.dataset), out, cfg, results=results, cache_dir=cache)
+    created = [_first_missing(p) for p in (out, cache) if not p.exists()]
+    # SIGTERM stops the rollout workers like Ctrl-C (actsync's interrupt guard); the cache
+    # keeps the finished work, a run that wrote nothing leaves no empty folder behind
+    try:
+        summary = run_validation(Path(args.dataset), out, cfg, results=results,
+                                 cache_dir=cache)
+    except BaseException:
+        for p in created:
+            _remove_empty_dirs(p)
+        raise
     _print_summary(summary)
     return 0
 
@@ -74,7 +138,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Train BC policies on four matched conditions built from one clean "
         "RoboMimic dataset (clean-trim, corrupted by a label shift K, repaired by the audit's "
         "own estimate, repaired by the true -K), roll them out in the robosuite environment "
-        "of the file's env_args and report successes per seed, recovery, a sign test and a 95%% "
+        "of the file's env_args and report successes per seed, recovery, a sign test and a 95% "
         "interval. Resumes from DIR/cache.")
     p.add_argument("--dataset", required=True, metavar="CLEAN.hdf5",
                    help="clean RoboMimic low-dim dataset with env_args")
@@ -111,4 +175,5 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--results", metavar="JSON",
                    help="also insert this run into an actsync.bc/1 results file (e.g. "
                         "benchmarks/results/bc_validation.json) and rewrite its .csv/.md/.png")
+    add_overwrite_option(p, "an output folder that holds a different validation")
     p.set_defaults(func=run)

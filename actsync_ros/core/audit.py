@@ -1,16 +1,19 @@
 """The audit: shift search per corpus and per session, then the decision ladder."""
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from .action_models import (ActionGroup, action_groups, expected_frames, group_corpus,
+                            resolve_max_shift, target_compatible)
 from .config import AuditConfig
 from .corpus import Corpus
 from .design import build_design
-from .errors import CorpusError
+from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import select_shift
@@ -25,14 +28,60 @@ class Estimate(NamedTuple):
     confidence: float
     coupling: float | None
     n_pairs: int
+    action_model: str = "delta"
+    model_reason: str = ""
 
 
 def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
-    """Score every shift for one corpus; None when it has too few episodes to split."""
+    """Score every shift for one corpus; None when it has too few episodes to split. The
+    action model ``auto`` is resolved here (``core/action_models.py``)."""
     if corpus.n_episodes < config.min_episodes:
         return None
     design = build_design(corpus)
-    est = make_estimator(config.estimator, **config.estimator_params())
+    model = config.action_model
+    if model == "target" and config.estimator != "ridge":
+        raise ConfigError(f"the target action model needs the ridge estimator, not "
+                          f"{config.estimator}")
+    if model != "auto":
+        return _fit(design, config, model)._replace(
+            action_model=model, model_reason=f"action model {model} as configured")
+    ok, why = target_compatible(corpus)
+    if not ok or config.estimator != "ridge":
+        why = why if not ok else f"estimator {config.estimator} has only the delta model"
+        return _fit(design, config, "delta")._replace(
+            action_model="delta", model_reason=f"auto: delta ({why})")
+    first = _fit(design, config, "target")
+    if first.confidence >= config.tau and (first.coupling or 0.0) >= config.min_coupling:
+        c = first.coupling or 0.0
+        return first._replace(
+            action_model="target",
+            model_reason=(f"auto: target ({why}; the target model alone is confident: "
+                          f"coupling {c:.3f}, confidence {first.confidence:.3f})"))
+    fits = {"target": first, "delta": _fit(design, config, "delta")}
+
+    def usable(m: str) -> bool:
+        c = fits[m].coupling
+        return c is not None and c >= config.min_coupling
+
+    # Same named dims: a position target per joint. Of the models that explain the held-out
+    # state change (coupling), the sharper one (confidence) wins; target on a tie.
+    rank = {m: (usable(m), fits[m].confidence) for m in fits}
+    pick = "target" if rank["target"] >= rank["delta"] else "delta"
+
+    def fmt(m: str) -> str:
+        c = fits[m].coupling
+        return (f"{m} coupling {'n/a' if c is None else f'{c:.3f}'} confidence "
+                f"{fits[m].confidence:.3f}")
+
+    return fits[pick]._replace(
+        action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
+
+
+def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
+    params = config.estimator_params()
+    if model == "target":
+        params["action_model"] = "target"
+    est = make_estimator(config.estimator, **params)
     # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
     with threadpool_limits(limits=1, user_api="blas"):
         est.fit(design, config.max_shift)
@@ -61,6 +110,9 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
            ) -> tuple[Decision, list[str]]:
     """The deployment rule as a ladder; the first rung that applies decides."""
     n = corpus.n_episodes
+    unusable = corpus.meta.get("unusable") if n == 0 else None
+    if isinstance(unusable, list) and unusable:
+        return "abstain", [f"nothing usable: {why}" for why in unusable]
     if est is None:
         return "abstain", [f"too little usable data: {n} episode(s), the demo-level split "
                            f"needs at least {config.min_episodes}"]
@@ -85,6 +137,13 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
     if abs(est.shift) >= config.max_shift:
         return "abstain", [f"estimate {est.shift:+d} lies on the search boundary "
                            f"±{config.max_shift}; widen --max-shift or inspect the logs"]
+    if est.action_model == "target":
+        expected = expected_frames(config, corpus.period_s)
+        if expected is None:
+            return _target_without_expected(est, corpus, config)
+        d, rel = _relative_decision(est._replace(shift=est.shift - expected), corpus, config)
+        return d, [f"relative to the expected shift {expected:+d} (estimate {est.shift:+d}): "
+                   + r for r in rel] if rel else []
     low_data = n < config.low_data_episodes
     if est.shift == 0:
         if low_data:
@@ -105,20 +164,175 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
                       f"safe to repair"]
 
 
+def _target_without_expected(est: Estimate, corpus: Corpus, config: AuditConfig
+                             ) -> tuple[Decision, list[str]]:
+    """Absolute targets with no declared offset: a real arm reaches a target some frames
+    after it is commanded, and the audit cannot tell that response from a logging delay, so
+    the best verdict is ``inspect``; nothing is rewritten on its own."""
+    sec = (f" ({est.shift * corpus.period_s:+.3f} s)" if corpus.period_s else "")
+    why = (f"absolute position targets: the estimate {est.shift:+d} frames{sec} may be the "
+           f"robot's own response, not a logging delay, so target data is never rewritten "
+           f"automatically; declare the expected offset with --expected-shift N (or "
+           f"--expected-shift-s S) to judge relative to it")
+    n = corpus.n_episodes
+    if est.confidence < config.tau:
+        return "warn", [f"confidence {est.confidence:.3f} below tau {config.tau:.2f}", why]
+    if n < config.low_data_episodes:
+        return "warn", [f"low data ({n} episodes < {config.low_data_episodes})", why]
+    return "inspect", [why + ", or repair a reviewed shift with --shift N --force"]
+
+
+def _relative_decision(est: Estimate, corpus: Corpus, config: AuditConfig
+                       ) -> tuple[Decision, list[str]]:
+    """The ladder's lower rungs (after the abstain checks) on a relative estimate."""
+    ok_sessions: list[SessionEstimate] = []
+    base = dataclasses.replace(config, expected_shift=None, expected_shift_s=None)
+    return decide(est._replace(action_model="delta"), corpus, base, ok_sessions, True)
+
+
+def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
+                  ) -> AuditReport:
+    """Audit each dimension group on its own; the first group (the arms) is the top level,
+    every group is a channel of the report."""
+    reports: list[AuditReport] = []
+    for i, g in enumerate(groups):
+        # one kind of action per dataset: the other channels use the top level's model
+        gcfg = cfg if i == 0 else dataclasses.replace(
+            cfg, expected_shift=None, expected_shift_s=None,
+            action_model=reports[0].action_model)
+        reports.append(audit(group_corpus(corpus, g), config=gcfg))
+    channels = tuple({"name": g.name, "action_dims": list(g.action_dims),
+                      "state_keys": list(corpus.state_keys), "state_dims": list(g.state_dims),
+                      "shift": r.shift, "shift_s": r.shift_s,
+                      "confidence": round(float(r.confidence), 6), "decision": r.decision,
+                      "action_model": r.action_model, "reasons": list(r.reasons)}
+                     for g, r in zip(groups, reports))
+    top = reports[0]
+    extras = dict(top.extras)
+    if corpus.meta:
+        extras["input_meta"] = dict(corpus.meta)
+    return dataclasses.replace(top, channels=channels, extras=extras)
+
+
+def _may_group_by_lag(corpus: Corpus, cfg: AuditConfig) -> bool:
+    """Paired target dimensions whose names do not say what they drive (``q0``, ``q1``...):
+    they may still answer with different delays (an arm and a hand)."""
+    return ("group" not in corpus.meta and cfg.action_model != "delta"
+            and cfg.estimator == "ridge" and corpus.n_episodes >= cfg.min_episodes
+            and int(corpus.episodes[0].actions.shape[1]) >= 2
+            and target_compatible(corpus)[0])
+
+
+def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
+    """Audit all dimensions together; when that is not confident, estimate each dimension
+    alone, and group the confident ones around the shift they show most confidently (summed
+    confidence; the main group, the top level) apart from the rest."""
+    whole_corpus = dataclasses.replace(corpus, meta={**corpus.meta, "group": "all"})
+    whole = audit(whole_corpus, config=cfg)
+    if whole.confidence >= cfg.tau:
+        return dataclasses.replace(whole, extras={**whole.extras,
+                                                  "input_meta": dict(corpus.meta)})
+    width = int(corpus.episodes[0].actions.shape[1])
+    per: list[tuple[int, int, float]] = []
+    tcfg = dataclasses.replace(cfg, action_model="target")
+    for j in range(width):
+        try:
+            e = estimate(group_corpus(corpus, ActionGroup(f"dim{j}", (j,), (j,))), tcfg)
+        except CorpusError:
+            e = None
+        if e is not None and e.confidence >= cfg.abstain_confidence \
+                and (e.coupling or 0.0) >= cfg.min_coupling:
+            per.append((j, e.shift, e.confidence))
+    if not per:
+        return whole
+    weight: dict[int, float] = {}  # the shift most confidently shown, summed over dims
+    for _, r, c in per:
+        weight[r] = weight.get(r, 0.0) + c
+    mode = min(weight, key=lambda r: (-weight[r], abs(r), r))
+    main = tuple(j for j, r, _ in per if abs(r - mode) <= 1)
+    rest = tuple(j for j in range(width) if j not in main)
+    if not rest or len(main) < 1:
+        return whole
+    rep = _audit_groups(corpus, cfg, [ActionGroup("main", main, main),
+                                      ActionGroup("other", rest, rest)])
+    note = (f"dimensions grouped by their own response delay (their names do not say what "
+            f"they drive): dims {', '.join(map(str, main))} answer at {mode:+d} and are the "
+            f"top level; audit the others separately")
+    return dataclasses.replace(rep, reasons=(*rep.reasons, note))
+
+
 def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = None,
           tau: float | None = None, seed: int | None = None,
-          config: AuditConfig | None = None, **settings: Any) -> AuditReport:
-    """Audit a corpus. Keyword options override ``config`` (default: ``AuditConfig()``).
-    Does no file I/O and no printing."""
-    overrides: dict[str, Any] = dict(settings)
-    for k, v in (("max_shift", max_shift), ("estimator", estimator), ("tau", tau),
-                 ("seed", seed)):
-        if v is not None:
-            overrides[k] = v
+          config: AuditConfig | None = None, *,
+          action_model: str | None = None, max_shift_s: float | None = None,
+          expected_shift: int | None = None, expected_shift_s: float | None = None,
+          alpha: float | None = None, huber_delta: float | None = None,
+          motion_percentile: float | None = None, train_frac: float | None = None,
+          n_splits: int | None = None, action_lags: int | None = None,
+          state_covariate: bool | None = None, velocity_covariate: bool | None = None,
+          ensemble: bool | None = None, abstain_confidence: float | None = None,
+          min_episodes: int | None = None, min_pairs: int | None = None,
+          min_coupling: float | None = None, low_data_episodes: int | None = None,
+          repair_min_episodes: int | None = None, **settings: Any) -> AuditReport:
+    """Audit a corpus: search the repair shift, per corpus and per session, and decide.
+
+    Every keyword left at None takes its value from ``config`` (default ``AuditConfig()``,
+    the values of ``config/audit.yaml``); a given one overrides it:
+
+    - ``max_shift`` (10): search repair shifts -K..K frames; ``max_shift_s`` (0.5 s) sets the
+      range in seconds when the period is known, and an explicit ``max_shift`` overrides it.
+    - ``estimator`` ("ridge"): ridge | insample | correlation | vote | random.
+    - ``tau`` (0.10): confidence needed to inspect or repair; ``abstain_confidence`` (0.05):
+      below it the audit abstains.
+    - ``seed`` (0): seed of the demo-level train/held-out split; ``train_frac`` (0.7),
+      ``n_splits`` (1).
+    - ``action_model`` ("auto"): auto | delta | target; ``expected_shift`` /
+      ``expected_shift_s`` (None): a declared offset the decision is relative to.
+    - ridge estimator: ``alpha`` (0.01), ``huber_delta`` (1.0), ``motion_percentile`` (60),
+      ``action_lags`` (0), ``state_covariate`` (False), ``velocity_covariate`` (True),
+      ``ensemble`` (True).
+    - the decision ladder: ``min_episodes`` (2), ``min_pairs`` (50), ``min_coupling`` (0.05),
+      ``low_data_episodes`` (20), ``repair_min_episodes`` (100).
+
+    Further `AuditConfig` fields may be given by name. Raises `ConfigError` for an unknown
+    setting or a value of the wrong type or range, `CorpusError` for a corpus the search
+    cannot use (NaN/inf values, episodes no longer than the shift range, inconsistent
+    shapes). Does no file I/O and no printing.
+    """
+    given = {"max_shift": max_shift, "estimator": estimator, "tau": tau, "seed": seed,
+             "action_model": action_model, "max_shift_s": max_shift_s,
+             "expected_shift": expected_shift, "expected_shift_s": expected_shift_s,
+             "alpha": alpha, "huber_delta": huber_delta,
+             "motion_percentile": motion_percentile, "train_frac": train_frac,
+             "n_splits": n_splits, "action_lags": action_lags,
+             "state_covariate": state_covariate, "velocity_covariate": velocity_covariate,
+             "ensemble": ensemble, "abstain_confidence": abstain_confidence,
+             "min_episodes": min_episodes, "min_pairs": min_pairs,
+             "min_coupling": min_coupling, "low_data_episodes": low_data_episodes,
+             "repair_min_episodes": repair_min_episodes}
+    overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
+    overrides.update(settings)
+    if "max_shift" in overrides and "max_shift_s" not in overrides:
+        overrides["max_shift_s"] = None  # an explicit range in frames wins over seconds
+    if config is not None and not isinstance(config, AuditConfig):
+        raise ConfigError(f"config expects an AuditConfig, got {type(config).__name__}")
+    if not isinstance(corpus, Corpus):
+        raise CorpusError(f"audit expects a Corpus (from actsync_ros.load), got "
+                          f"{type(corpus).__name__}")
     cfg = (AuditConfig.from_mapping(overrides, base=config) if overrides
            else (config or AuditConfig()))
+    k = resolve_max_shift(cfg, corpus.period_s)
+    if k != cfg.max_shift:
+        cfg = dataclasses.replace(cfg, max_shift=k)
+    groups = action_groups(corpus)
+    if groups:
+        return _audit_groups(corpus, cfg, groups)
+    if _may_group_by_lag(corpus, cfg):
+        return _audit_by_lag(corpus, cfg)
     corpus.validate(cfg.max_shift)
     est = estimate(corpus, cfg)
+    if est is not None:  # sessions are audited with the model chosen for the whole corpus
+        cfg = dataclasses.replace(cfg, action_model=est.action_model)
 
     parts = corpus.by_session()
     sessions: list[SessionEstimate] = []
@@ -154,5 +368,17 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
         decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
         sessions_agree=agree, coupling=None if est is None else est.coupling,
         n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
-        extras={"input_meta": dict(corpus.meta)} if corpus.meta else {})
+        extras={"input_meta": dict(corpus.meta)} if corpus.meta else {},
+        action_model=cfg.action_model if est is None else est.action_model,
+        action_model_reason="" if est is None else est.model_reason,
+        max_shift_s=(None if corpus.period_s is None
+                     else round(cfg.max_shift * corpus.period_s, 9)),
+        expected_shift=_expected_or_none(cfg, corpus))
+
+
+def _expected_or_none(cfg: AuditConfig, corpus: Corpus) -> int | None:
+    try:
+        return expected_frames(cfg, corpus.period_s)
+    except ConfigError:
+        return None
 

@@ -6,12 +6,86 @@ error, so a typo never becomes a silent default.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
+import numpy as np
+
 from .errors import ConfigError
 
-__all__ = ["AuditConfig"]
+__all__ = ["AuditConfig", "Rule", "check_number", "check_bool", "check_text"]
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def check_number(name: str, value: object, *, integer: bool = False, lo: float | None = None,
+                 hi: float | None = None, lo_open: bool = False, hi_open: bool = False
+                 ) -> int | float:
+    """A finite number (an integer when ``integer``; booleans and text are not numbers) within
+    the given bounds, or a `ConfigError` naming the parameter, what it expects and what it got.
+    Shared by every settings reader (audit, bags, monitor)."""
+    want = "an integer" if integer else "a finite number"
+    if lo is not None:
+        want += f" {'>' if lo_open else '>='} {lo:g}"
+    if hi is not None:
+        want += f"{' and' if lo is not None else ''} {'<' if hi_open else '<='} {hi:g}"
+    ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    if ok:
+        v = float(value)  # type: ignore[arg-type]
+        ok = math.isfinite(v) and (not integer or v == int(v))
+    if not ok:
+        raise ConfigError(f"{name} expects {want}, got {_shown(value)}")
+    out: int | float = int(value) if integer else float(value)  # type: ignore[call-overload, arg-type]
+    if ((lo is not None and (out < lo or (lo_open and out == lo)))
+            or (hi is not None and (out > hi or (hi_open and out == hi)))):
+        raise ConfigError(f"{name} expects {want}, got {_shown(value)}")
+    return out
+
+
+def check_bool(name: str, value: object) -> bool:
+    """true or false (not 0/1, not text)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{name} expects true or false, got {_shown(value)}")
+    return bool(value)
+
+
+def check_text(name: str, value: object) -> str:
+    """A non-empty string."""
+    if not isinstance(value, str) or not value.strip():
+        raise ConfigError(f"{name} expects a non-empty string, got {_shown(value)}")
+    return value
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What one setting accepts: kind "int", "float", "bool" or "str", with optional bounds."""
+
+    kind: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    optional: bool = False              # None (YAML null) is accepted
+    choices: tuple[str, ...] = ()       # for "str": the accepted values (empty: any)
+
+    def check(self, name: str, value: object) -> object:
+        if value is None and self.optional:
+            return None
+        if self.kind == "bool":
+            return check_bool(name, value)
+        if self.kind == "str":
+            text = check_text(name, value)
+            if self.choices and text not in self.choices:
+                raise ConfigError(f"{name} expects one of {', '.join(self.choices)}, "
+                                  f"got {_shown(value)}")
+            return text
+        return check_number(name, value, integer=self.kind == "int", lo=self.lo, hi=self.hi,
+                            lo_open=self.lo_open, hi_open=self.hi_open)
 
 
 @dataclass(frozen=True)
@@ -37,49 +111,43 @@ class AuditConfig:
     min_coupling: float = 0.05          # held-out gain over an action-blind model, else abstain
     low_data_episodes: int = 20         # fewer episodes: warn, never inspect or repair
     repair_min_episodes: int = 100      # fewer episodes: inspect instead of repair
+    # action models and search range in seconds (LeRobot and other absolute-target data)
+    action_model: str = "auto"          # auto | delta | target (see core/action_models.py)
+    max_shift_s: float | None = 0.5     # search range in seconds when the period is known;
+                                        # an explicit max_shift (frames) overrides it
+    expected_shift: int | None = None   # target data: the declared offset (frames) ...
+    expected_shift_s: float | None = None  # ... or in seconds; decisions become relative to it
 
     def __post_init__(self) -> None:
-        if not isinstance(self.max_shift, int) or self.max_shift < 1:
-            raise ConfigError(f"max_shift must be an integer >= 1, got {self.max_shift!r}")
-        for name in ("tau", "abstain_confidence"):
-            v = getattr(self, name)
-            if not 0.0 <= v < 1.0:
-                raise ConfigError(f"{name} must lie in [0, 1), got {v}")
+        for f in fields(self):
+            rule = _RULES.get(f.name)  # every field has one (a test checks)
+            if rule is not None:
+                object.__setattr__(self, f.name, rule.check(f.name, getattr(self, f.name)))
+        if self.expected_shift is not None and self.expected_shift_s is not None:
+            raise ConfigError("give expected_shift (frames) or expected_shift_s (seconds), "
+                              "not both")
         if self.abstain_confidence > self.tau:
             raise ConfigError(f"abstain_confidence ({self.abstain_confidence}) must not exceed "
                               f"tau ({self.tau})")
-        if not 0.0 < self.train_frac < 1.0:
-            raise ConfigError(f"train_frac must lie strictly between 0 and 1, "
-                              f"got {self.train_frac}")
-        if self.min_episodes < 2:
-            raise ConfigError(f"min_episodes must be >= 2, got {self.min_episodes}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, object], base: AuditConfig | None = None
                      ) -> AuditConfig:
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(values) - set(known))
+        """``base`` (default: the defaults) with the given settings replaced; every value is
+        checked for its type and range, and an unknown name is an error."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"audit settings must be a mapping of name to value, got "
+                              f"{type(values).__name__}")
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(k if isinstance(k, str) and k.isidentifier() else _shown(k)
+                         for k in values if k not in known)
         if unknown:
             raise ConfigError(f"unknown audit setting(s) {', '.join(unknown)}; "
                               f"known: {', '.join(known)}")
-        clean: dict[str, object] = {}
-        for k, v in values.items():
-            want = known[k].type
-            try:
-                if want in ("int", int):
-                    if isinstance(v, bool) or float(v) != int(v):  # type: ignore[arg-type, call-overload]
-                        raise ValueError
-                    clean[k] = int(v)  # type: ignore[call-overload]
-                elif want in ("float", float):
-                    clean[k] = float(v)  # type: ignore[arg-type]
-                elif want in ("bool", bool):
-                    if not isinstance(v, bool):
-                        raise ValueError
-                    clean[k] = v
-                else:
-                    clean[k] = str(v)
-            except (TypeError, ValueError):
-                raise ConfigError(f"audit setting {k} expects {want}, got {v!r}") from None
+        clean = {str(k): (_RULES[str(k)].check(str(k), v) if str(k) in _RULES else v)
+                 for k, v in values.items()}
+        if "max_shift" in clean and "max_shift_s" not in clean:
+            clean["max_shift_s"] = None  # frames given: they override the range in seconds
         return dataclasses.replace(base or cls(), **clean)  # type: ignore[arg-type]
 
     def estimator_params(self) -> dict[str, object]:
@@ -94,3 +162,31 @@ class AuditConfig:
         if self.estimator == "random":
             return {"seed": self.seed}
         return {}
+
+
+#: type and range of every AuditConfig field (a test keeps the two in step)
+_RULES: dict[str, Rule] = {
+    "max_shift": Rule("int", 1, 100_000),
+    "estimator": Rule("str"),
+    "seed": Rule("int", 0),
+    "alpha": Rule("float", 0),
+    "huber_delta": Rule("float", 0, lo_open=True),
+    "motion_percentile": Rule("float", 0, 100, hi_open=True),
+    "train_frac": Rule("float", 0, 1, lo_open=True, hi_open=True),
+    "n_splits": Rule("int", 1, 1000),
+    "action_lags": Rule("int", 0, 1000),
+    "state_covariate": Rule("bool"),
+    "velocity_covariate": Rule("bool"),
+    "ensemble": Rule("bool"),
+    "tau": Rule("float", 0, 1, hi_open=True),
+    "abstain_confidence": Rule("float", 0, 1, hi_open=True),
+    "min_episodes": Rule("int", 2),
+    "min_pairs": Rule("int", 0),
+    "min_coupling": Rule("float", None, 1),
+    "low_data_episodes": Rule("int", 0),
+    "repair_min_episodes": Rule("int", 0),
+    "action_model": Rule("str", choices=("auto", "delta", "target")),
+    "max_shift_s": Rule("float", 0, 3600, lo_open=True, optional=True),
+    "expected_shift": Rule("int", -100_000, 100_000, optional=True),
+    "expected_shift_s": Rule("float", -3600, 3600, optional=True),
+}

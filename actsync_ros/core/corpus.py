@@ -60,6 +60,10 @@ class Corpus:
 
     ``state_keys`` names the features the audit regresses on; ``period_s`` is the control
     period when known; ``inputs`` lists the files the corpus was read from.
+
+    A corpus has at least one episode, except when a reader read its inputs fine but found
+    nothing usable in them: then ``meta["unusable"]`` lists why (one line per input) and the
+    audit abstains with those reasons.
     """
 
     episodes: tuple[Episode, ...]
@@ -69,10 +73,12 @@ class Corpus:
     meta: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not self.episodes:
+        if not self.episodes and not self.meta.get("unusable"):
             raise CorpusError("the corpus has no episodes")
         if not self.state_keys:
             raise CorpusError("no state features selected")
+        if not self.episodes:
+            return
         dims = {e.actions.shape[1] if e.actions.ndim == 2 else -1 for e in self.episodes}
         if len(dims) != 1 or -1 in dims:
             raise CorpusError(f"episodes disagree on the action dimension: {sorted(dims)}")
@@ -106,6 +112,9 @@ class Corpus:
 
     def validate(self, max_shift: int) -> None:
         """Refuse corpora the search cannot use: NaN/inf values or episodes shorter than K."""
+        if not self.episodes:
+            return
+        self._check_shapes()
         for e in self.episodes:
             if e.n_deltas <= max_shift:
                 raise CorpusError(
@@ -125,6 +134,29 @@ class Corpus:
                 bad = next(e for e in self.episodes if not np.isfinite(e.states[k]).all())
                 raise CorpusError(f"episode {bad.episode_id or '?'}: state feature {k} "
                                   f"contains NaN or inf values")
+
+    def _check_shapes(self) -> None:
+        """Numeric actions (T, d >= 1); every selected state feature present in every episode,
+        numeric, one or more rows, and of one width across the corpus."""
+        widths: dict[str, int] = {}
+        for e in self.episodes:
+            eid = e.episode_id or "?"
+            a = np.asarray(e.actions)
+            if a.dtype.kind not in "biuf" or a.ndim != 2 or a.shape[1] == 0:
+                raise CorpusError(f"episode {eid}: actions must be a numeric (T, d) array with "
+                                  f"d >= 1, got {a.dtype} of shape {a.shape}")
+            for k in self.state_keys:
+                if k not in e.states:
+                    e.state_matrix(self.state_keys)  # raises, naming what is there
+                v = np.asarray(e.states[k])
+                if v.dtype.kind not in "biuf" or v.ndim == 0 or v.shape[0] == 0 or v.size == 0:
+                    raise CorpusError(f"episode {eid}: state feature {k} must be a numeric "
+                                      f"array with one row per step, got {v.dtype} of shape "
+                                      f"{v.shape}")
+                width = v.size // v.shape[0]
+                if widths.setdefault(k, width) != width:
+                    raise CorpusError(f"episode {eid}: state feature {k} has width {width}, "
+                                      f"earlier episodes have {widths[k]}")
 
 
 def make_corpus(episodes: Sequence[Episode], state_keys: Sequence[str],

@@ -7,7 +7,7 @@ where t + r stays inside the same episode. Everything that does not depend on th
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,7 +15,8 @@ from numpy.typing import NDArray
 from .corpus import Corpus
 from .errors import ConfigError, CorpusError
 
-__all__ = ["ShiftDesign", "build_design", "demo_split", "make_rng", "shift_grid"]
+__all__ = ["ShiftDesign", "action_changes", "build_design", "demo_split", "make_rng",
+           "shift_grid"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -68,6 +69,8 @@ class ShiftDesign:
     episode: IntArray
     motion: FloatArray
     n_episodes: int
+    _motion_masks: dict[float, BoolArray] = field(default_factory=dict, init=False,
+                                                  repr=False, compare=False)
 
     @property
     def n_rows(self) -> int:
@@ -80,16 +83,42 @@ class ShiftDesign:
         return self.has_delta & (lo >= 0) & (hi < self.ep_len)
 
     def motion_mask(self, percentile: float | None) -> BoolArray:
-        """Rows at or above the given percentile of motion (all observed rows if None)."""
+        """Rows at or above the given percentile of motion (all observed rows if None).
+        Computed once per percentile (the estimator and the audit both ask); a copy is
+        returned."""
         if percentile is None or percentile <= 0:
             return self.has_delta.copy()
         if not 0 <= percentile < 100:
             raise ConfigError(f"motion_percentile must lie in [0, 100), got {percentile}")
-        thr = float(np.percentile(self.motion[self.has_delta], percentile))
-        return self.has_delta & (self.motion >= thr)
+        key = float(percentile)
+        cached = self._motion_masks.get(key)
+        if cached is None:
+            thr = float(np.percentile(self.motion[self.has_delta], percentile))
+            cached = self.has_delta & (self.motion >= thr)
+            self._motion_masks[key] = cached
+        return cached.copy()
 
     def rows_of(self, episode_mask: BoolArray) -> BoolArray:
         return episode_mask[self.episode]
+
+
+#: a column larger than this in magnitude could overflow squares, sums and differences
+_HUGE = 2.0 ** 100
+
+
+def _tame(x: FloatArray) -> FloatArray:
+    """Columns of magnitude above 2**100 (units the sums of squares would overflow on, e.g.
+    values near 1e300) divided by a power of two. That is exact, and every estimator
+    standardises its inputs, so the scores are those of the data in sensible units."""
+    if x.size == 0:
+        return x
+    big = np.abs(x).max(axis=0)
+    cols = np.flatnonzero(big > _HUGE)
+    if cols.size == 0:
+        return x
+    out = x.copy()
+    out[:, cols] = np.ldexp(x[:, cols], -np.frexp(big[cols])[1])
+    return out
 
 
 def build_design(corpus: Corpus) -> ShiftDesign:
@@ -98,8 +127,8 @@ def build_design(corpus: Corpus) -> ShiftDesign:
     mats = [e.state_matrix(corpus.state_keys) for e in eps]
     Ts = np.array([m.shape[0] for m in mats], dtype=np.int64)        # states per episode
     nd = np.minimum(Ts - 1, T)                                       # observed changes
-    actions = np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps])
-    s_all = np.concatenate(mats)
+    actions = _tame(np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps]))
+    s_all = _tame(np.concatenate(mats))
     n = int(T.sum())
     # Row r of episode e, local step t: its state is s_all[s_start[e] + t] when t < Ts[e].
     episode = np.repeat(np.arange(len(eps), dtype=np.int64), T)
@@ -109,11 +138,16 @@ def build_design(corpus: Corpus) -> ShiftDesign:
     ep_len = T[episode]
     has_delta = local_t < nd[episode]
     src = s_start[episode] + local_t
-    states = np.zeros((n, s_all.shape[1]))
+    # Row gathers (clipped indices only land on rows that are zeroed right after), which is
+    # much faster than boolean-mask assignment; the values are the same.
+    s_all = np.ascontiguousarray(s_all)
     has_state = local_t < Ts[episode]
-    states[has_state] = s_all[src[has_state]]
-    deltas = np.zeros_like(states)
-    deltas[has_delta] = s_all[src[has_delta] + 1] - s_all[src[has_delta]]
+    states = np.take(s_all, src, axis=0, mode="clip")
+    if not has_state.all():
+        states[~has_state] = 0.0
+    deltas = np.take(s_all, src + 1, axis=0, mode="clip")
+    deltas -= states
+    deltas[~has_delta] = 0.0
     if not has_delta.any():
         raise CorpusError("no episode has an observed state change")
     sd = deltas[has_delta].std(axis=0)
@@ -123,3 +157,16 @@ def build_design(corpus: Corpus) -> ShiftDesign:
     return ShiftDesign(actions=actions, states=states, deltas=deltas, has_delta=has_delta,
                        local_t=local_t, ep_len=ep_len, episode=episode, motion=motion,
                        n_episodes=corpus.n_episodes)
+
+
+def action_changes(design: ShiftDesign) -> FloatArray:
+    """a_t - a_{t-1} per row (zero at each episode's first step, where it is undefined): the
+    regressor of the ``target`` action model."""
+    a = np.ascontiguousarray(design.actions)
+    if len(a) == 0:
+        return np.zeros_like(a)
+    out = np.empty_like(a)
+    out[0] = 0.0
+    np.subtract(a[1:], a[:-1], out=out[1:])     # row t minus row t - 1, then the first
+    out[design.local_t == 0] = 0.0              # step of every episode is zeroed
+    return out

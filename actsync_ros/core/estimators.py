@@ -14,7 +14,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import ShiftDesign, demo_split, make_rng, shift_grid
+from .design import ShiftDesign, action_changes, demo_split, make_rng, shift_grid
 from .errors import ConfigError
 
 __all__ = ["ShiftEstimator", "RidgeHuberEstimator", "InSampleLagEstimator",
@@ -40,6 +40,8 @@ def huber(residual: FloatArray, delta: float) -> float:
 
 
 def _scale(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    if x.shape[0] == 0:  # no rows to standardise on (e.g. none above the motion cut)
+        return np.zeros(x.shape[1:]), np.ones(x.shape[1:])
     mu = x.mean(axis=0)
     sd = x.std(axis=0)
     return mu, np.where(sd > 1e-12, sd, 1.0)
@@ -58,20 +60,16 @@ def _features(design: ShiftDesign, a_std: FloatArray, s_std: FloatArray | None,
     return cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1)
 
 
-def _shifted_actions(design: ShiftDesign, a_std: FloatArray, rows: NDArray[np.int64],
-                     shifts: NDArray[np.int64], lags: int
-                     ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """For every shift and row: [a_{t+r}, a_{t+r-1}, ..., a_{t+r-lags}], zeros where any index
-    leaves the episode, and the validity mask. Shapes (S, N, p) and (S, N)."""
-    a_pad = np.concatenate([a_std, np.zeros((1, a_std.shape[1]))])  # invalid -> the zero row
-    off = shifts[:, None, None] - np.arange(lags + 1)[None, None, :]          # S x 1 x L
-    t = design.local_t[rows][None, :, None] + off                             # S x N x L
-    inside = (t >= 0) & (t < design.ep_len[rows][None, :, None])
-    valid = inside.all(axis=2)
-    idx = np.where(valid[:, :, None], rows[None, :, None] + off, len(a_pad) - 1)
-    width = a_std.shape[1] * (lags + 1)     # explicit: `rows` may be empty
-    A = np.take(a_pad, idx.ravel(), axis=0).reshape(len(shifts), len(rows), width)
-    return A, valid
+def _huber_rows_inplace(e: FloatArray, delta: float) -> FloatArray:
+    """``_huber_sum`` of a scratch array, overwriting it (one temporary fewer)."""
+    np.abs(e, out=e)
+    q = np.minimum(e, delta)
+    q *= 0.5
+    e -= q
+    q *= 2.0
+    e *= q
+    out: FloatArray = e.sum(axis=-1)
+    return out
 
 
 def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
@@ -87,59 +85,127 @@ def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
                              y_std: FloatArray, tr: NDArray[np.int64], va: NDArray[np.int64],
                              shifts: NDArray[np.int64], lags: int, alpha: float, delta: float,
-                             with_submodel: bool = False
+                             with_submodel: bool = False, min_local: int = 0
                              ) -> tuple[FloatArray, FloatArray | None]:
     """Held-out Huber score of a ridge fit from [shifted actions, covariates z] to y, for all
-    shifts at once: per-shift sufficient statistics by batched matrix products, one batched
-    solve. Equivalent to fitting each shift separately on its valid rows."""
+    shifts: per shift, the sufficient statistics of its valid training rows (one Gram matrix
+    of [A, Z, Y]), then one batched solve, then the Huber loss on its valid held-out rows.
+    Equivalent to fitting each shift separately on its valid rows. Working one shift at a time
+    keeps every temporary small (cache-sized), which is what makes this fast."""
     S = len(shifts)
-    A, m = _shifted_actions(design, a_std, tr, shifts, lags)
-    Z, Y = z_std[tr], y_std[tr]
-    w = m.astype(np.float64)                                                  # S x N
-    pa, q, dy = A.shape[2], Z.shape[1], Y.shape[1]
+    if len(tr) == 0 or len(va) == 0:  # nothing to fit or to score on: no shift is scored
+        return np.full(S, np.nan), (np.full(S, np.nan) if with_submodel else None)
+    pa, q, dy = a_std.shape[1] * (lags + 1), z_std.shape[1], y_std.shape[1]
     p = pa + q
-    n = w.sum(axis=1)                                                         # S
-    At = A.transpose(0, 2, 1)
-    # Uncentred moments of X = [A, Z] and X'Y per shift; Z-only blocks from per-row products.
-    XX = np.empty((S, p, p))
-    XX[:, :pa, :pa] = np.matmul(At, A)
-    XX[:, :pa, pa:] = np.matmul(At, Z)
-    XX[:, pa:, :pa] = XX[:, :pa, pa:].transpose(0, 2, 1)
-    XX[:, pa:, pa:] = (w @ (Z[:, :, None] * Z[:, None, :]).reshape(len(tr), -1)).reshape(S, q, q)
-    XY = np.empty((S, p, dy))
-    XY[:, :pa] = np.matmul(At, Y)
-    XY[:, pa:] = (w @ (Z[:, :, None] * Y[:, None, :]).reshape(len(tr), -1)).reshape(S, q, dy)
-    sx = np.concatenate([np.matmul(w[:, None, :], A)[:, 0, :], w @ Z], axis=1)   # S x p
-    sy = w @ Y                                                                # S x dy
+    lag_off = np.arange(lags + 1, dtype=np.int64)
+    m_tr = _valid_rows(design, tr, shifts, lags, min_local)                   # S x Ntr
+    m_va = _valid_rows(design, va, shifts, lags, min_local)                   # S x Nva
+    # Training rows: [Z, Y] per row is the same for every shift; only A moves. The [Z, Y]
+    # moments of a shift are those of all training rows less its few invalid ones (rows
+    # whose shifted action leaves the episode), and A is gathered with a zero row in place
+    # of the invalid ones, so its cross moments need no masking.
+    ZY = np.concatenate([z_std[tr], y_std[tr]], axis=1)
+    A = np.empty((len(tr), pa))                # the shifted actions, rewritten per shift
+    Al = A if lags == 0 else np.empty((len(tr), a_std.shape[1]))
+    zy_mm = ZY.T @ ZY
+    zy_s = ZY.sum(axis=0)
+    da = a_std.shape[1]
+    a_pad = np.empty((len(a_std) + 1, da))    # row-major: a gathered row is one memcpy
+    a_pad[:-1] = a_std
+    a_pad[-1] = 0.0
+    zero = len(a_pad) - 1
+    G = np.empty((S, p, p))
+    B = np.empty((S, p, dy))
+    xm = np.zeros((S, p))
+    ym = np.zeros((S, dy))
+    n = m_tr.sum(axis=1)
     ok = n > p + 1
-    nn = np.where(ok, n, 1.0)
-    xm, ym = sx / nn[:, None], sy / nn[:, None]
-    G = XX - nn[:, None, None] * xm[:, :, None] * xm[:, None, :] + alpha * np.eye(p)
-    B = XY - nn[:, None, None] * xm[:, :, None] * ym[:, None, :]
-    G[~ok] = np.eye(p)
+    eye = alpha * np.eye(p)
+    M = np.empty((p + dy, p + dy))
+    s = np.empty(p + dy)
+    ones = np.ones(len(tr))
+    for j in range(S):
+        if not ok[j]:
+            G[j] = np.eye(p)
+            B[j] = 0.0
+            continue
+        mj = m_tr[j]
+        for lag in range(lags + 1):
+            idx = np.where(mj, tr + (int(shifts[j]) - int(lag_off[lag])), zero)
+            np.take(a_pad, idx, axis=0, out=Al, mode="clip")
+            if lags:
+                A[:, lag * da:(lag + 1) * da] = Al
+        inv = np.flatnonzero(~mj)
+        M[:pa, :pa] = A.T @ A
+        M[:pa, pa:] = A.T @ ZY
+        M[pa:, :pa] = M[:pa, pa:].T
+        s[:pa] = ones @ A
+        if 2 * len(inv) > len(tr):   # mostly invalid: the valid rows directly
+            Zi = ZY[np.flatnonzero(mj)]
+            M[pa:, pa:] = Zi.T @ Zi
+            s[pa:] = Zi.sum(axis=0)
+        elif len(inv):
+            Zi = ZY[inv]
+            M[pa:, pa:] = zy_mm - Zi.T @ Zi
+            s[pa:] = zy_s - Zi.sum(axis=0)
+        else:
+            M[pa:, pa:] = zy_mm
+            s[pa:] = zy_s
+        nj = float(n[j])
+        mu = s / nj
+        xm[j], ym[j] = mu[:p], mu[p:]
+        C = M - nj * mu[:, None] * mu[None, :]
+        G[j] = C[:p, :p] + eye
+        B[j] = C[:p, p:]
     W = np.linalg.solve(G, B)                                                 # S x p x dy
-    # Held-out rows.
-    Av, mv = _shifted_actions(design, a_std, va, shifts, lags)
-    Zv, Yv = z_std[va], y_std[va]
-    nv = mv.sum(axis=1)
+    c0 = ym - np.einsum("sp,spy->sy", xm, W)
+    Wa = c0a = None
+    if with_submodel and q > 0:
+        # The actions-only model is a sub-block of the same centred system.
+        Wa = np.linalg.solve(G[:, :pa, :pa], B[:, :pa])
+        c0a = ym - np.einsum("sp,spy->sy", xm[:, :pa], Wa)
+    full = np.full(S, np.nan)
+    sub = np.full(S, np.nan) if Wa is not None else None
+    # Held-out rows: [Av | Zv], Av gathered per shift (zero rows where invalid); the loss of
+    # the invalid rows is dropped by the mask.
+    Av = np.empty((len(va), pa))
+    Avl = Av if lags == 0 else np.empty((len(va), a_std.shape[1]))
+    Zv = z_std[va]
+    Yv = y_std[va]
+    nv = m_va.sum(axis=1)
+    for j in range(S):
+        if not ok[j] or nv[j] == 0:
+            continue
+        mj = m_va[j]
+        for lag in range(lags + 1):
+            idx = np.where(mj, va + (int(shifts[j]) - int(lag_off[lag])), zero)
+            np.take(a_pad, idx, axis=0, out=Avl, mode="clip")
+            if lags:
+                Av[:, lag * da:(lag + 1) * da] = Avl
+        pred = Av @ W[j, :pa]
+        if q:
+            pred += Zv @ W[j, pa:]
+        pred += c0[j]
+        pred -= Yv
+        w = mj.astype(np.float64)
+        full[j] = float(w @ _huber_rows_inplace(pred, delta)) / (float(nv[j]) * dy)
+        if sub is not None and Wa is not None and c0a is not None:
+            pred_a = Av @ Wa[j]
+            pred_a += c0a[j]
+            pred_a -= Yv
+            sub[j] = float(w @ _huber_rows_inplace(pred_a, delta)) / (float(nv[j]) * dy)
+    return full, sub
 
-    def score(pred: FloatArray) -> FloatArray:
-        pred -= Yv[None]
-        loss = _huber_sum(pred, delta)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = np.einsum("sn,sn->s", loss, mv.astype(np.float64)) / (nv * dy)
-        out[~ok | (nv == 0)] = np.nan
-        return np.asarray(out, dtype=np.float64)
 
-    pred = np.matmul(Av, W[:, :pa]) + np.matmul(Zv, W[:, pa:])               # S x Nv x dy
-    pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]
-    full = score(pred)
-    if not with_submodel or q == 0:
-        return full, None
-    # The actions-only model is a sub-block of the same centred system: no new statistics.
-    Wa = np.linalg.solve(G[:, :pa, :pa], B[:, :pa])
-    pred_a = np.matmul(Av, Wa) + (ym - np.einsum("sp,spy->sy", xm[:, :pa], Wa))[:, None, :]
-    return full, score(pred_a)
+def _valid_rows(design: ShiftDesign, rows: NDArray[np.int64], shifts: NDArray[np.int64],
+                lags: int, min_local: int) -> NDArray[np.bool_]:
+    """S x N: whether a_{t+r-lags} .. a_{t+r} all lie inside row t's episode (and at or after
+    local step ``min_local``)."""
+    t = design.local_t[rows][None, :]
+    lo = t + shifts[:, None] - lags
+    hi = t + shifts[:, None]
+    out: NDArray[np.bool_] = (lo >= min_local) & (hi < design.ep_len[rows][None, :])
+    return out
 
 
 class _Base:
@@ -170,6 +236,11 @@ class RidgeHuberEstimator(_Base):
     ``action_lags`` and ``state_covariate`` add covariates (earlier actions, the current
     state) without changing the interface; absolute position-target actions need them.
     ``n_splits`` > 1 averages the score over that many seeded demo-level splits.
+
+    ``action_model`` picks what the shifted regressor is (``core/action_models.py``):
+    ``delta`` (the actions themselves, the paper's model) or ``target`` (absolute position
+    targets: the change of the target a_{t+r} - a_{t+r-1}, always with the previous state
+    change as the arm's momentum, no ensemble).
     """
 
     name: ClassVar[str] = "ridge"
@@ -178,7 +249,8 @@ class RidgeHuberEstimator(_Base):
     def __init__(self, alpha: float = 0.01, delta: float = 1.0, motion_percentile: float = 60.0,
                  train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1,
                  action_lags: int = 0, state_covariate: bool = False,
-                 velocity_covariate: bool = False, ensemble: bool = True) -> None:
+                 velocity_covariate: bool = False, ensemble: bool = True,
+                 action_model: str = "delta") -> None:
         self.alpha = alpha
         self.delta = delta
         self.motion_percentile = motion_percentile
@@ -189,6 +261,7 @@ class RidgeHuberEstimator(_Base):
         self.state_covariate = state_covariate
         self.velocity_covariate = velocity_covariate
         self.ensemble = ensemble
+        self.action_model = action_model
 
     def _validate(self) -> None:
         if not self.alpha >= 0:
@@ -199,6 +272,8 @@ class RidgeHuberEstimator(_Base):
             raise ConfigError(f"n_splits must be >= 1, got {self.n_splits}")
         if int(self.action_lags) < 0:
             raise ConfigError(f"action_lags must be >= 0, got {self.action_lags}")
+        if self.action_model not in ("delta", "target"):
+            raise ConfigError(f"action_model must be delta or target, got {self.action_model!r}")
 
     def fit(self, design: ShiftDesign, max_shift: int) -> RidgeHuberEstimator:
         self._validate()
@@ -225,8 +300,11 @@ class RidgeHuberEstimator(_Base):
                      moving: NDArray[np.bool_], train_rows: NDArray[np.bool_]
                      ) -> tuple[list[FloatArray], list[float]]:
         lags = int(self.action_lags)
-        a_mu, a_sd = _scale(design.actions[train_rows])
-        a_std = (design.actions - a_mu) / a_sd
+        target = self.action_model == "target"
+        raw = action_changes(design) if target else design.actions
+        min_local = 1 if target else 0
+        a_mu, a_sd = _scale(raw[train_rows])
+        a_std = (raw - a_mu) / a_sd
         s_std = None
         if self.state_covariate:
             s_mu, s_sd = _scale(design.states[train_rows])
@@ -235,20 +313,22 @@ class RidgeHuberEstimator(_Base):
         y_std = (design.deltas - y_mu) / y_sd
         usable = moving
         v_std = None
-        if self.velocity_covariate:  # the previous state change must be observed
+        if self.velocity_covariate or target:  # the previous state change must be observed
             usable = moving & (design.local_t >= 1)
             v_std = np.zeros_like(y_std)
             v_std[1:] = y_std[:-1]
         extra = [m for m in (s_std, v_std) if m is not None]
-        z_std = np.concatenate(extra, axis=1) if extra else np.zeros((design.n_rows, 0))
+        z_std = (extra[0] if len(extra) == 1 else np.concatenate(extra, axis=1) if extra
+                 else np.zeros((design.n_rows, 0)))
         tr_all = np.flatnonzero(usable & train_rows)
         va_all = np.flatnonzero(usable & ~train_rows)
         scores, sub_scores = _ridge_scores_all_shifts(
             design, a_std, z_std, y_std, tr_all, va_all, shifts, lags, self.alpha, self.delta,
-            with_submodel=self.velocity_covariate and self.ensemble)
+            with_submodel=self.velocity_covariate and self.ensemble and not target,
+            min_local=min_local)
         # Coupling baseline: the same model without the actions (the train mean, or a ridge
         # on the non-action covariates) on the zero-shift rows.
-        ok0 = design.pair_mask(0, lags) & usable
+        ok0 = design.pair_mask(0, lags + min_local) & usable
         tr0, va0 = np.flatnonzero(ok0 & train_rows), np.flatnonzero(ok0 & ~train_rows)
         base = np.nan
         if len(va0) and len(tr0):

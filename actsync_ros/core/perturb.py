@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .corpus import Corpus, Episode
-from .errors import ConfigError
+from .errors import ConfigError, CorpusError
 from .repair import label_shift
 
 __all__ = ["label_shift", "circular_shift", "reverse_actions", "action_noise",
@@ -68,10 +68,20 @@ def _delay_episode(ep: Episode, offsets: NDArray[np.float64]) -> Episode | None:
                    timestamps=ts)
 
 
+def _kept(corpus: Corpus, eps: list[Episode | None], what: str) -> Corpus:
+    """The delayed corpus; like a label shift, a delay that drops all episodes or more than
+    half of them (too short for it) is refused."""
+    kept = [e for e in eps if e is not None]
+    n, dropped = len(eps), len(eps) - len(kept)
+    if n and dropped * 2 > n:
+        raise CorpusError(f"{what} drops {dropped} of {n} episodes (too short for it)")
+    return corpus.with_episodes(kept)
+
+
 def fractional_delay(corpus: Corpus, delay: float) -> Corpus:
     """A label shift by a non-integer number of frames (interpolated actions)."""
     eps = [_delay_episode(e, np.full(e.n_steps, float(delay))) for e in corpus.episodes]
-    return corpus.with_episodes([e for e in eps if e is not None])
+    return _kept(corpus, eps, f"a delay of {float(delay):+g} frames")
 
 
 def jittered_delay(corpus: Corpus, mean: float, amplitude: float, rng: np.random.Generator,
@@ -80,7 +90,7 @@ def jittered_delay(corpus: Corpus, mean: float, amplitude: float, rng: np.random
     random walk, with peak deviation ``amplitude``."""
     if kind not in ("sine", "random"):
         raise ConfigError(f"kind must be 'sine' or 'random', got {kind!r}")
-    eps = []
+    eps: list[Episode | None] = []
     for e in corpus.episodes:
         t = np.arange(e.n_steps, dtype=np.float64)
         if kind == "sine":
@@ -90,10 +100,8 @@ def jittered_delay(corpus: Corpus, mean: float, amplitude: float, rng: np.random
             kernel = np.ones(int(max(period_steps // 4, 1)))
             walk = np.convolve(walk - walk.mean(), kernel / kernel.size, mode="same")
             dev = walk / max(np.abs(walk).max(), 1e-12)
-        d = _delay_episode(e, mean + amplitude * dev)
-        if d is not None:
-            eps.append(d)
-    return corpus.with_episodes(eps)
+        eps.append(_delay_episode(e, mean + amplitude * dev))
+    return _kept(corpus, eps, f"a delay of {mean:+g} ± {amplitude:g} frames")
 
 
 def mix_sessions(parts: Mapping[str, Corpus]) -> Corpus:

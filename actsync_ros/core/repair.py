@@ -2,6 +2,7 @@
 pairing step t with the action at t + offset and trimming steps where that is out of range."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -10,7 +11,8 @@ from numpy.typing import NDArray
 from .corpus import Corpus, Episode
 from .errors import CorpusError
 
-__all__ = ["Relabel", "relabel_indices", "relabel_episode", "repair", "label_shift"]
+__all__ = ["Relabel", "relabel_indices", "relabel_episode", "repair", "label_shift",
+           "kept_steps", "check_shift_keeps"]
 
 
 class Relabel(NamedTuple):
@@ -18,10 +20,31 @@ class Relabel(NamedTuple):
     source: NDArray[np.int64]  # action index each kept step takes its label from
 
 
+def kept_steps(n_steps: int, offset: int) -> int:
+    """How many steps a relabelling by ``offset`` keeps (exact for any integer offset)."""
+    return max(0, min(n_steps, n_steps - offset) - max(0, -offset))
+
+
 def relabel_indices(n_steps: int, offset: int) -> Relabel:
     """Steps t with 0 <= t + offset < n_steps, labelled by a_{t+offset}."""
-    t = np.arange(max(0, -offset), min(n_steps, n_steps - offset), dtype=np.int64)
+    offset = int(offset)
+    lo = min(max(0, -offset), n_steps)
+    t = np.arange(lo, lo + kept_steps(n_steps, offset), dtype=np.int64)
     return Relabel(t, t + offset)
+
+
+def check_shift_keeps(lengths: Sequence[int], offset: int, what: str = "episodes") -> int:
+    """Refuse a relabelling that empties the data or drops more than half of it: a shift
+    that long is a typo, not a repair. Returns how many are dropped."""
+    n = len(lengths)
+    dropped = sum(1 for T in lengths if kept_steps(int(T), int(offset)) == 0)
+    if n and dropped == n:
+        raise CorpusError(f"a shift of {int(offset):+d} drops all {n} {what} (each is too "
+                          f"short for it: the longest has {max(lengths)} steps)")
+    if dropped * 2 > n:
+        raise CorpusError(f"a shift of {int(offset):+d} drops {dropped} of {n} {what} (too "
+                          f"short for it), more than half")
+    return dropped
 
 
 def relabel_episode(ep: Episode, offset: int) -> Episode:
@@ -40,8 +63,15 @@ def relabel_episode(ep: Episode, offset: int) -> Episode:
 
 
 def repair(corpus: Corpus, shift: int) -> Corpus:
-    """Replace each label by a_{t+shift}, keeping the steps where that is valid."""
-    return corpus.with_episodes([relabel_episode(e, shift) for e in corpus.episodes])
+    """Replace each label by a_{t+shift}, keeping the steps where that is valid. Episodes too
+    short for the shift are dropped; a shift that drops more than half of them is refused
+    (``CorpusError``)."""
+    shift = int(shift)
+    lengths = [e.n_steps for e in corpus.episodes]
+    check_shift_keeps(lengths, shift)
+    return corpus.with_episodes([relabel_episode(e, shift) for e, T in zip(corpus.episodes,
+                                                                           lengths)
+                                 if kept_steps(T, shift) > 0])
 
 
 def label_shift(corpus: Corpus, k: int) -> Corpus:

@@ -41,6 +41,19 @@ class AuditReport:
     n_pairs: int = 0
     tau: float = 0.10
     extras: dict[str, Any] = field(default_factory=dict)
+    action_model: str = "delta"                   # delta | target (auto is resolved)
+    action_model_reason: str = ""                 # why (auto says what it compared)
+    max_shift_s: float | None = None              # the search range in seconds
+    expected_shift: int | None = None             # declared offset (frames) decisions are
+                                                  # relative to, target data only
+    channels: tuple[dict[str, Any], ...] = ()     # per dimension group (arms, hands, ...)
+
+    @property
+    def repair_shift(self) -> int:
+        """The shift a repair writes: the estimate, relative to a declared expected offset."""
+        if self.action_model == "target" and self.expected_shift is not None:
+            return int(self.shift - self.expected_shift)
+        return int(self.shift)
 
     @property
     def shift_s(self) -> float | None:
@@ -74,7 +87,13 @@ class AuditReport:
             "coupling": num(self.coupling),
             "n_pairs": self.n_pairs,
             "tau": self.tau,
+            "action_model": self.action_model,
+            "action_model_reason": self.action_model_reason,
+            "max_shift_s": self.max_shift_s,
+            "expected_shift": self.expected_shift,
         }
+        if self.channels:
+            out["channels"] = [dict(c) for c in self.channels]
         out.update(self.extras)
         return out
 
@@ -93,6 +112,27 @@ class AuditReport:
                      for s in self.sessions]
             lines.append("sessions " + ("agree" if self.sessions_agree else "DISAGREE")
                          + " (" + ", ".join(parts) + ")")
+            names = self.extras.get("input_meta", {}).get("session_names") or ()
+            moved = [n["session"] for n in names
+                     if isinstance(n, dict) and n.get("named_by") != "file stem"]
+            if moved:  # say why these sessions are not named by the file stem
+                lines.append("sessions named by path where input file stems collide: "
+                             + ", ".join(moved))
+        if self.action_model != "delta":
+            exp = ("" if self.expected_shift is None
+                   else f", expected shift {self.expected_shift:+d}")
+            lines.append(f"action model {self.action_model}{exp}")
+        for i, c in enumerate(self.channels):
+            lines.append(f"channel {c['name']} (dims {_dims(c['action_dims'])}): shift "
+                         f"{c['shift']:+d}, confidence {c['confidence']:.3f}, {c['decision']}"
+                         + (" (the top level)" if i == 0 else ""))
         lines.append(f"decision: {self.decision.upper()}")
         lines.extend(f"  - {r}" for r in self.reasons)
         return "\n".join(lines)
+
+
+def _dims(dims: list[int]) -> str:
+    """0-13 for a run, else a comma list."""
+    if dims and dims == list(range(dims[0], dims[-1] + 1)):
+        return f"{dims[0]}-{dims[-1]}" if len(dims) > 1 else str(dims[0])
+    return ",".join(map(str, dims))

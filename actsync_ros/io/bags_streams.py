@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from .errors import ReaderError
 
 __all__ = ["FieldTable", "STATE_TYPES", "COMMAND_TYPES", "SCALAR_TYPES", "extractor",
-           "default_field", "has_header"]
+           "default_field", "has_header", "feature_name", "JOINT_STATE", "JOINT_FIELDS"]
 
 Extract = Callable[[Any], Sequence[float]]
 
@@ -80,6 +80,46 @@ COMMAND_TYPES = ("geometry_msgs/msg/TwistStamped", "trajectory_msgs/msg/JointTra
 SCALAR_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
 _HEADERLESS = {"std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray",
                "std_msgs/msg/Float64", "std_msgs/msg/Float32"}
+
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+#: JointState fields whose values follow the message's name list
+JOINT_FIELDS = ("position", "velocity", "effort", "position_or_velocity")
+
+#: (type, field) -> (feature suffix, trailing topic words the suffix replaces)
+_POSE_WORDS = ("pose", "eef", "ee", "end_effector")
+_JOINT_WORDS = ("joint_states", "joint_state", "joints", "states", "state")
+_NAMES: dict[tuple[str, str], tuple[str, tuple[str, ...]]] = {
+    ("geometry_msgs/msg/PoseStamped", "position"): ("eef_pos", _POSE_WORDS),
+    ("geometry_msgs/msg/PoseStamped", "orientation"): ("eef_quat", _POSE_WORDS),
+    ("geometry_msgs/msg/PoseStamped", "pose"): ("eef_pose", _POSE_WORDS),
+    (JOINT_STATE, "position"): ("joint_pos", _JOINT_WORDS),
+    (JOINT_STATE, "velocity"): ("joint_vel", _JOINT_WORDS),
+    (JOINT_STATE, "effort"): ("joint_effort", _JOINT_WORDS),
+    (JOINT_STATE, "position_or_velocity"): ("joint_pos_or_vel", _JOINT_WORDS),
+}
+
+
+def feature_name(topic: str, msgtype: str, field: str) -> str:
+    """A state feature named by what it holds, in RoboMimic's style: the topic's path with its
+    trailing type words replaced by the quantity (``/robot0/eef_pose`` position ->
+    ``robot0_eef_pos``, orientation -> ``robot0_eef_quat``; ``/robot0/joint_states``
+    position -> ``robot0_joint_pos``). Arrays keep the topic's name (``/object/state`` ->
+    ``object_state``), with ``_FIELD`` appended for a field other than the default."""
+    base = "_".join(p for p in topic.strip("/").split("/") if p)
+    named = _NAMES.get((msgtype, field))
+    if named is None:
+        base = base or "state"
+        default = TYPES[msgtype].state_default if msgtype in TYPES else field
+        return base if field == default else f"{base}_{field}"
+    suffix, words = named
+    stem, changed = base, True
+    while changed and stem:
+        changed = False
+        for w in words:
+            if stem == w or stem.endswith("_" + w):
+                stem, changed = stem[: max(len(stem) - len(w) - 1, 0)], True
+    return f"{stem}_{suffix}" if stem else suffix
 
 
 def has_header(msgtype: str) -> bool:

@@ -9,25 +9,34 @@ from typing import Any
 from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
 
-__all__ = ["load", "detect_format", "FORMATS", "apply_session_map"]
+__all__ = ["load", "detect_format", "FORMATS", "apply_session_map", "session_names"]
 
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 
 
 def detect_format(path: Path) -> str:
-    """One of robomimic, robosuite-raw, rosbag2, mcap, ros1bag."""
+    """One of robomimic, robosuite-raw, rosbag2, mcap, ros1bag, lerobot."""
+    from .paths import require_regular
+
     path = Path(path)
+    require_regular(path)  # a FIFO or device would block the read below
     if not path.exists():
         raise ReaderError(f"{path}: no such file or directory")
     if path.is_dir():
+        if (path / "meta" / "info.json").is_file():
+            return "lerobot"
         marks = ("metadata.yaml",)
         if any((path / m).exists() for m in marks) or any(path.glob("*.mcap")) \
                 or any(path.glob("*.db3")):
             return "rosbag2"
         raise ReaderError(f"{path}: directory is not a ROS 2 bag "
-                          f"(no metadata.yaml, .mcap or .db3)")
-    with open(path, "rb") as fh:
-        head = fh.read(16)
+                          f"(no metadata.yaml, .mcap or .db3) or a LeRobot dataset "
+                          f"(no meta/info.json)")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError as err:
+        raise ReaderError(f"{path}: cannot read input ({err.strerror or err})") from err
     if head.startswith(_HDF5_MAGIC):
         from .robomimic import is_raw_robosuite, open_hdf5
 
@@ -68,7 +77,15 @@ def _read_bag(path: Path, **kw: Any) -> Corpus:
                     session=kw.get("session"), config=kw.get("bag_config"))
 
 
+def _read_lerobot(path: Path, **kw: Any) -> Corpus:
+    from .lerobot import read_lerobot
+
+    return read_lerobot(path, state_keys=kw.get("state_keys"), action_key=kw.get("action_key"),
+                        session=kw.get("session"))
+
+
 FORMATS: dict[str, Callable[..., Corpus]] = {
+    "lerobot": _read_lerobot,
     "robomimic": _read_robomimic,
     "robosuite-raw": _read_raw,
     "rosbag2": _read_bag,
@@ -89,17 +106,21 @@ def apply_session_map(corpus: Corpus, mapping: Mapping[str, str]) -> Corpus:
 
 
 def load_session_map(path: Path) -> dict[str, str]:
+    from .paths import read_small_text
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ReaderError(f"{path}: cannot read session map ({err.strerror})") from err
+    text = read_small_text(path, "session map")  # bounded; a FIFO or device is refused
     try:
         data = json.loads(text) if path.suffix == ".json" else _yaml(text)
-    except ValueError as err:
-        raise ReaderError(f"{path}: session map is not valid JSON/YAML ({err})") from err
+    except (ValueError, RecursionError) as err:
+        why = (str(err).splitlines() or [type(err).__name__])[0][:200]
+        raise ReaderError(f"{path}: session map is not valid JSON/YAML ({why})") from err
     if not isinstance(data, dict):
         raise ReaderError(f"{path}: session map must map episode ids to session names")
+    for k, v in data.items():  # str() of a YAML alias bomb would never end
+        if not isinstance(k, str | int) or not isinstance(v, str | int | float):
+            raise ReaderError(f"{path}: session map entry {str(k)[:40]!r} must map an "
+                              f"episode id to a session name, got {type(v).__name__}")
     return {str(k): str(v) for k, v in data.items()}
 
 
@@ -125,20 +146,79 @@ def _merge_meta(metas: Sequence[Mapping[str, object]]) -> dict[str, object]:
     return out
 
 
-def load(*inputs: str | Path, state_keys: Sequence[str] | None = None,
+def session_names(inputs: Sequence[str | Path]) -> tuple[list[str], list[bool]]:
+    """One distinct session name per input, and whether it differs from the input's stem.
+
+    An input is named by its file stem. Inputs whose stems collide (``lift.mcap lift.bag``,
+    ``a/x.hdf5 b/x.hdf5``) are named instead by the shortest tail of their paths that tells
+    them apart (``lift.mcap``, ``a/x.hdf5``); the same path given twice gets ``#2``, ``#3``.
+    """
+    paths = [Path(p) for p in inputs]
+    stems = [p.stem or p.name or p.resolve().name for p in paths]
+    names = list(stems)
+    for stem in {s for s in stems if stems.count(s) > 1}:
+        group = [i for i, s in enumerate(stems) if s == stem]
+        parts = [paths[i].resolve().parts for i in group]
+        depth = max(len(x) for x in parts)
+        for n in range(1, depth + 1):
+            tails = ["/".join(x[-n:]) for x in parts]
+            if len(set(tails)) == len(tails):
+                break
+        for i, tail in zip(group, tails):
+            names[i] = tail
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):  # the same input given more than once
+        seen[name] = seen.get(name, 0) + 1
+        if seen[name] > 1:
+            names[i] = f"{name}#{seen[name]}"
+    return names, [n != s for n, s in zip(names, stems)]
+
+
+def _input_path(raw: object) -> Path:
+    if not isinstance(raw, (str, Path)) or not str(raw):
+        raise ReaderError(f"an input must be a file or directory path, got {raw!r:.60}")
+    return Path(raw)
+
+
+def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
          state_topic: str | None = None, action_topic: str | None = None,
          sessions: Mapping[str, str] | str | Path | None = None,
-         bag_config: Mapping[str, Any] | None = None) -> Corpus:
-    """Read inputs into one corpus. With several inputs and no per-episode session attribute,
-    each input is its own session (named by its file stem)."""
+         bag_config: Mapping[str, Any] | None = None, action_key: str | None = None
+         ) -> Corpus:
+    """Read one or more inputs (any supported format, detected from content) into one corpus.
+
+    - ``state_keys`` (None): the observation keys used as state, a list or ``"k1,k2"``;
+      None picks ``robot0_eef_pos`` (or another ``*eef_pos``).
+    - ``state_topic``, ``action_topic`` (None): bag/MCAP topics of the state and the
+      commands; None picks them by message type.
+    - ``sessions`` (None): a mapping, or a JSON/YAML file, of episode id (``demo_3`` or
+      ``file.hdf5:demo_3``) or input session name to session name.
+    - ``bag_config`` (None): the ``bags:`` section of a settings file, as a mapping.
+    - ``action_key`` (None): the action feature of a LeRobot dataset (None: ``action``).
+
+    Sessions: an episode's own ``session`` attribute wins; otherwise each input is one session
+    named by its file stem, and inputs whose stems collide are named by the shortest path tail
+    that tells them apart (``lift.mcap`` and ``lift.bag``; ``a/x.hdf5`` and ``b/x.hdf5``), so
+    two inputs are never merged into one session silently. ``corpus.meta["session_names"]``
+    lists the name given to each input. With several inputs, episode ids are prefixed
+    ``<file name>:`` (by the session name where file names collide).
+
+    Raises `ReaderError` for a missing, unsupported or malformed input, `CorpusError` for
+    content that cannot form a corpus, `ConfigError` for a bad ``bag_config``. No auditing.
+    """
     if not inputs:
         raise ReaderError("no input given")
+    paths = [_input_path(raw) for raw in inputs]
+    if isinstance(state_keys, str):
+        state_keys = [k for k in state_keys.split(",") if k.strip()]
+    names, renamed = session_names(paths)
+    several = len(paths) > 1
     parts: list[Corpus] = []
-    for raw in inputs:
-        path = Path(raw)
+    for path, name, moved in zip(paths, names, renamed):
         fmt = detect_format(path)
         parts.append(FORMATS[fmt](path, state_keys=state_keys, state_topic=state_topic,
-                                  action_topic=action_topic, bag_config=bag_config))
+                                  action_topic=action_topic, bag_config=bag_config,
+                                  action_key=action_key, session=name if moved else None))
     keys = parts[0].state_keys
     for p in parts[1:]:
         if p.state_keys != keys:
@@ -146,17 +226,23 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | None = None,
                               f"pass --state-keys")
     periods = {p.period_s for p in parts if p.period_s is not None}
     period = periods.pop() if len(periods) == 1 else None
-    if len(parts) > 1:
+    if several:
         eps = []
-        for p, raw in zip(parts, inputs):
+        for p, path, name, moved in zip(parts, paths, names, renamed):
+            prefix = name if moved else path.name
             for e in p.episodes:
                 eps.append(Episode(states=e.states, actions=e.actions,
-                                   episode_id=f"{Path(raw).name}:{e.episode_id}",
+                                   episode_id=f"{prefix}:{e.episode_id}",
                                    session=e.session, timestamps=e.timestamps))
     else:
         eps = list(parts[0].episodes)
-    corpus = Corpus(tuple(eps), keys, period, tuple(str(i) for i in inputs),
-                    _merge_meta([p.meta for p in parts]))
+    meta = _merge_meta([p.meta for p in parts])
+    if several:
+        meta["session_names"] = [
+            {"input": str(path), "session": name,
+             "named_by": "path (stems collide)" if moved else "file stem"}
+            for path, name, moved in zip(paths, names, renamed)]
+    corpus = Corpus(tuple(eps), keys, period, tuple(str(i) for i in inputs), meta)
     if sessions is not None:
         mapping = sessions if isinstance(sessions, Mapping) else load_session_map(Path(sessions))
         corpus = apply_session_map(corpus, mapping)

@@ -20,8 +20,8 @@ class StreamStats(NamedTuple):
 
 def clean_stream(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray, StreamStats]:
     """Drop non-finite rows, then rows whose stamp does not increase (counted, never silent)."""
-    t = np.asarray(t, dtype=np.float64)
-    x = np.asarray(x, dtype=np.float64).reshape(len(t), -1)
+    t = np.asarray(t, dtype=np.float64).ravel()
+    x = _rows(np.asarray(x, dtype=np.float64), len(t))
     n = len(t)
     finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
     t, x = t[finite], x[finite]
@@ -38,6 +38,15 @@ def clean_stream(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray, 
             else:
                 out_of_order += 1
     return t[keep], x[keep], StreamStats(n, int(n - finite.sum()), out_of_order, duplicates)
+
+
+def _rows(x: FloatArray, n: int) -> FloatArray:
+    """``x`` as ``n`` rows (``(0, d)`` stays ``(0, d)``; reshape cannot infer d from 0)."""
+    if n == 0:
+        return x.reshape(0, x.shape[-1] if x.ndim == 2 else 0)
+    if x.size % n:
+        raise ValueError(f"{x.size} values do not form {n} rows")
+    return x.reshape(n, -1)
 
 
 def median_period(t: FloatArray) -> float | None:

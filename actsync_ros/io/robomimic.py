@@ -18,128 +18,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
-from ..core.corpus import Corpus, Episode
-from ..core.repair import relabel_indices
-from .atomic import atomic_output, refuse_same_file, sha256_of
+from ..core.corpus import Corpus
+from ..core.repair import check_shift_keeps, relabel_indices
+from .atomic import refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
+from .hdf5_read import (DEFAULT_STATE_KEYS, check_tree, demo_names, is_raw_robosuite,
+                        is_robomimic, open_hdf5, period_from_env_args, read_robomimic)
+from .h5write import hdf5_output
+from .interrupt import raise_if_interrupted
 
 __all__ = ["DemoRecord", "demos_from_corpus", "write_demos", "open_hdf5", "demo_names",
            "is_robomimic", "is_raw_robosuite", "read_robomimic",
            "write_relabelled", "period_from_env_args", "DEFAULT_STATE_KEYS"]
 
-DEFAULT_STATE_KEYS = ("robot0_eef_pos",)
 _DEMO = re.compile(r"^demo_(\d+)$")
-
-
-def open_hdf5(path: Path) -> h5py.File:
-    path = Path(path)
-    if not path.exists():
-        raise ReaderError(f"{path}: no such file")
-    if path.is_dir():
-        raise ReaderError(f"{path}: is a directory, not an HDF5 file")
-    try:
-        return h5py.File(path, "r")
-    except OSError as err:
-        raise ReaderError(f"{path}: not a readable HDF5 file ({err.__class__.__name__})") from err
-
-
-def demo_names(group: h5py.Group) -> list[str]:
-    """Demo group names in numeric order (demo_2 before demo_10)."""
-    names = [n for n in group.keys() if _DEMO.match(n)]
-    return sorted(names, key=lambda n: int(_DEMO.match(n).group(1)))  # type: ignore[union-attr]
-
-
-def is_robomimic(f: h5py.File) -> bool:
-    if "data" not in f or not isinstance(f["data"], h5py.Group):
-        return False
-    names = demo_names(f["data"])
-    return bool(names) and "obs" in f["data"][names[0]]
-
-
-def is_raw_robosuite(f: h5py.File) -> bool:
-    if "data" not in f or not isinstance(f["data"], h5py.Group):
-        return False
-    names = demo_names(f["data"])
-    if not names:
-        return False
-    g = f["data"][names[0]]
-    return "obs" not in g and "states" in g and "actions" in g
-
-
-def period_from_env_args(attrs: Mapping[str, Any]) -> float | None:
-    raw = attrs.get("env_args")
-    if raw is None:
-        return None
-    try:
-        env_args = json.loads(raw if isinstance(raw, str) else raw.decode())
-        freq = float(env_args.get("env_kwargs", {}).get("control_freq"))
-    except (ValueError, TypeError, AttributeError):
-        return None
-    return 1.0 / freq if freq > 0 else None
-
-
-def _pick_state_keys(obs_keys: Sequence[str], wanted: Sequence[str] | None, where: str
-                     ) -> tuple[str, ...]:
-    if wanted:
-        missing = [k for k in wanted if k not in obs_keys]
-        if missing:
-            raise ReaderError(f"{where}: unknown state key(s) {', '.join(missing)} "
-                              f"(obs has: {', '.join(sorted(obs_keys))})")
-        return tuple(wanted)
-    for k in DEFAULT_STATE_KEYS:
-        if k in obs_keys:
-            return (k,)
-    eef = sorted(k for k in obs_keys if k.endswith("eef_pos"))
-    if eef:
-        return (eef[0],)
-    raise ReaderError(f"{where}: no end-effector position in obs (has: "
-                      f"{', '.join(sorted(obs_keys))}); choose state features with --state-keys")
-
-
-def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
-                   session: str | None = None) -> Corpus:
-    """Read a RoboMimic HDF5 file. The session of an episode is its ``session`` attribute when
-    present, else ``session`` (default: the file's stem)."""
-    path = Path(path)
-    with open_hdf5(path) as f:
-        if "data" not in f or not isinstance(f["data"], h5py.Group):
-            raise ReaderError(f"{path}: HDF5 file has no 'data' group (not a RoboMimic dataset)")
-        data = f["data"]
-        names = demo_names(data)
-        if not names:
-            raise ReaderError(f"{path}: 'data' holds no demo_N groups")
-        first = data[names[0]]
-        if "obs" not in first:
-            raise ReaderError(f"{path}: {names[0]} has no 'obs' group; a raw robosuite demo "
-                              f"needs forward kinematics (actsync convert it first)")
-        keys = _pick_state_keys(list(first["obs"].keys()), state_keys, str(path))
-        default_session = session or path.stem
-        eps = []
-        for name in names:
-            g = data[name]
-            if "actions" not in g:
-                raise ReaderError(f"{path}: {name} has no 'actions' dataset")
-            acts = np.asarray(g["actions"][()], dtype=np.float64)
-            if acts.ndim != 2 or acts.shape[0] == 0:
-                raise ReaderError(f"{path}: {name}/actions has shape {acts.shape}, want (T, d)")
-            states = {}
-            for k in keys:
-                if "obs" not in g or k not in g["obs"]:
-                    raise ReaderError(f"{path}: {name} lacks obs/{k}")
-                s = np.asarray(g["obs"][k][()], dtype=np.float64)
-                s = s.reshape(s.shape[0], -1)
-                if s.shape[0] != acts.shape[0]:
-                    raise ReaderError(f"{path}: {name} has {s.shape[0]} obs/{k} rows but "
-                                      f"{acts.shape[0]} actions")
-                if "next_obs" in g and k in g["next_obs"]:
-                    last = np.asarray(g["next_obs"][k][-1], dtype=np.float64).reshape(1, -1)
-                    s = np.concatenate([s, last])
-                states[k] = s
-            sess = g.attrs.get("session", default_session)
-            sess = sess.decode() if isinstance(sess, bytes) else str(sess)
-            eps.append(Episode(states=states, actions=acts, episode_id=name, session=sess))
-        period = period_from_env_args(data.attrs)
-    return Corpus(tuple(eps), keys, period, (str(path),))
 
 
 def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:
@@ -166,55 +58,71 @@ def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: NDArray[np.int
             src.copy(item, dst, name=name)
 
 
+def _relabel_plan(src: Path, din: h5py.Group, offset: int) -> dict[str, int]:
+    """Steps of every demo to relabel (name -> T), refusing a shift that would drop all of
+    them or more than half."""
+    plan: dict[str, int] = {}
+    for name in din.keys():
+        g = din.get(name)
+        if not _DEMO.match(name) or not isinstance(g, h5py.Group) or "actions" not in g:
+            continue
+        acts = g.get("actions")
+        if not isinstance(acts, h5py.Dataset) or not acts.shape:
+            raise ReaderError(f"{src}: {name}/actions is not a per-step dataset")
+        plan[name] = int(acts.shape[0])
+    check_shift_keeps(list(plan.values()), offset, what="demos")
+    return plan
+
+
 def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str, Any]
                      ) -> dict[str, Any]:
     """Write a copy of ``src`` whose step t is labelled by a_{t+offset}, trimming invalid steps
-    in every per-step array. Demos that become empty are dropped (and removed from masks).
+    in every per-step array. Demos that become empty are dropped (and removed from masks); a
+    shift that drops all demos or more than half of them is refused (``CorpusError``).
     Atomic; refuses to overwrite the input. Returns the provenance record written."""
     src, dst = Path(src), Path(dst)
     refuse_same_file(src, dst)
+    offset = int(offset)
     with open_hdf5(src) as fin:
         if not is_robomimic(fin) and not is_raw_robosuite(fin):
             raise ReaderError(f"{src}: not a RoboMimic dataset (no data/demo_N groups)")
+        check_tree(fin, str(src))  # everything copied below resolves inside the file
+        plan = _relabel_plan(src, fin["data"], offset)
         record = {"tool": "actsync_ros", "version": __version__, **provenance,
-                  "offset": int(offset), "source": str(src), "source_sha256": sha256_of(src),
+                  "offset": offset, "source": str(src), "source_sha256": sha256_of(src),
                   "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
         dropped: list[str] = []
-        try:
-            with atomic_output(dst) as tmp:
-                with h5py.File(tmp, "w") as fout:
-                    _copy_attrs(fin.attrs, fout.attrs)
-                    for name, item in fin.items():
-                        if name != "data":
-                            fin.copy(item, fout, name=name)
-                    din, dout = fin["data"], fout.create_group("data")
-                    _copy_attrs(din.attrs, dout.attrs)
-                    total = 0
-                    for name in din.keys():
-                        g = din[name]
-                        if not _DEMO.match(name) or "actions" not in g:
-                            din.copy(g, dout, name=name)
-                            continue
-                        T = int(g["actions"].shape[0])
-                        idx = relabel_indices(T, int(offset))
-                        if len(idx.keep) == 0:
-                            dropped.append(name)
-                            continue
-                        out = dout.create_group(name)
-                        _copy_trimmed(g, out, T, idx.keep, idx.source, True)
-                        out.attrs["num_samples"] = len(idx.keep)
-                        total += len(idx.keep)
-                    dout.attrs["total"] = total
-                    record["dropped_demos"] = dropped
-                    dout.attrs["actsync_provenance"] = json.dumps(record)
-                    if dropped and "mask" in fout:
-                        for mname in list(fout["mask"].keys()):
-                            vals = [v for v in fout["mask"][mname][()]
-                                    if (v.decode() if isinstance(v, bytes) else v) not in dropped]
-                            del fout["mask"][mname]
-                            fout["mask"].create_dataset(mname, data=np.array(vals, dtype="S"))
-        except OSError as err:
-            raise WriterError(f"{dst}: could not write ({err})") from err
+        with hdf5_output(dst) as fout:
+            _copy_attrs(fin.attrs, fout.attrs)
+            for name, item in fin.items():
+                if name != "data":
+                    fin.copy(item, fout, name=name)
+            din, dout = fin["data"], fout.create_group("data")
+            _copy_attrs(din.attrs, dout.attrs)
+            total = 0
+            for name in din.keys():
+                raise_if_interrupted()
+                if name not in plan:
+                    din.copy(din[name], dout, name=name)
+                    continue
+                g, T = din[name], plan[name]
+                idx = relabel_indices(T, offset)
+                if len(idx.keep) == 0:
+                    dropped.append(name)
+                    continue
+                out = dout.create_group(name)
+                _copy_trimmed(g, out, T, idx.keep, idx.source, True)
+                out.attrs["num_samples"] = len(idx.keep)
+                total += len(idx.keep)
+            dout.attrs["total"] = total
+            record["dropped_demos"] = dropped
+            dout.attrs["actsync_provenance"] = json.dumps(record)
+            if dropped and "mask" in fout:
+                for mname in list(fout["mask"].keys()):
+                    vals = [v for v in fout["mask"][mname][()]
+                            if (v.decode() if isinstance(v, bytes) else v) not in dropped]
+                    del fout["mask"][mname]
+                    fout["mask"].create_dataset(mname, data=np.array(vals, dtype="S"))
     return record
 
 
@@ -272,37 +180,34 @@ def write_demos(dst: Path, demos: Sequence[DemoRecord], env_args: Mapping[str, A
     dst = Path(dst)
     if not demos:
         raise WriterError(f"{dst}: no demonstrations to write")
-    try:
-        with atomic_output(dst) as tmp:
-            with h5py.File(tmp, "w") as f:
-                data = f.create_group("data")
-                total = 0
-                for i, d in enumerate(demos):
-                    g = data.create_group(f"demo_{i}")
-                    for k, v in d.obs.items():
-                        g.create_dataset(f"obs/{k}", data=v)
-                    for k, v in d.next_obs.items():
-                        g.create_dataset(f"next_obs/{k}", data=v)
-                    g.create_dataset("actions", data=d.actions)
-                    g.create_dataset("rewards", data=d.rewards)
-                    g.create_dataset("dones", data=d.dones)
-                    if d.states is not None:
-                        g.create_dataset("states", data=d.states)
-                    for k, v in d.attrs.items():
-                        g.attrs[k] = v
-                    g.attrs["num_samples"] = int(d.actions.shape[0])
-                    total += int(d.actions.shape[0])
-                data.attrs["total"] = total
-                data.attrs["env_args"] = json.dumps(dict(env_args))
-                if provenance:
-                    data.attrs["actsync_provenance"] = json.dumps(
-                        {"tool": "actsync_ros", "version": __version__, **provenance})
-                names = [f"demo_{i}" for i in range(len(demos))]
-                order = np.random.default_rng(seed).permutation(len(names))
-                n_valid = int(round(valid_frac * len(names))) if len(names) > 1 else 0
-                valid = sorted((names[j] for j in order[:n_valid]), key=lambda n: int(n[5:]))
-                train = [n for n in names if n not in set(valid)]
-                f.create_dataset("mask/train", data=np.array(train, dtype="S"))
-                f.create_dataset("mask/valid", data=np.array(valid, dtype="S"))
-    except OSError as err:
-        raise WriterError(f"{dst}: could not write ({err})") from err
+    with hdf5_output(dst) as f:
+        data = f.create_group("data")
+        total = 0
+        for i, d in enumerate(demos):
+            raise_if_interrupted()
+            g = data.create_group(f"demo_{i}")
+            for k, v in d.obs.items():
+                g.create_dataset(f"obs/{k}", data=v)
+            for k, v in d.next_obs.items():
+                g.create_dataset(f"next_obs/{k}", data=v)
+            g.create_dataset("actions", data=d.actions)
+            g.create_dataset("rewards", data=d.rewards)
+            g.create_dataset("dones", data=d.dones)
+            if d.states is not None:
+                g.create_dataset("states", data=d.states)
+            for k, v in d.attrs.items():
+                g.attrs[k] = v
+            g.attrs["num_samples"] = int(d.actions.shape[0])
+            total += int(d.actions.shape[0])
+        data.attrs["total"] = total
+        data.attrs["env_args"] = json.dumps(dict(env_args))
+        if provenance:
+            data.attrs["actsync_provenance"] = json.dumps(
+                {"tool": "actsync_ros", "version": __version__, **provenance})
+        names = [f"demo_{i}" for i in range(len(demos))]
+        order = np.random.default_rng(seed).permutation(len(names))
+        n_valid = int(round(valid_frac * len(names))) if len(names) > 1 else 0
+        valid = sorted((names[j] for j in order[:n_valid]), key=lambda n: int(n[5:]))
+        train = [n for n in names if n not in set(valid)]
+        f.create_dataset("mask/train", data=np.array(train, dtype="S"))
+        f.create_dataset("mask/valid", data=np.array(valid, dtype="S"))

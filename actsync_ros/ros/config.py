@@ -38,6 +38,8 @@ class SessionConfig:
     state_qos: str = "sensor_data"     # sensor_data (best effort) | reliable
     command_qos: str = "reliable"      # reliable | sensor_data (for best-effort publishers)
     robot: str = ""                    # sessions of one robot must agree (else ERROR); "" = none
+    action_model: str = "auto"         # auto | delta | target (absolute position targets)
+    expected_shift_s: float = math.nan  # target commands: the declared offset (s); NaN = none
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,16 @@ class MonitorConfig:
     def audit_config(self) -> AuditConfig:
         """The core's settings for a live window: the low-data rung counts blocks, not demos."""
         return AuditConfig(max_shift=self.max_shift, tau=self.tau, estimator=self.estimator,
-                           seed=self.seed, low_data_episodes=2)
+                           seed=self.seed, low_data_episodes=2, max_shift_s=None)
+
+    def audit_config_for(self, session: SessionConfig) -> AuditConfig:
+        """The core's settings for one session's window: its action model and, for absolute
+        targets, its declared expected offset; the search range stays ``max_shift`` frames."""
+        import dataclasses
+
+        exp = None if math.isnan(session.expected_shift_s) else session.expected_shift_s
+        return dataclasses.replace(self.audit_config(), action_model=session.action_model,
+                                   expected_shift_s=exp)
 
     def blocks_for(self, period_s: float) -> int:
         """Block length: ~1/6 of the window, at least 4 * max_shift, at most 100 steps."""
@@ -160,6 +171,12 @@ def _check_session(s: SessionConfig) -> None:
     if s.control_period_s < 0:
         raise ConfigError(f"parameter {s.name}.control_period_s must be >= 0 (0 = infer), "
                           f"got {s.control_period_s}")
+    if s.action_model not in ("auto", "delta", "target"):
+        raise ConfigError(f"parameter {s.name}.action_model must be auto, delta or target, "
+                          f"got {s.action_model!r}")
+    if math.isinf(s.expected_shift_s):
+        raise ConfigError(f"parameter {s.name}.expected_shift_s must be a finite number of "
+                          f"seconds (or .nan for none), got {s.expected_shift_s}")
     for key in ("state_qos", "command_qos"):
         if getattr(s, key) not in ("sensor_data", "reliable"):
             raise ConfigError(f"parameter {s.name}.{key} must be sensor_data or reliable, "

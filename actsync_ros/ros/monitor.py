@@ -8,7 +8,6 @@ window (resampled onto the command grid, cut into blocks) and publishes one
 """
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
@@ -24,7 +23,7 @@ from std_msgs.msg import String
 
 from ..core import ConfigError
 from .config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
-from .diagnostics import to_array
+from .diagnostics import report_message, to_array
 from .messages import extractor, header_stamp, message_class
 from .qos import OUTPUT_QOS, input_qos
 from .session import SessionMonitor, cross_check
@@ -33,11 +32,33 @@ from .shutdown import stop_quietly
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
 
 NODE_NAME = "actsync_monitor"
-USAGE = """usage: monitor [--ros-args --params-file PARAMS.yaml [-p name:=value ...]]
+USAGE = """usage: actsync monitor [--ros-args --params-file PARAMS.yaml [-p NAME:=VALUE ...]]
+       ros2 run actsync_ros monitor [--ros-args ...]
 
-The actsync live monitor: audits a sliding window per session for a time shift between the
-command stream and the state stream and publishes /diagnostics and /actsync/report.
-Parameters: see config/monitor.yaml (installed under share/actsync_ros/config).
+The actsync live monitor (ROS 2 node actsync_monitor). For every session, a pair of one state
+topic and one command topic, it audits a sliding window for a time shift between the commands
+and the state, and publishes diagnostic_msgs/DiagnosticArray on /diagnostics (one status
+"actsync: SESSION": OK clean, WARN confident shift/abstain/warn, ERROR sessions of one robot
+disagree or the shift changed, STALE no data) and the JSON audit report on /actsync/report.
+
+ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/config):
+  sessions                 list of session names, e.g. ["arm"]
+  NAME.state_topic         state topic of session NAME, e.g. /arm/eef_pose
+  NAME.state_type          geometry_msgs/msg/PoseStamped | sensor_msgs/msg/JointState |
+                           std_msgs/msg/Float64MultiArray
+  NAME.command_topic       command topic, e.g. /arm/cmd
+  NAME.command_type        geometry_msgs/msg/TwistStamped | std_msgs/msg/Float64MultiArray |
+                           sensor_msgs/msg/JointState
+  NAME.control_period_s    control period in seconds (0 = infer from the command stream)
+  NAME.state_field, NAME.command_field, NAME.state_qos, NAME.command_qos, NAME.robot
+                           optional (see config/monitor.yaml)
+  window_s (30.0)          seconds of data audited per session
+  audit_period_s (2.0)     how often each window is audited
+  max_shift (10)           shifts searched: -max_shift..max_shift control steps
+  tau (0.10)               confidence needed for a confident verdict
+Unknown or malformed parameters stop the node at start with one line (exit 2).
+
+example: actsync monitor --ros-args --params-file config/monitor.yaml
 """
 
 
@@ -127,7 +148,7 @@ class MonitorNode(Node):  # type: ignore[misc]
         self.diag_pub.publish(to_array(results, now.to_msg()))
         for r in results:
             if r.report is not None:
-                self.report_pub.publish(String(data=json.dumps(r.report)))
+                self.report_pub.publish(report_message(r))
             key = (r.level, r.values.get("decision", ""), r.values.get("shift_frames", ""))
             if self._last_logged.get(r.name) != key:
                 self._last_logged[r.name] = key

@@ -171,7 +171,7 @@ class SessionMonitor:
             v.audit_ms = (time.perf_counter() - t0) * 1000
             return
         try:
-            v.report = audit(w.corpus, config=self.config.audit_config())
+            v.report = audit(w.corpus, config=self.config.audit_config_for(self.session))
             v.reason = ""
         except CoreError as err:          # e.g. a window the core refuses: say why, carry on
             v.report, v.reason = None, f"audit refused the window: {err}"

@@ -3,7 +3,9 @@
 Publishes, per control step (20 Hz): ``<prefix>/joint_states`` (sensor_msgs/JointState, arm
 joint positions), ``<prefix>/eef_pose`` (geometry_msgs/PoseStamped, end-effector position and
 orientation) and ``<prefix>/cmd`` (geometry_msgs/TwistStamped, the OSC delta-pose command;
-the gripper command goes to ``<prefix>/gripper_cmd`` as std_msgs/Float64MultiArray). A label
+the gripper command goes to ``<prefix>/gripper_cmd`` as std_msgs/Float64MultiArray). The
+prefix defaults to ``/arm``, the session that ``config/monitor.yaml`` monitors, so
+``actsync monitor --ros-args --params-file config/monitor.yaml`` watches it as it is. A label
 shift ``--shift K`` publishes a_{t+K} with the state of step t (the labels lead by K steps:
 the monitor should say shift -K); ``--latency-ms L`` stamps every command L ms late (the
 labels lag). Episodes are separated by a one-second pause, which splits the monitor's window.
@@ -14,6 +16,7 @@ labels lag). Episodes are separated by a one-second pause, which splits the moni
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections import deque
@@ -38,7 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency-ms", type=float, default=0.0,
                    help="stamp commands this many ms after the step they act on")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor (1 = real time)")
-    p.add_argument("--prefix", default="/sim", help="topic prefix (default /sim)")
+    p.add_argument("--prefix", default="/arm",
+                   help="topic prefix (default /arm: the topics config/monitor.yaml listens to)")
 
 
 def shifted_steps(steps: Iterator[dict[str, Any]], shift: int
@@ -78,6 +82,11 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     if args.rate <= 0:
         print("sim_teleop: error: --rate must be > 0", file=sys.stderr)
         return 2
+    # Ctrl-C and SIGTERM go to rclpy alone, which ends the loop below (exit 0): a Python-level
+    # handler chained after it would raise inside the simulator's numba code, and a caller's
+    # interrupt guard would make a clean stop an interrupted run.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     rclpy.init(args=["sim_teleop", *ros_args])
     node: Any = None
     env: Any = None

@@ -129,6 +129,36 @@ def _episode_messages(w: Any, steps: list[dict[str, Any]], t0_ns: int, period_ns
     return out
 
 
+class _Progress:
+    """Progress on stderr: a bar on a terminal, else a line at the start and per tenth of
+    the demos (so a long run in a log or a pipe is not silent, and a test is not flooded)."""
+
+    def __init__(self, total: int, task: str, enabled: bool) -> None:
+        self.total, self.task, self.enabled = total, task, enabled
+        self.bar: Any = None
+        if not enabled:
+            return
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="demo", desc=f"record-sim {task}",
+                            file=sys.stderr, leave=False)
+        else:
+            print(f"actsync record-sim: recording {total} {task} demo(s) with the scripted "
+                  f"expert", file=sys.stderr, flush=True)
+
+    def update(self, done: int, attempts: int) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+        elif self.enabled and (done * 10 // self.total > (done - 1) * 10 // self.total):
+            print(f"actsync record-sim: {done}/{self.total} demos recorded "
+                  f"({attempts} attempts)", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def record_sim(task: str, n_demos: int, out: Path | str, latency_s: float = 0.0, seed: int = 0,
                container: str = "mcap", state_hz: float = 100.0, gap_s: float = 2.0,
                max_attempts: int | None = None, progress: bool = True) -> RecordResult:
@@ -147,10 +177,7 @@ def record_sim(task: str, n_demos: int, out: Path | str, latency_s: float = 0.0,
                        f"got {state_hz}")
     latency_ns = int(round(latency_s * 1e9))
     limit = max_attempts or 3 * n_demos
-    from tqdm import tqdm
-
-    bar = tqdm(total=n_demos, unit="demo", desc=f"record-sim {task}", file=sys.stderr,
-               disable=not progress or None, leave=False)
+    bar = _Progress(n_demos, task, progress)
     demos: list[RecordedDemo] = []
     attempts = 0
     t0 = _T0_NS
@@ -176,7 +203,7 @@ def record_sim(task: str, n_demos: int, out: Path | str, latency_s: float = 0.0,
                     w.write(topic, log_ns, msg)
                 demos.append(RecordedDemo(ep_seed, np.stack([s["action"] for s in steps]),
                                           np.stack([s["state"] for s in steps]), True))
-                bar.update(1)
+                bar.update(len(demos), attempts)
                 t0 += (len(steps) + 1) * period_ns + int(round(gap_s * 1e9))
             if len(demos) < n_demos:
                 raise SimError(f"the expert succeeded in {len(demos)} of {attempts} attempts, "

@@ -9,7 +9,6 @@ through robosuite's own Panda in a freshly made environment of the same name.
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -83,8 +82,64 @@ def _chunks(T: int, chunk: int | None) -> Iterator[tuple[int, int]]:
         yield a, (T if i == len(starts) - 1 else a + chunk)
 
 
-def _attr_text(value: Any) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
+def _read_raw_file(path: Path) -> tuple[str, float,
+                                         list[tuple[str, NDArray[Any], NDArray[Any]]]]:
+    """Check and read a raw robosuite file before the simulator starts: ``data.attrs["env"]``
+    (text), ``env_info`` (JSON object; its control_freq a positive number), and per demo a group
+    with ``states`` (T, D >= 10, finite), ``actions`` (T, d >= 1) and, when present, a text
+    ``model_file`` attribute."""
+    from ..io.hdf5_read import (attr_text, control_period, demo_names, has_member, json_attr,
+                                member, numeric_array, open_hdf5, read_attr)
+
+    where = str(path)
+    with open_hdf5(path) as f:
+        if not has_member(f, "data", where):
+            raise ReaderError(f"{where}: HDF5 file has no 'data' group (not a robosuite demo)")
+        data = member(f, "data", "group", where)
+        env_raw = read_attr(data, "env", f"{where}: data")
+        if env_raw is None:
+            raise ReaderError(f"{where}: data has no 'env' attribute; cannot tell which "
+                              f"robosuite environment recorded it")
+        env_name = attr_text(env_raw, f"{where}: data attribute env").strip()
+        if not env_name or len(env_name) > 200 or not env_name.isprintable():
+            raise ReaderError(f"{where}: data attribute env is not an environment name: "
+                              f"{env_name[:40]!r}")
+        info = json_attr(data, "env_info", f"{where}: data")
+        period = 1.0 / 20.0  # robosuite's default control rate
+        if info is not None and "control_freq" in info:
+            period = control_period(info["control_freq"], f"{where}: env_info")
+        names = demo_names(data, f"{where}: data")
+        if not names:
+            raise ReaderError(f"{where}: 'data' holds no demo_N groups")
+        raw = []
+        for name in names:
+            base = f"{where}: data/{name}"
+            g = member(data, name, "group", f"{where}: data")
+            model = read_attr(g, "model_file", base)
+            if model is not None:
+                attr_text(model, f"{base}: attribute model_file")
+            arrays = {}
+            for key in ("states", "actions"):
+                if not has_member(g, key, base):
+                    raise ReaderError(f"{base} has no '{key}' dataset")
+                arrays[key] = numeric_array(member(g, key, "dataset", base), f"{base}/{key}",
+                                            ndim=(2,))
+            states, actions = arrays["states"], arrays["actions"]
+            if states.shape[1] < FINGER_COLUMNS.stop or states.shape[0] == 0:
+                raise ReaderError(f"{base}/states has shape {states.shape}; want (T, D) with "
+                                  f"T >= 1 and D >= {FINGER_COLUMNS.stop} "
+                                  f"([time, qpos..., qvel...])")
+            if actions.shape[0] != states.shape[0] or actions.shape[1] == 0:
+                raise ReaderError(f"{base} has {states.shape[0]} states but actions of shape "
+                                  f"{actions.shape}; want one action row per state")
+            if not np.isfinite(states[:, :FINGER_COLUMNS.stop]).all():
+                raise ReaderError(f"{base}/states: time or joint positions contain NaN or "
+                                  f"inf values")
+            raw.append((name, states, actions))
+            if len(raw) > 1 and actions.shape[1] != raw[0][2].shape[1]:
+                raise ReaderError(f"{base}/actions has {actions.shape[1]} columns, the first "
+                                  f"demo has {raw[0][2].shape[1]}")
+    return env_name, period, raw
 
 
 def read_raw_robosuite(path: str | Path, session: str | None = None,
@@ -98,49 +153,15 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
     followed by another gets T+1 states (its last state is the next one's first); the final one
     has T states, because the raw format stores the state before each action only.
     """
-    from ..io.robomimic import demo_names, open_hdf5
-
     path = Path(path)
     if chunk is not None and chunk < 2:
         raise ReaderError(f"chunk must be at least 2 steps or None, got {chunk}")
-    with open_hdf5(path) as f:
-        if "data" not in f:
-            raise ReaderError(f"{path}: HDF5 file has no 'data' group (not a robosuite demo)")
-        data = f["data"]
-        env_name = data.attrs.get("env")
-        if env_name is None:
-            raise ReaderError(f"{path}: data has no 'env' attribute; cannot tell which robosuite "
-                              f"environment recorded it")
-        env_name = _attr_text(env_name)
-        freq = 20.0
-        if "env_info" in data.attrs:
-            try:
-                info = json.loads(_attr_text(data.attrs["env_info"]))
-                freq = float(info.get("control_freq", freq))
-            except (ValueError, TypeError, AttributeError) as err:
-                raise ReaderError(f"{path}: env_info is not valid JSON ({err})") from err
-        names = demo_names(data)
-        if not names:
-            raise ReaderError(f"{path}: 'data' holds no demo_N groups")
-        raw = []
-        for name in names:
-            g = data[name]
-            for key in ("states", "actions"):
-                if key not in g:
-                    raise ReaderError(f"{path}: {name} has no '{key}' dataset")
-            states = np.asarray(g["states"][()], dtype=np.float64)
-            actions = np.asarray(g["actions"][()], dtype=np.float64)
-            if states.ndim != 2 or states.shape[1] < FINGER_COLUMNS.stop:
-                raise ReaderError(f"{path}: {name}/states has shape {states.shape}; want (T, D) "
-                                  f"with D >= {FINGER_COLUMNS.stop} ([time, qpos..., qvel...])")
-            if actions.ndim != 2 or actions.shape[0] != states.shape[0]:
-                raise ReaderError(f"{path}: {name} has {states.shape[0]} states but actions of "
-                                  f"shape {actions.shape}")
-            raw.append((name, states, actions))
+    env_name, freq, raw = _read_raw_file(path)
     try:
         fk = ForwardKinematics(env_name)
     except SimError as err:
-        raise ReaderError(f"{path}: {err}") from err
+        first = " ".join(str(err).split())[:300]  # robosuite's messages can span lines
+        raise ReaderError(f"{path}: {first}") from err
     episodes = []
     with fk:
         for name, states, actions in raw:
@@ -156,7 +177,7 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
                             "robot0_gripper_qpos": grip[a:end]},
                     actions=actions[a:b], episode_id=eid,
                     session=session or path.stem, timestamps=times[a:b].copy()))
-    return Corpus(tuple(episodes), ("robot0_eef_pos",), 1.0 / freq, (str(path),),
+    return Corpus(tuple(episodes), ("robot0_eef_pos",), freq, (str(path),),
                   {"format": "robosuite-raw", "env_name": env_name, "chunk": chunk})
 
 

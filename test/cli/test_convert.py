@@ -68,11 +68,14 @@ def test_convert_writes_robomimic_with_obs_actions_and_timing(bag, tmp_path):
         g = f["data/demo_0"]
         n = g["actions"].shape[0]
         np.testing.assert_array_equal(g["actions"][()], actions[0][:n])
-        assert g["obs/arm_eef_pose"].shape == (n, 3) and g["next_obs/arm_eef_pose"].shape == (n, 3)
+        assert g["obs/arm_eef_pos"].shape == (n, 3) and g["next_obs/arm_eef_pos"].shape == (n, 3)
         assert json.loads(f["data"].attrs["env_args"])["env_kwargs"]["control_freq"] == 20.0
         prov = json.loads(f["data"].attrs["actsync_provenance"])
         assert prov["operation"] == "convert" and prov["bags"][0]["period_s"] == 0.05
-    rep = json.loads(actsync("audit", out, "--state-keys", "arm_eef_pose", "--json", "-").stdout)
+        # the state is named by what it is, and the topic it came from is recorded
+        assert prov["bags"][0]["state_features"]["arm_eef_pos"] == {
+            "topic": "/arm/eef_pose", "field": "position", "type": POSE}
+    rep = json.loads(actsync("audit", out, "--json", "-").stdout)  # defaults find the state
     assert (rep["shift"], rep["shift_s"]) == (2, pytest.approx(0.10))
 
 
@@ -84,7 +87,7 @@ def test_convert_repair_writes_a_clean_corpus_when_the_decision_is_repair(bag, t
     r = actsync("convert", path, "-o", out, "--repair", "--config", cfg)
     assert r.returncode == 0, r.stderr
     assert "repair shift +2" in r.stdout
-    rep = json.loads(actsync("audit", out, "--state-keys", "arm_eef_pose", "--config", cfg,
+    rep = json.loads(actsync("audit", out, "--state-keys", "arm_eef_pos", "--config", cfg,
                              "--json", "-").stdout)
     assert rep["shift"] == 0 and rep["decision"] == "clean"
     with h5py.File(out) as f:
@@ -138,12 +141,12 @@ def test_convert_accepts_any_load_format_and_never_overwrites_an_input(bag, tmp_
     first = tmp_path / "a.hdf5"
     assert actsync("convert", bag[0], "-o", first).returncode == 0
     again = tmp_path / "b.hdf5"
-    r = actsync("convert", first, "-o", again, "--state-keys", "arm_eef_pose")
+    r = actsync("convert", first, "-o", again, "--state-keys", "arm_eef_pos")
     assert r.returncode == 0, r.stderr
     with h5py.File(first) as f1, h5py.File(again) as f2:
         np.testing.assert_array_equal(f1["data/demo_3/actions"][()], f2["data/demo_3/actions"][()])
     before = first.read_bytes()
     r = actsync("convert", first, "-o", first)
-    assert r.returncode == 2 and "is one of the inputs" in r.stderr
+    assert r.returncode == 2 and "is the input file" in r.stderr
     assert first.read_bytes() == before
     shutil.rmtree(tmp_path / "unused", ignore_errors=True)

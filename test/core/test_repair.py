@@ -46,3 +46,20 @@ def test_noise_and_jitter_keep_the_estimate_near_the_truth(clean_corpus):
     assert audit(noisy).shift == -4
     jit = jittered_delay(clean_corpus, 4.0, 1.0, make_rng(2))
     assert abs(audit(jit).shift + 4) <= 1
+
+
+def test_a_relabelling_that_drops_most_episodes_is_refused_with_the_count(clean_corpus):
+    from actsync_ros.core.repair import check_shift_keeps, kept_steps
+
+    assert kept_steps(10, 10**30) == 0 and len(relabel_indices(10, -(10**30)).keep) == 0
+    assert check_shift_keeps([10, 10, 3], 5) == 1  # one of three dropped: allowed
+    with pytest.raises(CorpusError, match="drops 2 of 3 episodes"):
+        check_shift_keeps([10, 3, 3], 5)
+    lengths = sorted(e.n_steps for e in clean_corpus.episodes)
+    k = lengths[len(lengths) // 2] + 1
+    with pytest.raises(CorpusError, match="more than half"):
+        repair(clean_corpus, k)
+    with pytest.raises(CorpusError, match="drops all 150 episodes"):
+        repair(clean_corpus, -(10**30))
+    with pytest.raises(CorpusError, match="drops 150 of 150 episodes"):
+        fractional_delay(clean_corpus, 1e6)

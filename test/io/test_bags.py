@@ -103,7 +103,7 @@ def test_joint_states_and_headerless_array_commands_use_log_time(tmp_path):
     corpus = read_bag(bag, state_topic="/joint_states", action_topic="/cmd")
     rep = audit(corpus)
     assert (rep.shift, rep.period_s) == (2, 0.1)
-    assert corpus.state_keys == ("joint_states",)
+    assert corpus.state_keys == ("joint_pos",)
     assert corpus.meta["bags"][0]["time_source"] == {"/joint_states": "header", "/cmd": "log"}
 
 
@@ -186,7 +186,7 @@ def test_ambiguous_topics_must_be_chosen(tmp_path):
     with pytest.raises(ReaderError, match=r"several state topics could be meant \(/p, /q\); "
                                           r"choose one with --state-topic"):
         read_bag(bag)
-    assert read_bag(bag, state_topic="/p,/q:orientation").state_keys == ("p", "q_orientation")
+    assert read_bag(bag, state_topic="/p,/q:orientation").state_keys == ("p_eef_pos", "q_eef_quat")
 
 
 def test_topics_example_config_is_valid_and_typos_are_errors():

@@ -41,7 +41,7 @@ def test_integer_values_for_float_parameters_are_accepted() -> None:
     ({"window_s": -1.0}, r"window_s must be > 0, got -1.0"),
     ({"window_s": "long"}, r"window_s expects a number, got 'long'"),
     ({"max_shift": 2.5}, r"max_shift expects an integer, got 2.5"),
-    ({"tau": 1.5}, r"tau must lie in \[0, 1\)"),
+    ({"tau": 1.5}, r"tau expects a finite number >= 0 and < 1, got 1.5"),
     ({"estimator": "magic"}, r"estimator must be one of"),
     ({"arm.state_type": "nav_msgs/msg/Odometry"}, r"unsupported message type 'nav_msgs/msg/Od"),
     ({"arm.state_field": "velocity"}, r"'velocity' is not a field of geometry_msgs/msg/Pose"),

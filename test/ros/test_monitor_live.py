@@ -151,10 +151,13 @@ def test_silent_session_goes_stale_and_recovers(run: Collector) -> None:
 def test_malformed_messages_are_counted_and_skipped(run: Collector) -> None:
     level, _, values = _last(run, "junk")
     assert (level, values["shift_frames"]) == (WARN, "-2")
-    assert int(values["state_non_finite"]) > 0 and int(values["state_wrong_length"]) > 0
-    assert int(values["command_empty"]) > 0
+    assert int(values["state_dropped"]) > 0 and int(values["command_dropped"]) > 0
+    # the counters by cause are details: on /actsync/report, not on /diagnostics
+    details = [json.loads(r) for r in run.reports if '"session": "junk"' in r][-1]["details"]
+    assert details["state_non_finite"] > 0 and details["state_wrong_length"] > 0
+    assert details["command_empty"] > 0
     # no header: the receive time was used, and said so
-    assert values["state_stamp_source"] == values["command_stamp_source"] == "receive"
+    assert details["state_stamp_source"] == details["command_stamp_source"] == "receive"
 
 
 def test_sessions_each_get_their_own_status(run: Collector) -> None:

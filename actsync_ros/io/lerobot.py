@@ -1,0 +1,416 @@
+"""Local LeRobot dataset directories (codebase_version v2.x and v3.0), read with pyarrow.
+
+Layouts, detected from ``meta/info.json``:
+
+- v2.0/v2.1: one parquet file per episode (``data_path`` template, usually
+  ``data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet``), episodes listed in
+  ``meta/episodes.jsonl`` (``episode_index``, ``length``).
+- v3.0: parquet files holding many episodes (``data/chunk-*/file-*.parquet``, split by
+  ``episode_index``), episodes listed in ``meta/episodes/chunk-*/file-*.parquet``.
+
+Only the needed columns are read (the state features, the action, ``episode_index``); videos
+are never opened and nothing is downloaded. ``fps`` gives the period. A directory is one
+session. Every structural problem is a ``ReaderError`` naming the file and what is wrong.
+"""
+from __future__ import annotations
+
+import fnmatch
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.corpus import Corpus, Episode
+from .errors import ReaderError
+
+__all__ = ["LeRobotInfo", "is_lerobot", "read_info", "read_lerobot", "episode_files",
+           "read_table", "column_matrix", "DEFAULT_STATE", "DEFAULT_ACTION", "VERSIONS"]
+
+DEFAULT_STATE = "observation.state"
+DEFAULT_ACTION = "action"
+VERSIONS = {"v2.0": 2, "v2.1": 2, "v3.0": 3}
+#: the most meta/info.json or meta/episodes.jsonl may hold
+_META_LIMIT = 64 << 20
+_FLOAT_DTYPES = ("float32", "float64", "float16")
+
+
+@dataclass(frozen=True)
+class LeRobotInfo:
+    """What ``meta/info.json`` says, validated."""
+
+    root: Path
+    raw: Mapping[str, Any]
+    version: str
+    major: int
+    fps: float
+    features: Mapping[str, Mapping[str, Any]]
+    total_episodes: int
+    total_frames: int
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.fps
+
+    def width(self, key: str) -> int:
+        return feature_width(self, key)
+
+    def names(self, key: str) -> list[str] | None:
+        return feature_names(self.features[key], self.width(key))
+
+
+def is_lerobot(path: Path) -> bool:
+    return Path(path).is_dir() and (Path(path) / "meta" / "info.json").is_file()
+
+
+def _json_text(path: Path, what: str) -> str:
+    from .paths import read_small_text
+
+    return read_small_text(path, what, limit=_META_LIMIT, error=ReaderError)
+
+
+def _int(v: Any) -> int | None:
+    return int(v) if isinstance(v, int) and not isinstance(v, bool) else None
+
+
+def read_info(root: Path) -> LeRobotInfo:
+    """Parse and check ``meta/info.json``."""
+    root = Path(root)
+    path = root / "meta" / "info.json"
+    if not path.is_file():
+        raise ReaderError(f"{path}: no such file; a LeRobot dataset directory has "
+                          f"meta/info.json")
+    try:
+        raw = json.loads(_json_text(path, "LeRobot info.json"))
+    except json.JSONDecodeError as err:
+        raise ReaderError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from err
+    if not isinstance(raw, dict):
+        raise ReaderError(f"{path}: expected a JSON object")
+    version = raw.get("codebase_version")
+    if not isinstance(version, str) or version not in VERSIONS:
+        raise ReaderError(f"{path}: unknown codebase_version {version!r}; supported: "
+                          f"{', '.join(VERSIONS)}")
+    fps = raw.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) \
+            or not math.isfinite(fps) or fps <= 0:
+        raise ReaderError(f"{path}: fps must be a positive number, got {fps!r}")
+    feats = raw.get("features")
+    if not isinstance(feats, dict) or not all(isinstance(v, dict) for v in feats.values()):
+        raise ReaderError(f"{path}: 'features' must map feature names to objects")
+    tot_e, tot_f = _int(raw.get("total_episodes")), _int(raw.get("total_frames"))
+    if tot_e is None or tot_e < 0 or tot_f is None or tot_f < 0:
+        raise ReaderError(f"{path}: total_episodes and total_frames must be non-negative "
+                          f"integers, got {raw.get('total_episodes')!r} and "
+                          f"{raw.get('total_frames')!r}")
+    return LeRobotInfo(root, raw, str(version), VERSIONS[str(version)], float(fps), feats,
+                       tot_e, tot_f)
+
+
+def feature_width(info: LeRobotInfo, key: str) -> int:
+    where = info.root / "meta" / "info.json"
+    if key not in info.features:
+        vectors = [k for k, f in info.features.items() if f.get("dtype") in _FLOAT_DTYPES]
+        raise ReaderError(f"{where}: no feature {key!r} (float features: "
+                          f"{', '.join(vectors) or 'none'})")
+    f = info.features[key]
+    shape = f.get("shape")
+    if f.get("dtype") not in _FLOAT_DTYPES:
+        raise ReaderError(f"{where}: feature {key!r} has dtype {f.get('dtype')!r}, not a "
+                          f"float vector")
+    if not (isinstance(shape, list) and len(shape) == 1 and _int(shape[0]) is not None
+            and shape[0] >= 1):
+        raise ReaderError(f"{where}: feature {key!r} must have a shape [d] with d >= 1, "
+                          f"got {shape!r}")
+    return int(shape[0])
+
+
+def feature_names(feature: Mapping[str, Any], width: int) -> list[str] | None:
+    """Dimension names: a list, a list holding one list (v2.x), or a dict of one list
+    (``{"motors": [...]}``); None when absent or not one name per dimension."""
+    names: Any = feature.get("names")
+    if isinstance(names, dict) and len(names) == 1:
+        names = next(iter(names.values()))
+    if isinstance(names, list) and len(names) == 1 and isinstance(names[0], list):
+        names = names[0]
+    if isinstance(names, list) and len(names) == width and all(isinstance(n, str)
+                                                               for n in names):
+        return list(names)
+    return None
+
+
+def _select(info: LeRobotInfo, spec: str) -> tuple[str, list[int], list[str] | None]:
+    """``feature`` or ``feature:PATTERN[+PATTERN]``: the feature and the dims whose names match
+    (fnmatch patterns on the feature's ``names``)."""
+    key, _, pats = spec.partition(":")
+    width = feature_width(info, key)
+    names = feature_names(info.features[key], width)
+    if not pats:
+        return key, list(range(width)), names
+    if names is None:
+        raise ReaderError(f"{info.root / 'meta' / 'info.json'}: feature {key!r} has no "
+                          f"dimension names to select {pats!r} from")
+    wanted = [p for p in pats.split("+") if p]
+    dims = [i for i, n in enumerate(names) if any(fnmatch.fnmatchcase(n, p) for p in wanted)]
+    if not dims:
+        raise ReaderError(f"{info.root / 'meta' / 'info.json'}: no dimension of {key!r} "
+                          f"matches {pats!r} (names: {', '.join(names[:8])}...)")
+    return key, dims, [names[i] for i in dims]
+
+
+def read_table(path: Path, columns: Sequence[str] | None = None) -> Any:
+    """A parquet file (only ``columns``) as a pyarrow table; any damage is a ReaderError."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not path.is_file():
+        raise ReaderError(f"{path}: no such file (listed by the dataset's metadata)")
+    try:
+        # One open for the schema and the data (ParquetFile skips the dataset layer of
+        # pq.read_table, which costs as much as the read itself on small files).
+        with pq.ParquetFile(path) as pf:
+            names = pf.schema_arrow.names
+            if columns is not None:
+                missing = [c for c in columns if c not in names]
+                if missing:
+                    raise ReaderError(f"{path}: missing column(s) {', '.join(missing)} (has "
+                                      f"{', '.join(names)})")
+            return pf.read(columns=list(columns) if columns is not None else None)
+    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError) as err:
+        msg = " ".join(str(err).split())[:200] or type(err).__name__
+        raise ReaderError(f"{path}: not a readable parquet file ({msg})") from err
+
+
+def column_matrix(table: Any, name: str, width: int, path: Path) -> NDArray[np.float64]:
+    """A list/fixed-size-list float column as a (rows, width) float64 array."""
+    import pyarrow as pa
+
+    col = table.column(name)
+    if col.null_count:
+        raise ReaderError(f"{path}: column {name!r} has {col.null_count} null row(s)")
+    arr = col.combine_chunks() if col.num_chunks != 1 else col.chunk(0)
+    t = arr.type
+    if not (pa.types.is_list(t) or pa.types.is_large_list(t) or pa.types.is_fixed_size_list(t)):
+        raise ReaderError(f"{path}: column {name!r} is {t}, not a list of floats")
+    vt = t.value_type
+    if not pa.types.is_floating(vt):
+        raise ReaderError(f"{path}: column {name!r} holds {vt}, not floats")
+    n = len(arr)
+    if pa.types.is_fixed_size_list(t):
+        if t.list_size != width:
+            raise ReaderError(f"{path}: column {name!r} has width {t.list_size}, "
+                              f"meta/info.json says {width}")
+        flat = arr.flatten()
+    else:
+        lengths = np.asarray(arr.value_lengths().fill_null(0), dtype=np.int64)
+        bad = np.flatnonzero(lengths != width)
+        if len(bad):
+            raise ReaderError(f"{path}: column {name!r} row {int(bad[0])} has width "
+                              f"{int(lengths[bad[0]])}, meta/info.json says {width}")
+        flat = arr.flatten()
+    if flat.null_count:
+        raise ReaderError(f"{path}: column {name!r} has null values")
+    values = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.float64)
+    if values.size != n * width:
+        raise ReaderError(f"{path}: column {name!r} holds {values.size} values for {n} rows "
+                          f"of width {width}")
+    return values.reshape(n, width)
+
+
+def _episodes_v2(info: LeRobotInfo) -> list[tuple[int, int]]:
+    """(episode_index, length) from meta/episodes.jsonl."""
+    path = info.root / "meta" / "episodes.jsonl"
+    if not path.is_file():
+        raise ReaderError(f"{path}: no such file; a v2.x LeRobot dataset lists its episodes "
+                          f"there")
+    out: list[tuple[int, int]] = []
+    for n, line in enumerate(_json_text(path, "LeRobot episodes.jsonl").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as err:
+            raise ReaderError(f"{path}: line {n} is not valid JSON ({err.msg})") from err
+        idx = _int(row.get("episode_index")) if isinstance(row, dict) else None
+        length = _int(row.get("length")) if isinstance(row, dict) else None
+        if idx is None or length is None or idx < 0 or length < 0:
+            raise ReaderError(f"{path}: line {n} needs integer episode_index and length")
+        out.append((idx, length))
+    return out
+
+
+def _episodes_v3(info: LeRobotInfo) -> list[tuple[int, int]]:
+    """(episode_index, length) from meta/episodes/chunk-*/file-*.parquet."""
+    import pyarrow as pa
+
+    files = sorted((info.root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise ReaderError(f"{info.root / 'meta' / 'episodes'}: no chunk-*/file-*.parquet; a "
+                          f"v3.0 LeRobot dataset lists its episodes there")
+    out: list[tuple[int, int]] = []
+    for f in files:
+        t = read_table(f, ["episode_index", "length"])
+        cols = []
+        for c in ("episode_index", "length"):
+            col = t.column(c)
+            if not pa.types.is_integer(col.type) or col.null_count:
+                raise ReaderError(f"{f}: column {c!r} must hold integers without nulls, "
+                                  f"got {col.type}")
+            cols.append(np.asarray(col.to_numpy(), dtype=np.int64))
+        if (cols[0] < 0).any() or (cols[1] < 0).any():
+            raise ReaderError(f"{f}: negative episode_index or length")
+        out.extend(zip(cols[0].tolist(), cols[1].tolist()))
+    return out
+
+
+def episode_list(info: LeRobotInfo) -> list[tuple[int, int]]:
+    """The episodes the metadata lists, checked against the totals in info.json."""
+    eps = _episodes_v2(info) if info.major == 2 else _episodes_v3(info)
+    where = info.root / "meta" / ("episodes.jsonl" if info.major == 2 else "episodes")
+    idx = [e for e, _ in eps]
+    if len(set(idx)) != len(idx):
+        dup = next(i for i in idx if idx.count(i) > 1)
+        raise ReaderError(f"{where}: episode_index {dup} is listed twice")
+    if len(eps) != info.total_episodes:
+        raise ReaderError(f"{where}: lists {len(eps)} episodes, meta/info.json total_episodes "
+                          f"says {info.total_episodes}")
+    frames = sum(n for _, n in eps)
+    if frames != info.total_frames:
+        raise ReaderError(f"{where}: episode lengths add up to {frames} frames, "
+                          f"meta/info.json total_frames says {info.total_frames}")
+    if not eps:
+        raise ReaderError(f"{where}: the dataset has no episodes")
+    return sorted(eps)
+
+
+def episode_files(info: LeRobotInfo, episodes: Sequence[tuple[int, int]]) -> list[Path]:
+    """v2.x: the data file of each episode, from the ``data_path`` template."""
+    tmpl = info.raw.get("data_path")
+    if not isinstance(tmpl, str):
+        tmpl = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+    chunks = _int(info.raw.get("chunks_size")) or 1000
+    out = []
+    for e, _ in episodes:
+        try:
+            rel = tmpl.format(episode_chunk=e // max(chunks, 1), episode_index=e)
+        except (KeyError, IndexError, ValueError) as err:
+            raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} is not "
+                              f"a usable template ({err})") from err
+        p = (info.root / rel)
+        if not p.resolve().is_relative_to(info.root.resolve()):
+            raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} leaves "
+                              f"the dataset directory")
+        out.append(p)
+    return out
+
+
+def _check_rows(m: NDArray[np.float64], path: Path, name: str, ep: int) -> None:
+    bad = ~np.isfinite(m).all(axis=1)
+    if bad.any():
+        raise ReaderError(f"{path}: episode {ep}, column {name!r}: {int(bad.sum())} row(s) "
+                          f"with NaN or inf values (first at frame {int(np.flatnonzero(bad)[0])})")
+
+
+def read_lerobot(root: Path, state_keys: Sequence[str] | None = None,
+                 action_key: str | None = None, session: str | None = None) -> Corpus:
+    """A LeRobot dataset directory as one corpus (one session, named by the directory)."""
+    import pyarrow as pa
+
+    root = Path(root)
+    info = read_info(root)
+    s_specs = list(state_keys) if state_keys else [DEFAULT_STATE]
+    a_spec = action_key or DEFAULT_ACTION
+    sel_s = [_select(info, k) for k in s_specs]
+    a_key, a_dims, a_names = _select(info, a_spec)
+    s_cols = list(dict.fromkeys(k for k, _, _ in sel_s))
+    eps = episode_list(info)
+    want = {e: n for e, n in eps}
+    sess = session or root.resolve().name
+    state_names: list[str] | None = []
+    for _, _, names in sel_s:
+        state_names = None if names is None or state_names is None else state_names + names
+    columns = list(dict.fromkeys([*s_cols, a_key]))
+    widths = {k: info.width(k) for k in columns}
+    episodes: list[Episode] = []
+
+    def make(ep: int, mats: Mapping[str, NDArray[np.float64]], path: Path) -> Episode:
+        for k, m in mats.items():
+            _check_rows(m, path, k, ep)
+        states = {spec: mats[k][:, dims] for spec, (k, dims, _) in zip(s_specs, sel_s)}
+        return Episode(states=states, actions=mats[a_key][:, a_dims],
+                       episode_id=f"episode_{ep:06d}", session=sess)
+
+    def selected(mats: Mapping[str, NDArray[np.float64]]
+                 ) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
+        """The selected state features and action dimensions of a whole file."""
+        def pick(m: NDArray[np.float64], dims: list[int]) -> NDArray[np.float64]:
+            # row-major, so that each episode's row slice is contiguous
+            return m if dims == list(range(m.shape[1])) else np.ascontiguousarray(m[:, dims])
+
+        return ({spec: pick(mats[k], dims) for spec, (k, dims, _) in zip(s_specs, sel_s)},
+                pick(mats[a_key], a_dims))
+
+    if info.major == 2:
+        for (ep, n), path in zip(eps, episode_files(info, eps)):
+            t = read_table(path, columns)
+            if t.num_rows != n:
+                raise ReaderError(f"{path}: {t.num_rows} rows, meta/episodes.jsonl says episode "
+                                  f"{ep} has {n}")
+            episodes.append(make(ep, {k: column_matrix(t, k, widths[k], path)
+                                      for k in columns}, path))
+    else:
+        files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
+        if not files:
+            raise ReaderError(f"{root / 'data'}: no chunk-*/file-*.parquet data files")
+        seen: dict[int, Episode] = {}
+        for path in files:
+            t = read_table(path, [*columns, "episode_index"])
+            col = t.column("episode_index")
+            if not pa.types.is_integer(col.type) or col.null_count:
+                raise ReaderError(f"{path}: column 'episode_index' must hold integers without "
+                                  f"nulls, got {col.type}")
+            idx = np.asarray(col.to_numpy(), dtype=np.int64)
+            mats = {k: column_matrix(t, k, widths[k], path) for k in columns}
+            if len(idx) and (np.diff(idx) < 0).any():
+                order = np.argsort(idx, kind="stable")
+                idx = idx[order]
+                mats = {k: v[order] for k, v in mats.items()}
+            starts = (np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]]) if len(idx)
+                      else np.zeros(0, dtype=np.int64))
+            bounds = [*map(int, starts), len(idx)]
+            # Finiteness and the dimension selection once per file; each episode is then a
+            # row slice (the per-episode check only runs when the file has a bad row).
+            clean = all(bool(np.isfinite(v).all()) for v in mats.values())
+            f_states, f_actions = selected(mats)
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                ep = int(idx[a])
+                if ep not in want:
+                    raise ReaderError(f"{path}: episode_index {ep} is not listed in "
+                                      f"meta/episodes")
+                if ep in seen:
+                    raise ReaderError(f"{path}: episode {ep} is split across data files")
+                if b - a != want[ep]:
+                    raise ReaderError(f"{path}: episode {ep} has {b - a} rows, meta/episodes "
+                                      f"says {want[ep]}")
+                if not clean:
+                    seen[ep] = make(ep, {k: v[a:b] for k, v in mats.items()}, path)
+                    continue
+                seen[ep] = Episode(states={s: v[a:b] for s, v in f_states.items()},
+                                   actions=f_actions[a:b], episode_id=f"episode_{ep:06d}",
+                                   session=sess)
+        missing = [e for e, _ in eps if e not in seen]
+        if missing:
+            raise ReaderError(f"{root / 'data'}: no rows for episode(s) "
+                              f"{', '.join(map(str, missing[:5]))} listed in meta/episodes")
+        episodes = [seen[e] for e, _ in eps]
+    meta: dict[str, object] = {
+        "lerobot": {"codebase_version": info.version, "fps": info.fps,
+                    "state_keys": s_specs, "action_key": a_spec},
+    }
+    if state_names is not None and a_names is not None:  # tuples: kept whole when merged
+        meta["state_names"] = tuple(state_names)
+        meta["action_names"] = tuple(a_names)
+    return Corpus(tuple(episodes), tuple(s_specs), info.period_s, (str(root),), meta)

@@ -1,0 +1,97 @@
+"""What an operator reads: one line and a short, fixed, rounded set of keys per session on
+/diagnostics; the session's full detail on /actsync/report."""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from actsync_ros.ros.diagnostics import (STATUS_KEYS, details, report_message, status_values,
+                                         to_array, to_status)
+from actsync_ros.ros.session import WARN, SessionMonitor, SessionResult
+
+from .streams import session_monitor, teleop
+
+CONTRACT = ("shift_frames", "shift_s", "confidence", "decision", "window_samples")
+
+
+def _audited(lead: int = 2) -> tuple[SessionMonitor, SessionResult]:
+    mon = session_monitor()
+    for e in teleop(3, 12.0, lead=lead):
+        mon.ingest(e.role, e.stamp, e.value, 0.0, e.stamp)
+    res = mon.evaluate(12.0, 12.0)
+    assert res.report is not None          # a fresh audit
+    return mon, res
+
+
+def test_a_status_has_the_fixed_keys_in_order_and_one_line() -> None:
+    _, res = _audited()
+    st = to_status(res)
+    keys = [kv.key for kv in st.values]
+    assert keys == list(STATUS_KEYS)
+    assert set(CONTRACT) <= set(keys)
+    assert len(keys) <= 15 < len(res.values)            # the rest is detail, not status
+    assert "\n" not in st.message
+    assert (st.name, st.hardware_id, st.level) == ("actsync: arm", "arm", bytes([WARN]))
+    vals = {kv.key: kv.value for kv in st.values}
+    assert st.message.startswith("commands lead the state by 2 frames (100 ms), confidence ")
+    assert (vals["shift_frames"], vals["shift_s"], vals["latency_ms"], vals["decision"]) == (
+        "-2", "-0.1", "-100", "inspect")
+    assert re.fullmatch(r"0\.\d{1,3}", vals["confidence"])
+    assert re.fullmatch(r"\d+(\.\d)?", vals["window_s"]) and re.fullmatch(
+        r"\d+(\.\d)?", vals["audit_ms"])
+    assert (vals["state_dropped"], vals["command_dropped"], vals["resets"]) == ("0", "0", "0")
+
+
+def test_values_are_rounded_to_what_they_can_mean() -> None:
+    raw = {"shift_frames": "-3", "shift_s": "-0.15000000000000002", "confidence": "0.512345",
+           "decision": "inspect", "window_samples": "1188",
+           "window_span_s": "59.39999985694885", "audit_ms": "9.876543",
+           "state_received": "1205", "state_accepted": "1190", "command_received": "600",
+           "command_accepted": "598", "resets": "1", "last_confident_shift": "-3"}
+    assert status_values(raw) == {
+        "shift_frames": "-3", "shift_s": "-0.15", "latency_ms": "-150", "confidence": "0.512",
+        "decision": "inspect", "window_samples": "1188", "window_s": "59.4", "reason": "",
+        "last_confident_shift": "-3", "audit_ms": "9.9", "state_dropped": "15",
+        "command_dropped": "2", "resets": "1"}
+
+
+def test_no_audit_yet_reads_n_a_not_a_number() -> None:
+    vals = status_values({"shift_frames": "n/a", "shift_s": "n/a", "confidence": "n/a",
+                          "decision": "none", "window_samples": "0"})
+    assert [vals[k] for k in ("shift_frames", "shift_s", "latency_ms", "confidence",
+                              "window_s", "state_dropped")] == ["n/a"] * 6
+
+
+def test_a_sub_frame_estimate_sets_the_latency_and_is_shown() -> None:
+    vals = status_values({"shift_frames": "-2", "shift_s": "-0.1", "period_s": "0.05",
+                          "shift_subframe": "-1.73219", "confidence": "0.4"})
+    assert (vals["shift_subframe"], vals["latency_ms"]) == ("-1.73", "-86.6")
+
+
+def test_details_go_to_the_report_typed_and_rounded() -> None:
+    _, res = _audited()
+    rep = json.loads(report_message(res).data)
+    assert rep["schema"] == "actsync.audit/1" and rep["session"] == "arm"
+    d = rep["details"]
+    assert d["state_non_finite"] == 0 and d["command_stamp_source"] == "header"
+    assert d["last_confident_final"] in (True, False)
+    assert isinstance(d["window_span_s"], float) and len(repr(d["window_span_s"])) <= 8
+    assert details({"x": "59.39999985694885", "y": "0.050000001", "z": "1797157521.44",
+                    "n": "12", "b": "False", "s": "header", "nan": "nan"}) == {
+        "x": 59.4, "y": 0.05, "z": 1797157521.0, "n": 12, "b": False, "s": "header",
+        "nan": "nan"}
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_an_array_carries_one_status_per_session(n: int) -> None:
+    _, res = _audited()
+    arr = to_array([res._replace(name=f"s{i}") for i in range(n)], _stamp())
+    assert [s.name for s in arr.status] == [f"actsync: s{i}" for i in range(n)]
+
+
+def _stamp() -> object:
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=5, nanosec=0)
