@@ -42,7 +42,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:  # Ctrl-C while the subcommands' modules are still importing
-        print("actsync: interrupted; nothing was written", file=sys.stderr)
+        print("actsync: interrupted (SIGINT); nothing half-written was left behind",
+              file=sys.stderr)
         return 130
     from ..core.errors import CoreError
     from ..io.interrupt import InterruptGuard, Interrupted, raise_if_interrupted

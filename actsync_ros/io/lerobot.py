@@ -63,6 +63,15 @@ class LeRobotInfo:
         return feature_names(self.features[key], self.width(key))
 
 
+
+def arrow() -> Any:
+    """pyarrow, with its own SIGINT handling off: Arrow's handler ends the process by the
+    signal itself, past the command's interrupt guard (no cleanup, no exit 130)."""
+    import pyarrow as pa
+
+    pa.enable_signal_handlers(False)
+    return pa
+
 def is_lerobot(path: Path) -> bool:
     return Path(path).is_dir() and (Path(path) / "meta" / "info.json").is_file()
 
@@ -163,7 +172,7 @@ def _select(info: LeRobotInfo, spec: str) -> tuple[str, list[int], list[str] | N
 
 def read_table(path: Path, columns: Sequence[str] | None = None) -> Any:
     """A parquet file (only ``columns``) as a pyarrow table; any damage is a ReaderError."""
-    import pyarrow as pa
+    pa = arrow()
     import pyarrow.parquet as pq
 
     if not path.is_file():
@@ -186,7 +195,7 @@ def read_table(path: Path, columns: Sequence[str] | None = None) -> Any:
 
 def column_matrix(table: Any, name: str, width: int, path: Path) -> NDArray[np.float64]:
     """A list/fixed-size-list float column as a (rows, width) float64 array."""
-    import pyarrow as pa
+    pa = arrow()
 
     col = table.column(name)
     if col.null_count:
@@ -244,7 +253,7 @@ def _episodes_v2(info: LeRobotInfo) -> list[tuple[int, int]]:
 
 def _episodes_v3(info: LeRobotInfo) -> list[tuple[int, int]]:
     """(episode_index, length) from meta/episodes/chunk-*/file-*.parquet."""
-    import pyarrow as pa
+    pa = arrow()
 
     files = sorted((info.root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     if not files:
@@ -317,7 +326,7 @@ def _check_rows(m: NDArray[np.float64], path: Path, name: str, ep: int) -> None:
 def read_lerobot(root: Path, state_keys: Sequence[str] | None = None,
                  action_key: str | None = None, session: str | None = None) -> Corpus:
     """A LeRobot dataset directory as one corpus (one session, named by the directory)."""
-    import pyarrow as pa
+    pa = arrow()
 
     root = Path(root)
     info = read_info(root)

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ..core.repair import relabel_indices
 from .errors import ReaderError, WriterError
-from .lerobot import (DEFAULT_ACTION, DEFAULT_STATE, LeRobotInfo, _int, episode_files,
+from .lerobot import (DEFAULT_ACTION, DEFAULT_STATE, LeRobotInfo, _int, arrow, episode_files,
                       episode_list, read_info, read_table)
 
 __all__ = ["write_lerobot_relabelled", "write_lerobot", "episode_stats", "LEROBOT_VERSIONS"]
@@ -66,6 +66,7 @@ def _building(dst: Path, overwrite: bool = False) -> Iterator[Path]:
 
 
 def _write_parquet(table: Any, path: Path) -> None:
+    arrow()
     import pyarrow.parquet as pq
 
     from .interrupt import raise_if_interrupted
@@ -88,7 +89,7 @@ def _write_text(path: Path, text: str) -> None:
 
 def _values(table: Any, name: str) -> NDArray[np.float64] | None:
     """A numeric column as a (rows, d) float array, or None when it is not numeric."""
-    import pyarrow as pa
+    pa = arrow()
 
     col = table.column(name)
     t = col.type
@@ -146,7 +147,7 @@ def episode_stats(table: Any, features: Mapping[str, Any],
 def _relabel_table(table: Any, action: str, offset: int, start: int, where: str) -> Any:
     """One episode's rows relabelled: the action column from t + offset, every other column
     the kept rows; frame_index from 0, index from ``start``."""
-    import pyarrow as pa
+    pa = arrow()
 
     n = table.num_rows
     idx = relabel_indices(n, offset)
@@ -161,7 +162,7 @@ def _relabel_table(table: Any, action: str, offset: int, start: int, where: str)
 
 
 def _relabelled(table: Any, action: str, idx: Any, start: int) -> Any:
-    import pyarrow as pa
+    pa = arrow()
 
     keep = pa.array(idx.keep)
     out = table.take(keep)
@@ -219,7 +220,7 @@ def _jsonl(path: Path) -> list[dict[str, Any]]:
 
 def _global_stats(tables: Sequence[Any], features: Mapping[str, Any],
                   template: Mapping[str, Any] | None) -> dict[str, Any]:
-    import pyarrow as pa
+    pa = arrow()
 
     if not tables:
         return dict(template or {})
@@ -317,7 +318,7 @@ def _update_global_stats(src: Path, tmp: Path, tables: Sequence[Any], info: LeRo
 
 def _relabel_v3(info: LeRobotInfo, eps: Sequence[tuple[int, int]], tmp: Path, action: str,
                 offset: int) -> int:
-    import pyarrow as pa
+    pa = arrow()
 
     src = info.root
     want = dict(eps)
@@ -416,7 +417,7 @@ def _features(ds: int, da: int, s_names: Sequence[str] | None,
 
 def _episode_table(state: NDArray[Any], action: NDArray[Any], ep: int, start: int,
                    fps: float) -> Any:
-    import pyarrow as pa
+    pa = arrow()
 
     T = len(action)
     ds, da = state.shape[1], action.shape[1]
@@ -493,7 +494,7 @@ def _write_new_v21(tmp: Path, states: Sequence[NDArray[Any]], actions: Sequence[
 
 def _write_new_v30(tmp: Path, states: Sequence[NDArray[Any]], actions: Sequence[NDArray[Any]],
                    fps: float, task: str, feats: Mapping[str, Any], per_file: int) -> None:
-    import pyarrow as pa
+    pa = arrow()
 
     start = 0
     rows: list[dict[str, Any]] = []
