@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import threading
@@ -31,22 +30,14 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 from urllib.parse import unquote
 
+from .diagnostics import parse_number
+
 __all__ = ["StatusStore", "make_server", "run", "main", "add_arguments", "NODE_NAME",
            "LEVELS"]
 
 NODE_NAME = "actsync_dashboard"
 LEVELS = ("OK", "WARN", "ERROR", "STALE")
 PREFIX = "actsync: "
-
-
-def _num(text: str | None) -> float | None:
-    if text is None:
-        return None
-    try:
-        x = float(text)
-    except ValueError:
-        return None
-    return x if math.isfinite(x) else None
 
 
 @dataclass
@@ -94,7 +85,7 @@ class StatusStore:
                    stamp: float) -> None:
         """File one status of session ``name`` (level as in DiagnosticStatus, 0..3)."""
         lv = LEVELS[level] if 0 <= level < len(LEVELS) else "ERROR"
-        shift = _num(values.get("shift_frames"))
+        shift = parse_number(values.get("shift_frames"))
         now = self.clock()
         with self._lock:
             s = self._sessions.get(name)
@@ -109,11 +100,11 @@ class StatusStore:
                 s.alarm = alarm
             s.level, s.message, s.stamp, s.received, s.silent = lv, message, stamp, now, False
             s.shift_frames = None if shift is None else int(shift)
-            s.shift_s = _num(values.get("shift_s"))
-            s.confidence = _num(values.get("confidence"))
+            s.shift_s = parse_number(values.get("shift_s"))
+            s.confidence = parse_number(values.get("confidence"))
             s.decision = decision
             s.reason = values.get("reason", "")
-            lat = _num(values.get("latency_ms"))
+            lat = parse_number(values.get("latency_ms"))
             s.latency_ms = lat if lat is not None or s.shift_s is None else s.shift_s * 1000
             s.history.append((now, {"stamp": stamp, "shift_frames": s.shift_frames,
                                     "confidence": s.confidence, "level": lv,
@@ -321,11 +312,9 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry (``dashboard [--port P] [--host H] [--ros-args ...]``)."""
-    argv = list(sys.argv if argv is None else argv)
-    ours, ros = argv[1:], []
-    if "--ros-args" in ours:
-        i = ours.index("--ros-args")
-        ours, ros = ours[:i], ours[i:]
+    from .shutdown import split_ros_args
+
+    ours, ros = split_ros_args(argv)
     p = argparse.ArgumentParser(prog="dashboard", description=__doc__.splitlines()[0])
     add_arguments(p)
     return run(p.parse_args(ours), ros)

@@ -20,7 +20,7 @@ from std_msgs.msg import String
 from .session import SessionResult
 
 __all__ = ["to_status", "to_array", "status_values", "report_message", "details",
-           "STATUS_KEYS", "OPTIONAL_KEYS", "NUMERIC_KEYS", "UNKNOWN"]
+           "parse_number", "STATUS_KEYS", "OPTIONAL_KEYS", "NUMERIC_KEYS", "UNKNOWN"]
 
 #: the keys of every status, in this order (the contract's first, then what an operator needs)
 STATUS_KEYS = (
@@ -47,7 +47,8 @@ NUMERIC_KEYS = ("shift_frames", "shift_s", "latency_ms", "confidence", "window_s
 UNKNOWN = "n/a"
 
 
-def _number(text: str | None) -> float | None:
+def parse_number(text: str | None) -> float | None:
+    """A diagnostic value as a finite float, or None (missing, ``n/a``, NaN, text)."""
     if text is None:
         return None
     try:
@@ -69,7 +70,8 @@ def _fmt(x: float | None, digits: int) -> str:
 
 
 def _dropped(values: Mapping[str, str], role: str) -> str:
-    got, kept = _number(values.get(f"{role}_received")), _number(values.get(f"{role}_accepted"))
+    got = parse_number(values.get(f"{role}_received"))
+    kept = parse_number(values.get(f"{role}_accepted"))
     if got is None or kept is None:
         return UNKNOWN
     return str(int(got - kept))
@@ -77,22 +79,22 @@ def _dropped(values: Mapping[str, str], role: str) -> str:
 
 def status_values(values: Mapping[str, str]) -> dict[str, str]:
     """The fixed keys of one status from a session's full values, rounded."""
-    shift_s = _number(values.get("shift_s"))
-    period = _number(values.get("period_s"))
-    sub = _number(values.get("shift_subframe"))
+    shift_s = parse_number(values.get("shift_s"))
+    period = parse_number(values.get("period_s"))
+    sub = parse_number(values.get("shift_subframe"))
     latency = (sub * period if sub is not None and period else shift_s)
-    shift = _number(values.get("shift_frames"))
+    shift = parse_number(values.get("shift_frames"))
     out = {
         "shift_frames": UNKNOWN if shift is None else str(int(shift)),
         "shift_s": _fmt(shift_s, 4),
         "latency_ms": _fmt(None if latency is None else latency * 1000.0, 1),
-        "confidence": _fmt(_number(values.get("confidence")), 3),
+        "confidence": _fmt(parse_number(values.get("confidence")), 3),
         "decision": values.get("decision", "none"),
         "window_samples": values.get("window_samples", "0"),
-        "window_s": _fmt(_number(values.get("window_span_s")), 1),
+        "window_s": _fmt(parse_number(values.get("window_span_s")), 1),
         "reason": values.get("reason", ""),
         "last_confident_shift": values.get("last_confident_shift", "none"),
-        "audit_ms": _fmt(_number(values.get("audit_ms")), 1),
+        "audit_ms": _fmt(parse_number(values.get("audit_ms")), 1),
         "state_dropped": _dropped(values, "state"),
         "command_dropped": _dropped(values, "command"),
         "resets": values.get("resets", "0"),
@@ -103,7 +105,7 @@ def status_values(values: Mapping[str, str]) -> dict[str, str]:
         out["shift_interval"] = values["shift_interval"]
     for k in sorted(values):
         if k.startswith(OPTIONAL_PREFIXES):
-            x = _number(values[k])
+            x = parse_number(values[k])
             out[k] = values[k] if x is None else _fmt(x, 3)
     return out
 
@@ -139,7 +141,7 @@ def _detail(text: str) -> Any:
         return int(text)
     except ValueError:
         pass
-    x = _number(text)
+    x = parse_number(text)
     if x is None or x == 0:
         return text if x is None else 0.0
     return round(x, min(9, max(0, 3 - math.floor(math.log10(abs(x))))))

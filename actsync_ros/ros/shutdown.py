@@ -7,7 +7,7 @@ normal stop, not a crash, and must exit 0 like any other Ctrl-C.
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -32,3 +32,15 @@ def stop_quietly(context: Any = None) -> Iterator[None]:
     except RuntimeError as err:
         if not stopped_by_shutdown(err, context):
             raise
+
+
+def split_ros_args(argv: Sequence[str] | None) -> tuple[list[str], list[str]]:
+    """A console script's own arguments and the ROS ones (``--ros-args`` onwards), from
+    ``sys.argv`` when ``argv`` is None (its first item is the program name)."""
+    import sys
+
+    args = list(sys.argv if argv is None else argv)[1:]
+    if "--ros-args" not in args:
+        return args, []
+    i = args.index("--ros-args")
+    return args[:i], args[i:]

@@ -157,11 +157,9 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``sim_teleop`` (ROS arguments after ``--ros-args`` pass through)."""
-    argv = list(sys.argv if argv is None else argv)
-    ours, ros = argv[1:], []
-    if "--ros-args" in ours:
-        i = ours.index("--ros-args")
-        ours, ros = ours[:i], ours[i:]
+    from .shutdown import split_ros_args
+
+    ours, ros = split_ros_args(argv)
     p = argparse.ArgumentParser(prog="sim_teleop", description=__doc__.splitlines()[0])
     add_arguments(p)
     args = p.parse_args(ours)
