@@ -22,7 +22,7 @@ from pathlib import Path
 
 from actsync_ros.cli.main import main
 
-__all__ = ["Outcome", "check", "digest", "TALLY", "record"]
+__all__ = ["Outcome", "check", "digest", "TALLY", "record", "fuzz_examples", "mutate_bytes"]
 
 ALLOWED_EXITS = (0, 2, 3)
 #: reader name -> Counter({"cases": n, "broken": m, "exit_0": .., "exit_2": .., "exit_3": ..})
@@ -134,3 +134,28 @@ def record(reader: str, outcome: Outcome) -> Outcome:
 def fuzz_examples(default: int) -> int:
     """Examples per property: ``ACTSYNC_FUZZ_EXAMPLES`` (set by `make fuzz`) or the default."""
     return int(os.environ.get("ACTSYNC_FUZZ_EXAMPLES", default))
+
+
+def mutate_bytes(data: bytearray, edits: list[tuple[str, int, int, bytes]]) -> bytearray:
+    """Apply byte edits ``(kind, offset, length, payload)`` in order: flip a bit, zero, set to
+    0xff, overwrite with the payload, truncate, insert or delete; offsets past the end land on
+    the last byte. An emptied buffer takes no further edits."""
+    for kind, off, n, payload in edits:
+        if not data:
+            break
+        off = min(off, len(data) - 1)
+        if kind == "flip":
+            data[off] ^= 1 << (payload[0] % 8)
+        elif kind == "zero":
+            data[off:off + n] = bytes(len(data[off:off + n]))
+        elif kind == "ones":
+            data[off:off + n] = b"\xff" * len(data[off:off + n])
+        elif kind == "random":
+            data[off:off + n] = payload[:len(data[off:off + n])]
+        elif kind == "truncate":
+            del data[off:]
+        elif kind == "insert":
+            data[off:off] = payload
+        elif kind == "delete":
+            del data[off:off + n]
+    return data

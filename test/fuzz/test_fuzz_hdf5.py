@@ -28,7 +28,7 @@ from actsync_ros.core import CoreError, Corpus, Episode
 from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.io import demos_from_corpus, write_demos
 
-from .promise import check, fuzz_examples, record
+from .promise import check, fuzz_examples, mutate_bytes, record
 
 ENV_ARGS = {"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}}
 EEF = "robot0_eef_pos"
@@ -315,33 +315,11 @@ def byte_edits(draw: st.DrawFn, size: int) -> list[tuple[str, int, int, bytes]]:
     return edits
 
 
-def _mutate_bytes(data: bytearray, edits: list[tuple[str, int, int, bytes]]) -> bytearray:
-    for kind, off, n, payload in edits:
-        if not data:
-            break
-        off = min(off, len(data) - 1)
-        if kind == "flip":
-            data[off] ^= 1 << (payload[0] % 8)
-        elif kind == "zero":
-            data[off:off + n] = bytes(len(data[off:off + n]))
-        elif kind == "ones":
-            data[off:off + n] = b"\xff" * len(data[off:off + n])
-        elif kind == "random":
-            data[off:off + n] = payload[:len(data[off:off + n])]
-        elif kind == "truncate":
-            del data[off:]
-        elif kind == "insert":
-            data[off:off] = payload
-        elif kind == "delete":
-            del data[off:off + n]
-    return data
-
-
 def _byte_case(reader: str, base: Path, edits: list[tuple[str, int, int, bytes]],
                extra: list[str], api: bool) -> None:
     with _case_dir() as d:
         path = d / "demo.hdf5"
-        path.write_bytes(bytes(_mutate_bytes(bytearray(base.read_bytes()), edits)))
+        path.write_bytes(bytes(mutate_bytes(bytearray(base.read_bytes()), edits)))
         _run(reader, path, extra, api)
 
 
