@@ -28,7 +28,7 @@ from actsync_ros import audit, load
 from actsync_ros.core import CoreError
 from actsync_ros.io.lerobot_write import write_lerobot
 
-from .promise import check, fuzz_examples, mutate_bytes, record
+from .promise import check, fuzz_examples, record
 
 NAMES = ["shoulder", "elbow", "hand"]
 
@@ -333,6 +333,24 @@ def byte_edits(draw: st.DrawFn, size: int) -> list[tuple[str, int, int, bytes]]:
     return edits
 
 
+def _mutate_bytes(data: bytearray, edits: list[tuple[str, int, int, bytes]]) -> bytearray:
+    for kind, off, n, payload in edits:
+        off = min(off, max(len(data) - 1, 0))
+        if kind == "flip" and data:
+            data[off] ^= 1 << (payload[0] % 8)
+        elif kind == "zero":
+            data[off:off + n] = bytes(len(data[off:off + n]))
+        elif kind == "random":
+            data[off:off + n] = payload[:len(data[off:off + n])]
+        elif kind == "truncate":
+            del data[off:]
+        elif kind == "insert":
+            data[off:off] = payload
+        elif kind == "delete":
+            del data[off:off + n]
+    return data
+
+
 @_settings(100)
 @given(version=st.sampled_from(["v2.1", "v3.0"]), which=st.integers(0, 10),
        meta_file=st.booleans(), data=st.data(), command=COMMANDS, api=st.booleans())
@@ -347,5 +365,5 @@ def test_fuzz_lerobot_parquet_bytes(bases: dict[str, Path], version: str, which:
             files = sorted((root / "meta").rglob("*.parquet"))
         path = files[which % len(files)]
         raw = bytearray(path.read_bytes())
-        path.write_bytes(bytes(mutate_bytes(raw, data.draw(byte_edits(len(raw))))))
+        path.write_bytes(bytes(_mutate_bytes(raw, data.draw(byte_edits(len(raw))))))
         _run(root, command, api)
