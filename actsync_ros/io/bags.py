@@ -23,10 +23,15 @@ from numpy.typing import NDArray
 from ..core.corpus import Corpus, Episode
 from ..core.errors import ConfigError
 from .bags_mcap import MCAP_MAGIC, check_mcap
-from .bags_streams import (COMMAND_TYPES, JOINT_FIELDS, JOINT_STATE, SCALAR_TYPES,
-                           STATE_TYPES, extractor, feature_name, has_header)
+from .bag_sources import (NotFast, generic_batches, mcap_batches, ros1_batches,
+                          sqlite_batches)
+from .msgtypes import (COMMAND_TYPES, JOINT_FIELDS, JOINT_STATE, MSG_TYPES, SCALAR_TYPES,
+                       STATE_TYPES, Field, feature_name, field_of)
+from .rawdecode import BatchDecoder, RawBatch
 from .errors import ReaderError
-from .resample import clean_stream, median_period, resample_onto, split_by_gaps
+from .grid import (Cleaner, GridPolicy, Sampler, StreamCounts, cut_blocks, grid_rows, hold_last,
+                   nearest, plan_grid, sample_all)
+from .resample import median_period
 
 __all__ = ["BagConfig", "Stream", "BACKENDS", "read_bag", "open_bag", "bag_topics",
            "SIM_STATE_KEY", "RECORDING_TOPIC"]
@@ -46,7 +51,7 @@ class Stream:
     """One topic and the float field taken from it."""
 
     topic: str
-    field: str | None = None   # None: the type's default (see bags_streams.TYPES)
+    field: str | None = None   # None: the type's default (see msgtypes.MSG_TYPES)
     key: str | None = None     # feature name in the corpus / HDF5 obs; None: from the topic
 
     @classmethod
@@ -68,7 +73,7 @@ class Stream:
     def feature_key(self, used_field: str, msgtype: str) -> str:
         """The feature name: ``key`` when given, else named by what the field is
         (``/robot0/eef_pose`` position -> ``robot0_eef_pos``, ``/robot0/joint_states``
-        position -> ``robot0_joint_pos``; see ``bags_streams.feature_name``)."""
+        position -> ``robot0_joint_pos``; see ``msgtypes.feature_name``)."""
         return self.key or feature_name(self.topic, msgtype, used_field)
 
 
@@ -260,6 +265,7 @@ class OpenBag:
             raise ReaderError(f"{self.path}: cannot open {self.backend.what} ({_why(err)}); "
                               f"is it truncated or corrupt?") from err
         self._open = False
+        self.decoded_one_by_one = 0   # messages the batch decoder left to rosbags
 
     def __enter__(self) -> OpenBag:
         try:
@@ -317,6 +323,79 @@ class OpenBag:
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self._reader.deserialize(raw, msgtype)
 
+    @property
+    def typestore(self) -> Any:
+        """The type store holding the bag's own message definitions."""
+        return self._reader.typestore
+
+    def batches(self, topics: Sequence[str], fast: bool = True) -> Iterator[RawBatch]:
+        """The topics' serialized messages in batches (see ``bag_sources``): read straight
+        from MCAP chunks or sqlite3 where possible (``fast``), else through rosbags. Raises
+        NotFast when a fast path finds it cannot keep rosbags' order."""
+        self._check()
+        if fast:
+            source = self._fast_source(topics)
+            if source is not None:
+                yield from _in_order(source)
+                return
+        conns = [c for c in self._reader.connections if c.topic in set(topics)]
+        yield from generic_batches((c.topic, ns, raw) for c, ns, raw
+                                   in self._reader.messages(connections=conns))
+
+    def _fast_source(self, topics: Sequence[str]) -> Iterator[RawBatch] | None:
+        if self.format == "ros1bag":
+            readers = getattr(self._reader, "readers", [])
+            return ros1_batches(readers[0], topics) if len(readers) == 1 else None
+        if self.format == "mcap":
+            return mcap_batches(self.path, topics)
+        if self.format != "rosbag2":
+            return None
+        paths = _reader_paths(self.path, self.format)
+        meta = paths[0] / "metadata.yaml"
+        if not meta.is_file():
+            return _chain(mcap_batches(p, topics) for p in paths)
+        info = _bag_metadata(meta)
+        if info is None or info.get("compression_mode"):
+            return None
+        files = [paths[0] / str(f) for f in info.get("relative_file_paths") or ()]
+        if not files or not all(f.is_file() for f in files):
+            return None
+        storage = info.get("storage_identifier")
+        if storage == "mcap":
+            return _chain(mcap_batches(p, topics) for p in files)
+        if storage == "sqlite3":
+            types = {t: typ for t, (typ, _) in self.topics().items() if t in set(topics)}
+            return sqlite_batches(files, types)
+        return None
+
+
+def _chain(parts: Iterator[Iterator[RawBatch]]) -> Iterator[RawBatch]:
+    for p in parts:
+        yield from p
+
+
+def _in_order(batches: Iterator[RawBatch]) -> Iterator[RawBatch]:
+    """The batches, checked to continue each topic in log-time order (else NotFast: rosbags
+    would merge them, and so does the generic path)."""
+    last: dict[str, int] = {}
+    for b in batches:
+        if len(b.log_ns):
+            if b.log_ns[0] < last.get(b.topic, -(2 ** 63)):
+                raise NotFast(f"messages of {b.topic} overlap in time across chunks or files")
+            last[b.topic] = int(b.log_ns[-1])
+        yield b
+
+
+def _bag_metadata(path: Path) -> dict[str, Any] | None:
+    import yaml
+
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, ValueError, yaml.YAMLError):
+        return None  # the generic reader says what is wrong with it
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    return info if isinstance(info, dict) else None
+
 
 def _why(err: BaseException) -> str:
     text = str(err).strip().splitlines()[0] if str(err).strip() else ""
@@ -336,69 +415,80 @@ def _topic_list(topics: Mapping[str, tuple[str, int]]) -> str:
     return ", ".join(f"{t} ({typ})" for t, (typ, _) in sorted(topics.items())) or "none"
 
 
-# --- streams ----------------------------------------------------------------------------------
+# --- streams ---------------------------------------------------------------------------------
 
 class _Growing:
-    """Timestamps and fixed-width float rows, buffered in short lists and packed into float64
-    chunks (the messages themselves are not kept)."""
+    """Timestamps and fixed-width float rows in preallocated arrays that double when full (no
+    per-message objects). The width is that of the first non-empty row; rows of another width
+    or empty ones are counted as malformed and dropped. With ``spill``, rows beyond
+    ``SPILL_BYTES`` go to an anonymous temporary file, so memory stays flat however long the
+    stream; :meth:`blocks` gives them back in order."""
 
-    CHUNK = 16384
+    SPILL_BYTES = 32 << 20
 
-    def __init__(self) -> None:
-        self._t: list[float] = []
-        self._rows: list[Any] = []
-        self._tc: list[FloatArray] = []
-        self._xc: list[FloatArray] = []
+    def __init__(self, spill: bool = False) -> None:
+        self.spill = spill
+        self._t = np.empty(0)
+        self._x = np.empty((0, 0))
+        self.n = 0                  # rows in memory
         self.width: int | None = None
         self.malformed = 0
+        self._file: Any = None
+        self._spilled: list[int] = []  # rows per block on disk
 
     @property
     def received(self) -> int:
-        return sum(len(c) for c in self._tc) + len(self._t) + self.malformed
+        return self.n + sum(self._spilled) + self.malformed
 
-    def append(self, t: float, row: Any) -> None:
-        self._t.append(t)
-        self._rows.append(row)
-        if len(self._rows) >= self.CHUNK:
-            self._flush()
-
-    def _flush(self) -> None:
-        if not self._rows:
+    def extend(self, t: FloatArray, x: FloatArray) -> None:
+        k = len(t)
+        if k == 0:
             return
-        t, rows = self._t, self._rows
-        self._t, self._rows = [], []
-        try:
-            x = np.asarray(rows, dtype=np.float64)
-        except ValueError:  # ragged: rows of different lengths
-            x = None
-        if x is None or x.ndim != 2 or x.shape[1] == 0 or (
-                self.width is not None and x.shape[1] != self.width):
-            self._flush_rows(t, rows)
-            return
-        self.width = x.shape[1]
-        self._tc.append(np.asarray(t, dtype=np.float64))
-        self._xc.append(x)
+        if self.spill and self.n and (self.n + k) * (x.shape[1] + 1) * 8 > self.SPILL_BYTES:
+            self._to_disk()
+        if self.n + k > len(self._t):
+            cap = max(2 * len(self._t), self.n + k, 1024)
+            t2, x2 = np.empty(cap), np.empty((cap, x.shape[1]))
+            if self.n:
+                t2[:self.n], x2[:self.n] = self._t[:self.n], self._x[:self.n]
+            self._t, self._x = t2, x2
+        self._t[self.n:self.n + k] = t
+        self._x[self.n:self.n + k] = x
+        self.n += k
 
-    def _flush_rows(self, t: list[float], rows: list[Any]) -> None:
-        keep_t, keep_x = [], []
-        for ti, r in zip(t, rows):
-            v = np.asarray(r, dtype=np.float64).ravel()
-            if self.width is None and v.size:
-                self.width = v.size
-            if v.size == 0 or v.size != self.width:
-                self.malformed += 1
-                continue
-            keep_t.append(ti)
-            keep_x.append(v)
-        if keep_x:
-            self._tc.append(np.asarray(keep_t, dtype=np.float64))
-            self._xc.append(np.stack(keep_x))
+    def _to_disk(self) -> None:
+        import tempfile
+
+        if self._file is None:
+            self._file = tempfile.TemporaryFile(prefix="actsync-stream-")
+        np.column_stack([self._t[:self.n], self._x[:self.n]]).tofile(self._file)
+        self._spilled.append(self.n)
+        self.n = 0
 
     def arrays(self) -> tuple[FloatArray, FloatArray]:
-        self._flush()
-        if not self._xc:
+        """Everything in memory at once (streams that never spill)."""
+        if self._spilled:
+            return (np.concatenate([t for t, _ in self.blocks()]),
+                    np.concatenate([x for _, x in self.blocks()]))
+        if self.n == 0:
             return np.empty(0), np.empty((0, self.width or 0))
-        return np.concatenate(self._tc), np.concatenate(self._xc)
+        return self._t[:self.n], self._x[:self.n]
+
+    def blocks(self) -> Iterator[tuple[FloatArray, FloatArray]]:
+        """The rows in arrival order, one block at a time."""
+        w = (self.width or 0) + 1
+        if self._file is not None:
+            self._file.seek(0)
+            for rows in self._spilled:
+                b = np.fromfile(self._file, dtype=np.float64, count=rows * w).reshape(rows, w)
+                yield b[:, 0].copy(), b[:, 1:]
+        if self.n:
+            yield self._t[:self.n], self._x[:self.n]
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
 
 
 @dataclass
@@ -406,13 +496,61 @@ class _Sink:
     role: str
     topic: str
     key: str
-    extract: Any
+    fld: Field
     header: bool
     msgtype: str = ""
     used_field: str = ""
     buf: _Growing = field(default_factory=_Growing)
     joint_names: bool = False           # JointState: check the name list of each message
     names: tuple[str, ...] | None = None  # the first message's joint names
+    decoder: BatchDecoder | None = None
+
+    def add(self, batch: RawBatch, origin: int) -> int:
+        """Decode one batch into the buffer; returns how many messages needed rosbags."""
+        n = len(batch.log_ns)
+        if self.decoder is None:   # an episode marker: its log times only
+            self.buf.width = 1
+            self.buf.extend((batch.log_ns - origin) * 1e-9, np.zeros((n, 1)))
+            return 0
+        dec = self.decoder.decode(batch)
+        width = np.zeros(n, dtype=np.int64)
+        groups = []
+        if self.joint_names and self.names is None:  # the topic's first message names them
+            self.names = next(nm or () for rows, nm in zip(dec.rows, dec.names) if 0 in rows)
+        for rows, vals, names in zip(dec.rows, dec.values, dec.names):
+            if self.joint_names:
+                vals = self._by_name(names or (), vals)
+            width[rows] = vals.shape[1]
+            groups.append((rows, vals))
+        b = self.buf
+        if b.width is None:
+            first = np.flatnonzero(width > 0)
+            if len(first) == 0:
+                b.malformed += n
+                return dec.fallback
+            b.width = int(width[first[0]])
+        ok = width == b.width
+        b.malformed += int(n - ok.sum())
+        x = np.empty((n, b.width))
+        for rows, vals in groups:
+            if vals.shape[1] == b.width:
+                x[rows] = vals
+        ns = batch.log_ns
+        if self.header:
+            ns = np.where(dec.stamp_ns != 0, dec.stamp_ns, batch.log_ns)
+        b.extend((ns[ok] - origin) * 1e-9, x[ok])
+        return dec.fallback
+
+    def _by_name(self, names: tuple[str, ...], vals: FloatArray) -> FloatArray:
+        """JointState values in the order of the topic's first name list: messages that list
+        the same joints in another order are reordered; other joints make them malformed."""
+        ref = self.names
+        if ref is None or names == ref or not names:
+            return vals
+        if len(names) != len(ref) or set(names) != set(ref) or vals.shape[1] != len(names):
+            return np.empty((len(vals), 0))
+        pos = {nm: i for i, nm in enumerate(names)}
+        return vals[:, [pos[nm] for nm in ref]]
 
 
 class _Cleaned(NamedTuple):
@@ -422,12 +560,11 @@ class _Cleaned(NamedTuple):
 
 
 def _clean(sink: _Sink) -> _Cleaned:
+    """A low-rate stream (commands, gripper, simulator state, markers) cleaned in memory."""
+    cl = Cleaner()
     t, x = sink.buf.arrays()
-    t, x, st = clean_stream(t, x)
-    counts = {"received": st.received + sink.buf.malformed, "non_finite": st.non_finite,
-              "out_of_order": st.out_of_order, "duplicates": st.duplicates,
-              "malformed": sink.buf.malformed, "kept": len(t)}
-    return _Cleaned(t, x, counts)
+    t, x = cl(t, x)
+    return _Cleaned(t, x, _counts(sink, cl.counts, len(t)))
 
 
 def _pick(topics: Mapping[str, tuple[str, int]], role: str, path: Path,
@@ -501,63 +638,19 @@ def _recorded_config(bag: OpenBag, rec: Mapping[str, Any]) -> BagConfig:
 
 # --- episodes ---------------------------------------------------------------------------------
 
-def _zoh(t_src: FloatArray, x_src: FloatArray, t: FloatArray) -> FloatArray:
-    """The latest value at or before each ``t`` (the first value before the stream starts)."""
-    i = np.searchsorted(t_src, t, side="right") - 1
-    return x_src[np.clip(i, 0, len(t_src) - 1)]
-
-
-def _fill_dropped(t: FloatArray, a: FloatArray, period: float
-                  ) -> tuple[FloatArray, FloatArray, int]:
-    """Insert the missing ticks of a run (interval ~k periods: k-1 dropped), holding the last
-    command; returns the new times, actions and the number filled."""
-    d = np.diff(t)
-    k = np.maximum(np.rint(d / period).astype(np.int64), 1)
-    if not np.any(k > 1):
-        return t, a, 0
-    reps = np.r_[k, 1]
-    idx = np.repeat(np.arange(len(t)), reps)
-    within = np.arange(len(idx)) - np.repeat(np.cumsum(reps) - reps, reps)
-    step = np.r_[d / k, 0.0]
-    return t[idx] + within * step[idx], a[idx], int((k - 1).sum())
-
-
-def _covered(ts: FloatArray, g: FloatArray, gap_s: float) -> NDArray[np.bool_]:
-    """Grid times inside the stream's span and not inside one of its silences."""
-    if len(ts) < 2:
-        return np.zeros(len(g), dtype=bool)
-    i = np.clip(np.searchsorted(ts, g, side="left"), 1, len(ts) - 1)
-    out: NDArray[np.bool_] = (g >= ts[0]) & (g <= ts[-1]) & ((ts[i] - ts[i - 1]) <= gap_s)
-    return out
-
-
-def _nearest(ts: FloatArray, g: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
-    i = np.clip(np.searchsorted(ts, g), 1, max(len(ts) - 1, 1))
-    lo = np.maximum(i - 1, 0)
-    pick = np.where(np.abs(ts[np.minimum(i, len(ts) - 1)] - g) < np.abs(ts[lo] - g),
-                    np.minimum(i, len(ts) - 1), lo)
-    return pick.astype(np.int64), np.abs(ts[pick] - g)
-
-
-def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
-
-
-def _blocks(a: int, b: int, block: int) -> list[tuple[int, int]]:
-    if b - a <= 3 * block:
-        return [(a, b)]
-    return [(s, min(s + block, b)) for s in range(a, b, block)]
-
-
 def read_bag(path: Path | str, state_topic: str | None = None,
              action_topic: str | None = None, session: str | None = None,
-             config: Mapping[str, Any] | BagConfig | None = None) -> Corpus:
+             config: Mapping[str, Any] | BagConfig | None = None,
+             decode: str = "batch") -> Corpus:
     """Read one bag (any supported container) into a Corpus.
 
     ``state_topic`` may name several topics separated by commas and each may carry a field
     (``/joint_states:velocity``); these and ``action_topic`` override ``config``. Cleaning
-    counts, time sources and rates go in ``corpus.meta["bags"]`` (one record per bag)."""
+    counts, time sources and rates go in ``corpus.meta["bags"]`` (one record per bag).
+    ``decode="rosbags"`` reads every message through rosbags' reader and deserializer one
+    by one: the reference the batch decoder is tested against (same result, slower)."""
+    if decode not in ("batch", "rosbags"):
+        raise ConfigError(f"decode: expected batch or rosbags, got {decode!r}")
     path = Path(path)
     with open_bag(path) as bag:
         topics = bag.topics()
@@ -570,14 +663,23 @@ def read_bag(path: Path | str, state_topic: str | None = None,
         if action_topic:
             cfg = replace(cfg, action=Stream.parse(action_topic, "--action-topic"))
         sinks = _sinks(cfg, topics, path)
-        _fill(bag, sinks, path)
+        try:
+            _fill(bag, sinks, path, reference=decode == "rosbags")
+        except BaseException:
+            for s in sinks:
+                s.buf.close()
+            raise
     for s in sinks:  # the bag's index lists messages its data do not hold
         listed = topics[s.topic][1]
         if listed > 0 and s.buf.received == 0:
             raise ReaderError(f"{path}: the bag lists {listed} message(s) on {s.topic} "
                               f"({topics[s.topic][0]}) but none could be read: its index and "
                               f"its data disagree (a damaged or edited bag)")
-    return _assemble(path, cfg, sinks, env_args, session)
+    try:
+        return _assemble(path, cfg, sinks, env_args, session)
+    finally:
+        for s in sinks:
+            s.buf.close()
 
 
 def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) -> list[_Sink]:
@@ -588,14 +690,15 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
 
     def sink(role: str, topic: str, key: str, typ: str, used: str, ex: Any,
              header: bool | None = None) -> _Sink:
-        hdr = has_header(typ) and not cfg.use_log_time if header is None else header
-        return _Sink(role, topic, key, ex, hdr, typ, used,
+        hdr = (typ in MSG_TYPES and MSG_TYPES[typ].header and not cfg.use_log_time
+               if header is None else header)
+        return _Sink(role, topic, key, ex, hdr, typ, used, _Growing(role in _ROLES_SAMPLED),
                      joint_names=typ == JOINT_STATE and used in JOINT_FIELDS)
 
     for role, streams in (("state", state), ("obs", cfg.obs)):
         for s in streams:
             typ = _need(topics, s.topic, STATE_TYPES, role, path)
-            used, ex = extractor(typ, s.topic, s.field, "state")
+            used, ex = field_of(typ, s.topic, s.field, "state")
             key = s.feature_key(used, typ)
             if key in keys or key == SIM_STATE_KEY:
                 raise ReaderError(f"{path}: two state streams would both be called {key!r}; "
@@ -606,17 +709,17 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
         raise ReaderError(f"{path}: topic {action.topic} cannot be both a state and the "
                           f"command; choose them with --state-topic and --action-topic")
     typ = _need(topics, action.topic, COMMAND_TYPES, "command", path)
-    used, ex = extractor(typ, action.topic, action.field, "command")
+    used, ex = field_of(typ, action.topic, action.field, "command")
     out.append(sink("action", action.topic, "action", typ, used, ex))
     if cfg.gripper:
         g = cfg.gripper
         typ = _need(topics, g.topic, (*COMMAND_TYPES, *SCALAR_TYPES), "gripper", path)
-        used, ex = extractor(typ, g.topic, g.field, "command")
+        used, ex = field_of(typ, g.topic, g.field, "command")
         out.append(sink("gripper", g.topic, "gripper", typ, used, ex))
     if cfg.sim_state_topic:
         typ = _need(topics, cfg.sim_state_topic, ("std_msgs/msg/Float64MultiArray",),
                     "simulator state", path)
-        used, ex = extractor(typ, cfg.sim_state_topic, "data", "state")
+        used, ex = field_of(typ, cfg.sim_state_topic, "data", "state")
         out.append(sink("sim_state", cfg.sim_state_topic, SIM_STATE_KEY, typ, used, ex,
                         header=False))
     if cfg.episode_topic:
@@ -624,11 +727,13 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
             raise ReaderError(f"{path}: no episode marker topic {cfg.episode_topic} (topics "
                               f"present: {_topic_list(topics)})")
         typ = topics[cfg.episode_topic][0]
-        out.append(sink("marker", cfg.episode_topic, "marker", typ, "", lambda m: (0.0,)))
+        out.append(sink("marker", cfg.episode_topic, "marker", typ, "", Field(())))
     return out
 
 
-def _fill(bag: OpenBag, sinks: list[_Sink], path: Path) -> None:
+def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False) -> None:
+    """Every wanted topic's messages decoded into its sinks: the container's fast path where
+    there is one, else rosbags' reader (either way the same values, in the same order)."""
     from tqdm import tqdm
 
     by_topic: dict[str, list[_Sink]] = {}
@@ -637,65 +742,62 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path) -> None:
     topics = bag.topics()
     total = sum(topics[t][1] for t in by_topic)
     origin = bag.start_ns
+    errors = read_errors()
+    for s in sinks:  # a marker of a type without header only needs its log times
+        if s.role != "marker" or s.header:
+            s.decoder = BatchDecoder(bag.typestore, s.msgtype, s.fld, bag.backend.ros1,
+                                     s.header, errors, one_by_one=reference)
     bar = tqdm(total=total, unit="msg", unit_scale=True, desc=f"reading {path.name}",
                file=sys.stderr, disable=None, mininterval=0.5, leave=False)
-    n = 0
+    counted = [0]
+
+    def drain(fast: bool) -> None:
+        for batch in bag.batches(list(by_topic), fast=fast):
+            for s in by_topic[batch.topic]:
+                counted[0] += s.add(batch, origin)
+            bar.update(len(batch.log_ns))
+
     try:
-        for topic, log_ns, msg in bag.messages(list(by_topic)):
-            for s in by_topic[topic]:
-                ns = log_ns
-                try:
-                    if s.header:
-                        st = msg.header.stamp
-                        hns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
-                        ns = hns if hns else log_ns
-                    row = s.extract(msg)
-                    if s.joint_names:
-                        row = _by_name(s, tuple(msg.name), row)
-                except (AttributeError, TypeError, ValueError) as err:
-                    raise ReaderError(f"{path}: a message on {topic} does not have the layout "
-                                      f"of {s.msgtype} ({_why(err)}); is the bag's type "
-                                      f"table damaged?") from err
-                s.buf.append((ns - origin) * 1e-9, row)
-            n += 1
-            if n & 4095 == 0:
-                bar.update(4096)
+        try:
+            try:
+                drain(not reference)
+            except NotFast:
+                for s in sinks:  # start again on the generic path
+                    s.buf.close()
+                    s.buf, s.names = _Growing(s.buf.spill), None
+                counted[0] = 0
+                bar.reset()
+                drain(False)
+        except errors as err:
+            raise ReaderError(f"{path}: cannot read {bag.backend.what} ({_why(err)}); "
+                              f"is it truncated or corrupt?") from err
+    except ReaderError as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise ReaderError(f"{path}: {err}") from err
     finally:
         bar.close()
-
-
-def _by_name(sink: _Sink, names: tuple[str, ...], row: Any) -> Any:
-    """JointState values in the order of the topic's first name list: a message that lists
-    the same joints in another order is reordered; other joints make it malformed (counted)."""
-    if sink.names is None:
-        sink.names = names
-        return row
-    if names == sink.names or not names:
-        return row
-    if len(names) != len(sink.names) or set(names) != set(sink.names) \
-            or len(row) != len(names):
-        return ()
-    pos = {nm: i for i, nm in enumerate(names)}
-    return np.asarray(row, dtype=np.float64)[[pos[nm] for nm in sink.names]]
+    fallback = counted[0]
+    bag.decoded_one_by_one = fallback
 
 
 class _Unusable(Exception):
     """The bag was read fine but holds nothing the audit can use (the reason)."""
 
 
-def _usable(path: Path, sink: _Sink, c: _Cleaned, need: int, what: str) -> None:
+def _usable(path: Path, sink: _Sink, counts: Mapping[str, int], need: int, what: str) -> None:
     """Malformed messages only (every one has an empty or mismatched field): bad input;
     too few usable messages: nothing usable (the audit abstains)."""
-    n = c.counts["received"]
-    if n and c.counts["malformed"] == n:
+    n = counts["received"]
+    if n and counts["malformed"] == n:
         raise ReaderError(f"{path}: all {n} message(s) on {what} topic {sink.topic} have an "
                           f"empty or inconsistent {sink.used_field or 'value'} field "
                           f"({sink.msgtype}); choose another topic or field")
-    if len(c.t) < need:
-        dropped = [f"{v} {k.replace('_', '-')}" for k, v in c.counts.items()
+    if counts["kept"] < need:
+        dropped = [f"{v} {k.replace('_', '-')}" for k, v in counts.items()
                    if k in ("non_finite", "out_of_order", "duplicates", "malformed") and v]
-        raise _Unusable(f"{what} topic {sink.topic} has {len(c.t)} usable message(s) of {n}"
-                        + (f" ({', '.join(dropped)})" if dropped else "")
+        raise _Unusable(f"{what} topic {sink.topic} has {counts['kept']} usable message(s) "
+                        f"of {n}" + (f" ({', '.join(dropped)})" if dropped else "")
                         + f"; at least {need} are needed")
 
 
@@ -703,31 +805,50 @@ def _usable(path: Path, sink: _Sink, c: _Cleaned, need: int, what: str) -> None:
 MIN_PERIOD_S = 1e-6
 #: at most this many commands may be filled in per command received (dropped ticks)
 MAX_FILL_RATIO = 4
+_ROLES_SAMPLED = ("state", "obs")
+
+
+def _counts(sink: _Sink, c: StreamCounts, kept: int) -> dict[str, int]:
+    return {"received": c.received + sink.buf.malformed, "non_finite": c.non_finite,
+            "out_of_order": c.out_of_order, "duplicates": c.duplicates,
+            "malformed": sink.buf.malformed, "kept": kept}
 
 
 def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str, Any] | None,
               session: str | None) -> Corpus:
-    streams = {s.role + ":" + s.key: (s, _clean(s)) for s in sinks}
+    small = {s.role + ":" + s.key: _clean(s) for s in sinks if s.role not in _ROLES_SAMPLED}
+    sampled: dict[str, tuple[Sampler | None, dict[str, int]]] = {}
     name = session or cfg.session or path.stem or path.name
     state_sinks = [s for s in sinks if s.role == "state"]
+    try:
+        episodes, stats = _episodes(path, cfg, sinks, small, sampled, name)
+    except _Unusable as why:
+        episodes, stats = [], {"reason": str(why)}
+    streams: dict[str, dict[str, int]] = {}
+    for s in sinks:
+        if s.role == "marker":
+            continue
+        if s.role in _ROLES_SAMPLED:
+            if s.key not in sampled:  # not sampled (the commands were unusable): counts only
+                cl = Cleaner()
+                kept = sum(len(cl(t, x)[0]) for t, x in s.buf.blocks())
+                sampled[s.key] = (None, _counts(s, cl.counts, kept))
+            streams[s.topic] = sampled[s.key][1]
+        else:
+            streams[s.topic] = small[s.role + ":" + s.key].counts
     record: dict[str, Any] = {
         "input": str(path),
         "session": name,
         "state_topics": [s.topic for s in state_sinks],
         "state_features": {s.key: {"topic": s.topic, "field": s.used_field,
                                    "type": s.msgtype} for s in sinks
-                           if s.role in ("state", "obs")},
+                           if s.role in _ROLES_SAMPLED},
         "action_topic": next(s.topic for s in sinks if s.role == "action"),
         "gripper_topic": next((s.topic for s in sinks if s.role == "gripper"), None),
         "time_source": {s.topic: ("header" if s.header else "log") for s in sinks
                         if s.role != "marker"},
-        "streams": {s.topic: c.counts for s, c in streams.values() if s.role != "marker"},
+        "streams": streams,
     }
-    try:
-        episodes, stats = _episodes(path, cfg, sinks, {k: c for k, (_, c) in streams.items()},
-                                    name)
-    except _Unusable as why:
-        episodes, stats = [], {"reason": str(why)}
     if not episodes and "reason" not in stats:
         stats["reason"] = (f"no episode of at least {stats.get('min_steps', cfg.min_steps)} "
                            f"steps where the state "
@@ -746,25 +867,15 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     return Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta)
 
 
-def _resampled(path: Path, sink: _Sink, c: _Cleaned, grid: FloatArray) -> FloatArray:
-    """The stream at the grid times; finite values whose differences overflow (|x| near the
-    float64 limit) cannot be interpolated and are refused rather than passed on as inf/NaN."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        out = resample_onto(c.t, c.x, grid)
-    if not np.isfinite(out).all():
-        raise ReaderError(f"{path}: values on {sink.topic} are too large to interpolate "
-                          f"(|x| up to {np.max(np.abs(c.x)):.3g}); check the {sink.used_field} "
-                          f"field")
-    return out
-
-
 def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[str, _Cleaned],
-              name: str) -> tuple[list[Episode], dict[str, Any]]:
+              sampled: dict[str, tuple[Sampler | None, dict[str, int]]], name: str
+              ) -> tuple[list[Episode], dict[str, Any]]:
     """The episodes on the command grid and their counts; _Unusable when there is too little
-    data, ReaderError when the data are malformed."""
+    data, ReaderError when the data are malformed. State streams are sampled block by block
+    (their counts land in ``sampled``)."""
     act_sink = next(s for s in sinks if s.role == "action")
     cmd = cleaned["action:action"]
-    _usable(path, act_sink, cmd, 2, "command")
+    _usable(path, act_sink, cmd.counts, 2, "command")
     period = median_period(cmd.t)
     if period is None or not round(period, 6) >= MIN_PERIOD_S:
         raise ReaderError(f"{path}: commands on {act_sink.topic} are stamped less than "
@@ -775,67 +886,56 @@ def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[s
     grip = next((s for s in sinks if s.role == "gripper"), None)
     if grip is not None:
         gc = cleaned["gripper:gripper"]
-        _usable(path, grip, gc, 1, "gripper")
-        actions = np.concatenate([actions, _zoh(gc.t, gc.x, cmd.t)], axis=1)
-    state_sinks = [(s, cleaned["state:" + s.key]) for s in sinks if s.role == "state"]
-    obs_sinks = [(s, cleaned["obs:" + s.key]) for s in sinks if s.role == "obs"]
-    for s, c in [*state_sinks, *obs_sinks]:
-        _usable(path, s, c, 2, "state" if s.role == "state" else "observation")
+        _usable(path, grip, gc.counts, 1, "gripper")
+        actions = np.concatenate([actions, hold_last(gc.t, gc.x, cmd.t)], axis=1)
     sim = next(((s, cleaned["sim_state:" + s.key]) for s in sinks if s.role == "sim_state"),
                None)
-    if sim is not None:
-        _usable(path, sim[0], sim[1], 1, "simulator state")
     marker = next((cleaned["marker:marker"] for s in sinks if s.role == "marker"), None)
-
-    segments = split_by_gaps(cmd.t, cfg.gap_s)
-    if marker is not None and len(marker.t):
-        cuts = np.unique(np.searchsorted(cmd.t, marker.t, side="left"))
-        seg2: list[tuple[int, int]] = []
-        for a, b in segments:
-            inner = [int(c) for c in cuts if a < c < b]
-            edges = [a, *inner, b]
-            seg2.extend(zip(edges[:-1], edges[1:]))
-        segments = seg2
-    episodes: list[Episode] = []
-    filled = dropped_short = uncovered = 0
     # in steps, but never shorter than the durations: at 1 kHz, 20 steps are 20 ms
-    min_steps = max(cfg.min_steps, int(np.ceil(cfg.min_s / period - 1e-9)))
-    block_steps = max(cfg.block_steps, int(round(cfg.block_s / period)))
-    d = np.diff(cmd.t)
-    inside = d[d <= cfg.gap_s]
-    to_fill = int(np.maximum(np.rint(inside / period) - 1, 0).sum()) if len(inside) else 0
-    if to_fill > MAX_FILL_RATIO * len(cmd.t):
-        raise ReaderError(f"{path}: commands on {act_sink.topic} leave {to_fill} ticks of the "
-                          f"median period {period:g} s empty, more than {MAX_FILL_RATIO}x the "
-                          f"{len(cmd.t)} received: the stamps are not a control rate (check "
-                          f"them, or lower bags.gap_s)")
-    for a, b in segments:
-        g, act, nfill = _fill_dropped(cmd.t[a:b], actions[a:b], period)
-        filled += nfill
-        g_next = np.r_[g[1:], g[-1] + period]
-        ok = np.ones(len(g), dtype=bool)
-        for _, c in [*state_sinks, *obs_sinks]:
-            cov = _covered(c.t, np.r_[g, g_next[-1]], cfg.gap_s)
-            ok &= cov[:-1] & cov[1:]
+    policy = GridPolicy(cfg.gap_s, max(cfg.block_steps, int(round(cfg.block_s / period))),
+                        max(cfg.min_steps, int(np.ceil(cfg.min_s / period - 1e-9))))
+    try:
+        plan = plan_grid(cmd.t, actions, period, policy,
+                         None if marker is None else marker.t, MAX_FILL_RATIO)
+    except ReaderError as err:
+        raise ReaderError(f"{path}: commands on {act_sink.topic} {err}") from err
+    usable = np.ones(len(plan.times), dtype=bool)
+    samplers: list[tuple[_Sink, Sampler]] = []
+    for s in sinks:
+        if s.role not in _ROLES_SAMPLED:
+            continue
+        smp, cl = sample_all(plan.times, s.buf.blocks(), cfg.gap_s)
+        sampled[s.key] = (smp, _counts(s, cl.counts, smp.kept))
+        _usable(path, s, sampled[s.key][1], 2,
+                "state" if s.role == "state" else "observation")
+        usable &= smp.covered
+        samplers.append((s, smp))
+    if sim is not None:
+        _usable(path, sim[0], sim[1].counts, 1, "simulator state")
+        sim_idx, dist = nearest(sim[1].t, plan.times)
+        usable &= dist <= 0.5 * period + 1e-9
+    spans, uncovered, short = cut_blocks(plan, usable, policy)
+    episodes: list[Episode] = []
+    for span in spans:
+        seg = plan.segments[span.segment]
+        states = {s.key: _finite(path, s, smp, grid_rows(smp, plan, span))
+                  for s, smp in samplers}
         if sim is not None:
-            _, dist = _nearest(sim[1].t, np.r_[g, g_next[-1]])
-            near = dist <= 0.5 * period + 1e-9
-            ok &= near[:-1] & near[1:]
-        uncovered += int((~ok).sum())
-        for ra, rb in _runs(ok):
-            for ba, bb in _blocks(ra, rb, block_steps):
-                if bb - ba < min_steps:
-                    dropped_short += bb - ba
-                    continue
-                grid = np.r_[g[ba:bb], g_next[bb - 1]]
-                states = {s.key: _resampled(path, s, c, grid)
-                          for s, c in [*state_sinks, *obs_sinks]}
-                if sim is not None:
-                    idx, _ = _nearest(sim[1].t, grid)
-                    states[SIM_STATE_KEY] = sim[1].x[idx]
-                episodes.append(Episode(states=states, actions=act[ba:bb],
-                                        episode_id=f"episode_{len(episodes)}", session=name,
-                                        timestamps=g[ba:bb].copy()))
-    return episodes, {"period_s": period, "n_commands": len(cmd.t), "commands_filled": filled,
-                      "steps_uncovered": uncovered, "steps_dropped_short": dropped_short,
-                      "min_steps": min_steps, "block_steps": block_steps}
+            at = seg.offset + span.start
+            states[SIM_STATE_KEY] = sim[1].x[sim_idx[at:at + span.stop - span.start + 1]]
+        episodes.append(Episode(states=states, actions=seg.actions[span.start:span.stop],
+                                episode_id=f"episode_{len(episodes)}", session=name,
+                                timestamps=seg.grid[span.start:span.stop].copy()))
+    return episodes, {"period_s": period, "n_commands": len(cmd.t),
+                      "commands_filled": plan.filled, "steps_uncovered": uncovered,
+                      "steps_dropped_short": short, "min_steps": policy.min_steps,
+                      "block_steps": policy.block_steps}
+
+
+def _finite(path: Path, sink: _Sink, smp: Sampler, rows: FloatArray) -> FloatArray:
+    """Finite values whose differences overflow (|x| near the float64 limit) cannot be
+    interpolated and are refused rather than passed on as inf/NaN."""
+    if not np.isfinite(rows).all():
+        raise ReaderError(f"{path}: values on {sink.topic} are too large to interpolate "
+                          f"(|x| up to {smp.max_abs:.3g}); check the {sink.used_field} field")
+    return rows

@@ -13,10 +13,10 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from numpy.typing import NDArray
 
 from .errors import WriterError
+from .msgtypes import build_message
 
 __all__ = ["CONTAINERS", "BagWriter", "write_bag", "make_message"]
 
@@ -37,49 +37,12 @@ def _typestore(ros1: bool) -> Any:
 
 def make_message(ts: Any, msgtype: str, stamp_ns: int, values: Sequence[float] | NDArray[Any],
                  ros1: bool = False, names: Sequence[str] | None = None) -> Any:
-    """A message of a supported type carrying ``values`` (stamped ``stamp_ns`` if it has a
-    header). PoseStamped takes 3 (position) or 7 (position + xyzw quaternion) values;
-    TwistStamped 6; JointState positions; JointTrajectory one point of positions."""
-    T = ts.types
-    v = np.asarray(values, dtype=np.float64).ravel()
-
-    def header() -> Any:
-        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
-        if ros1:
-            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id="base")
-        return T["std_msgs/msg/Header"](stamp=stamp, frame_id="base")
-
-    if msgtype == "geometry_msgs/msg/PoseStamped":
-        q = v[3:7] if v.size >= 7 else (0.0, 0.0, 0.0, 1.0)
-        pose = T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=v[0], y=v[1], z=v[2]),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]))
-        return T[msgtype](header=header(), pose=pose)
-    if msgtype == "geometry_msgs/msg/TwistStamped":
-        V = T["geometry_msgs/msg/Vector3"]
-        tw = T["geometry_msgs/msg/Twist"](linear=V(x=v[0], y=v[1], z=v[2]),
-                                           angular=V(x=v[3], y=v[4], z=v[5]))
-        return T[msgtype](header=header(), twist=tw)
-    if msgtype == "sensor_msgs/msg/JointState":
-        nm = list(names) if names is not None else [f"joint_{i}" for i in range(v.size)]
-        return T[msgtype](header=header(), name=nm, position=v, velocity=np.empty(0),
-                          effort=np.empty(0))
-    if msgtype in ("std_msgs/msg/Float64MultiArray",):
-        layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
-        return T[msgtype](layout=layout, data=v)
-    if msgtype == "std_msgs/msg/Float64":
-        return T[msgtype](data=float(v[0]))
+    """A rosbags message of a supported type carrying ``values`` (see
+    ``msgtypes.build_message``, the one builder the recorder and the live publisher share)."""
     if msgtype == "std_msgs/msg/String":
-        raise WriterError("use make_string for std_msgs/msg/String")
-    if msgtype == "trajectory_msgs/msg/JointTrajectory":
-        dur = T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0)
-        pt = T["trajectory_msgs/msg/JointTrajectoryPoint"](
-            positions=v, velocities=np.empty(0), accelerations=np.empty(0), effort=np.empty(0),
-            time_from_start=dur)
-        nm = list(names) if names is not None else [f"joint_{i}" for i in range(v.size)]
-        return T[msgtype](header=header(), joint_names=nm, points=[pt])
-    raise WriterError(f"cannot build messages of type {msgtype}")
+        raise WriterError("use BagWriter.string for std_msgs/msg/String")
+    return build_message(lambda name: ts.types[name], msgtype, stamp_ns, values, ros1=ros1,
+                         names=names)
 
 
 class BagWriter:

@@ -25,18 +25,14 @@ def clean_stream(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray, 
     n = len(t)
     finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
     t, x = t[finite], x[finite]
-    keep = np.ones(len(t), dtype=bool)
-    out_of_order = duplicates = 0
-    last = -np.inf
-    for i, ti in enumerate(t):  # a running maximum: one pass, O(n)
-        if ti > last:
-            last = ti
-        else:
-            keep[i] = False
-            if ti == last:
-                duplicates += 1
-            else:
-                out_of_order += 1
+    # a stamp is kept when it passes every earlier one (the running maximum, vectorised)
+    before = np.empty(len(t))
+    if len(t):
+        before[0] = -np.inf
+        np.maximum.accumulate(t[:-1], out=before[1:])
+    keep = t > before
+    duplicates = int(np.count_nonzero(t == before))
+    out_of_order = int(len(t) - keep.sum() - duplicates)
     return t[keep], x[keep], StreamStats(n, int(n - finite.sum()), out_of_order, duplicates)
 
 

@@ -1,0 +1,272 @@
+"""Timestamped streams onto one control grid, cut into episodes: the one path shared by bags,
+the live monitor's window and any reader with timestamps.
+
+The command stream defines the grid: action a_j is the command stamped t_j (missing ticks
+of a run filled by holding the last command), state s_j is each state stream interpolated at
+t_j, and the step's next state s_{j+1} is taken at the next grid point (after the last
+command of a run, one period later). A grid point is usable when every state stream covers
+it without a silence; runs of usable points are cut into blocks, the pseudo-episodes of the
+audit's held-out split.
+
+State streams can be far longer than the grid (1 kHz against 20 Hz); they are consumed in
+blocks by :class:`Sampler`, so nothing here holds a whole high-rate stream.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ReaderError
+
+__all__ = ["StreamCounts", "Cleaner", "Sampler", "Segment", "GridPlan", "GridPolicy",
+           "EpisodeSpan", "plan_grid", "cut_blocks", "nearest", "hold_last", "split_by_gaps",
+           "sample_all", "grid_rows"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class StreamCounts(NamedTuple):
+    received: int
+    non_finite: int      # rows dropped for NaN/inf values
+    out_of_order: int    # rows dropped because their stamp went backwards
+    duplicates: int      # rows dropped for repeating the previous stamp
+
+
+class Cleaner:
+    """Drops non-finite rows, then rows whose stamp does not pass every earlier stamp (a
+    running maximum carried across blocks); counts each kind, never silently."""
+
+    def __init__(self) -> None:
+        self.last = -np.inf
+        self.received = self.non_finite = self.out_of_order = self.duplicates = 0
+
+    def __call__(self, t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        n = len(t)
+        self.received += n
+        finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
+        t, x = t[finite], x[finite]
+        self.non_finite += int(n - len(t))
+        before = np.empty(len(t))
+        if len(t):
+            before[0] = self.last
+            np.maximum.accumulate(t[:-1], out=before[1:])
+            np.maximum(before, self.last, out=before)
+            self.last = max(self.last, float(t.max()))
+        keep = t > before
+        dup = int(np.count_nonzero(t == before))
+        self.duplicates += dup
+        self.out_of_order += int(len(t) - keep.sum() - dup)
+        return t[keep], x[keep]
+
+    @property
+    def counts(self) -> StreamCounts:
+        return StreamCounts(self.received, self.non_finite, self.out_of_order,
+                            self.duplicates)
+
+
+class Sampler:
+    """One cleaned stream, fed in increasing blocks, sampled at sorted ``times``: the linear
+    interpolation and whether each time lies inside the stream without a silence longer
+    than ``gap_s`` (the same numbers ``np.interp`` over the whole stream gives)."""
+
+    def __init__(self, times: FloatArray, gap_s: float) -> None:
+        self.times = np.asarray(times, dtype=np.float64)
+        self.gap_s = gap_s
+        self.values: FloatArray | None = None
+        self.covered = np.zeros(len(self.times), dtype=bool)
+        self._k = 0                       # times before this index are done
+        self._prev: tuple[float, FloatArray] | None = None
+        self.kept = 0
+        self.max_abs = 0.0
+
+    def feed(self, t: FloatArray, x: FloatArray) -> None:
+        if len(t) == 0:
+            return
+        self.kept += len(t)
+        self.max_abs = max(self.max_abs, float(np.max(np.abs(x))) if x.size else 0.0)
+        if self.values is None:
+            self.values = np.zeros((len(self.times), x.shape[1]))
+        if self._prev is None:    # times before the stream starts stay uncovered
+            self._k = int(np.searchsorted(self.times, t[0], side="left"))
+        else:
+            t = np.r_[self._prev[0], t]
+            x = np.concatenate([self._prev[1][None, :], x])
+        self._prev = (float(t[-1]), x[-1].copy())
+        if len(t) < 2:
+            return
+        k1 = int(np.searchsorted(self.times, t[-1], side="right"))
+        g = self.times[self._k:k1]
+        if len(g):
+            i = np.clip(np.searchsorted(t, g, side="left"), 1, len(t) - 1)
+            self.covered[self._k:k1] = (t[i] - t[i - 1]) <= self.gap_s
+            with np.errstate(over="ignore", invalid="ignore"):
+                for j in range(x.shape[1]):
+                    self.values[self._k:k1, j] = np.interp(g, t, x[:, j])
+        self._k = k1
+
+
+class Segment(NamedTuple):
+    """One run of commands without a silence: its (filled) grid and actions; ``next_t`` the
+    grid point after the last one."""
+
+    grid: FloatArray
+    actions: FloatArray
+    next_t: float
+    offset: int          # index of grid[0] in GridPlan.times
+
+
+class GridPlan(NamedTuple):
+    period: float
+    segments: list[Segment]
+    times: FloatArray    # every segment's grid and its next point, in order
+    filled: int          # commands inserted for dropped ticks
+
+
+class GridPolicy(NamedTuple):
+    gap_s: float                  # a silence longer than this splits runs
+    block_steps: int              # the length of a block
+    min_steps: int                # shorter blocks are dropped (counted)
+    fixed_blocks: bool = False    # False: runs over 3 blocks are cut, the rest stay whole;
+    #                               True: every run cut in blocks, the remainder merged
+    fill: bool = True             # fill dropped ticks by holding the last command
+
+
+def hold_last(t_src: FloatArray, x_src: FloatArray, t: FloatArray) -> FloatArray:
+    """The latest value at or before each ``t`` (the first value before the stream starts)."""
+    i = np.searchsorted(t_src, t, side="right") - 1
+    return x_src[np.clip(i, 0, len(t_src) - 1)]
+
+
+def _fill_dropped(t: FloatArray, a: FloatArray, period: float
+                  ) -> tuple[FloatArray, FloatArray, int]:
+    """Insert the missing ticks of a run (interval ~k periods: k-1 dropped), holding the last
+    command; returns the new times, actions and the number filled."""
+    d = np.diff(t)
+    k = np.maximum(np.rint(d / period).astype(np.int64), 1)
+    if not np.any(k > 1):
+        return t, a, 0
+    reps = np.r_[k, 1]
+    idx = np.repeat(np.arange(len(t)), reps)
+    within = np.arange(len(idx)) - np.repeat(np.cumsum(reps) - reps, reps)
+    step = np.r_[d / k, 0.0]
+    return t[idx] + within * step[idx], a[idx], int((k - 1).sum())
+
+
+def split_by_gaps(t: FloatArray, gap_s: float) -> list[tuple[int, int]]:
+    """Index ranges [start, stop) of runs with no silence longer than ``gap_s``."""
+    t = np.asarray(t, dtype=np.float64)
+    if len(t) == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(t) > gap_s) + 1
+    return [(int(a), int(b)) for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)])]
+
+
+def plan_grid(t_cmd: FloatArray, actions: FloatArray, period: float, policy: GridPolicy,
+              markers: FloatArray | None = None, max_fill_ratio: float = np.inf,
+              what: str = "commands") -> GridPlan:
+    """The grid of a cleaned command stream: runs split at silences (and at ``markers``),
+    dropped ticks filled. ReaderError when filling would invent more than
+    ``max_fill_ratio`` commands per command received (the stamps are no control rate)."""
+    runs = split_by_gaps(t_cmd, policy.gap_s)
+    if markers is not None and len(markers):
+        cuts = np.unique(np.searchsorted(t_cmd, markers, side="left"))
+        split: list[tuple[int, int]] = []
+        for a, b in runs:
+            edges = [a, *(int(c) for c in cuts if a < c < b), b]
+            split.extend(zip(edges[:-1], edges[1:]))
+        runs = split
+    if policy.fill:
+        d = np.diff(t_cmd)
+        inside = d[d <= policy.gap_s]
+        to_fill = int(np.maximum(np.rint(inside / period) - 1, 0).sum()) if len(inside) else 0
+        if to_fill > max_fill_ratio * len(t_cmd):
+            raise ReaderError(f"{what} leave {to_fill} ticks of the median period {period:g} s "
+                              f"empty, more than {max_fill_ratio:g}x the {len(t_cmd)} "
+                              f"received: the stamps are not a control rate (check them, or "
+                              f"lower bags.gap_s)")
+    segments: list[Segment] = []
+    parts: list[FloatArray] = []
+    filled = offset = 0
+    for a, b in runs:
+        if policy.fill:
+            g, act, n = _fill_dropped(t_cmd[a:b], actions[a:b], period)
+            filled += n
+        else:
+            g, act = t_cmd[a:b], actions[a:b]
+        nxt = float(g[-1] + period)
+        segments.append(Segment(g, act, nxt, offset))
+        parts.extend([g, np.array([nxt])])
+        offset += len(g) + 1
+    times = np.concatenate(parts) if parts else np.empty(0)
+    return GridPlan(period, segments, times, filled)
+
+
+class EpisodeSpan(NamedTuple):
+    segment: int
+    start: int           # grid index range [start, stop) within the segment
+    stop: int
+
+
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def _blocks(a: int, b: int, policy: GridPolicy) -> list[tuple[int, int]]:
+    block = policy.block_steps
+    if policy.fixed_blocks:
+        n_full = max((b - a) // block, 1)
+        edges = [a + i * block for i in range(n_full)] + [b]
+        return list(zip(edges[:-1], edges[1:]))
+    if b - a <= 3 * block:
+        return [(a, b)]
+    return [(s, min(s + block, b)) for s in range(a, b, block)]
+
+
+def cut_blocks(plan: GridPlan, usable: BoolArray, policy: GridPolicy
+               ) -> tuple[list[EpisodeSpan], int, int]:
+    """Blocks of usable steps (a step needs its grid point and the next one usable); returns
+    them with the steps not usable and the steps in blocks shorter than ``min_steps``."""
+    spans: list[EpisodeSpan] = []
+    uncovered = short = 0
+    for k, seg in enumerate(plan.segments):
+        cov = usable[seg.offset:seg.offset + len(seg.grid) + 1]
+        ok = cov[:-1] & cov[1:]
+        uncovered += int((~ok).sum())
+        for ra, rb in _runs(ok):
+            for ba, bb in _blocks(ra, rb, policy):
+                if bb - ba < policy.min_steps:
+                    short += bb - ba
+                    continue
+                spans.append(EpisodeSpan(k, ba, bb))
+    return spans, uncovered, short
+
+
+def nearest(ts: FloatArray, g: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
+    """Index of the stamp nearest each ``g`` and its distance."""
+    i = np.clip(np.searchsorted(ts, g), 1, max(len(ts) - 1, 1))
+    lo = np.maximum(i - 1, 0)
+    hi = np.minimum(i, len(ts) - 1)
+    pick = np.where(np.abs(ts[hi] - g) < np.abs(ts[lo] - g), hi, lo)
+    return pick.astype(np.int64), np.abs(ts[pick] - g)
+
+
+def sample_all(times: FloatArray, blocks: Iterable[tuple[FloatArray, FloatArray]],
+               gap_s: float) -> tuple[Sampler, Cleaner]:
+    """Clean and sample one stream given as blocks of (stamps, rows) in arrival order."""
+    clean, sampler = Cleaner(), Sampler(times, gap_s)
+    for t, x in blocks:
+        sampler.feed(*clean(t, x))
+    return sampler, clean
+
+
+def grid_rows(sampler: Sampler, plan: GridPlan, span: EpisodeSpan) -> FloatArray:
+    """A state stream at the grid points of one block and the point after it."""
+    seg = plan.segments[span.segment]
+    assert sampler.values is not None
+    return sampler.values[seg.offset + span.start:seg.offset + span.stop + 1]
+

@@ -1,0 +1,295 @@
+"""Batch decoding of serialized messages (ROS 2 CDR and ROS 1) with numpy.
+
+Messages of one topic almost always share one layout: the same string lengths and array
+counts, so every number sits at the same byte offset. A batch is grouped by message length;
+for each group the layout of its first message is planned from the type's definition
+(rosbags' typestore), every other message is checked to carry the same length fields and
+the same name list (vectorised byte comparisons), and each field's numbers are read for the
+whole group with one strided view. A message that does not fit its group's layout is decoded
+with rosbags' own deserializer, one by one, and counted (``fallback``). The first message of
+each group is also decoded by rosbags and compared, so a planning error cannot pass silently.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ReaderError
+from .msgtypes import MSG_TYPES, Field, header_ns, values_of
+
+__all__ = ["RawBatch", "Decoded", "BatchDecoder"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_DTYPES = {"bool": "u1", "byte": "u1", "char": "u1", "int8": "i1", "uint8": "u1",
+           "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4", "int64": "<i8",
+           "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
+
+
+class RawBatch(NamedTuple):
+    """Serialized messages of one topic: message i is ``buf[starts[i]:starts[i] + sizes[i]]``,
+    logged at ``log_ns[i]``; in log-time order."""
+
+    topic: str
+    log_ns: IntArray
+    buf: NDArray[np.uint8]
+    starts: IntArray
+    sizes: IntArray
+
+    @classmethod
+    def from_messages(cls, topic: str, log_ns: Sequence[int], datas: Sequence[bytes]
+                      ) -> RawBatch:
+        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+        starts = np.zeros(len(datas), dtype=np.int64)
+        if len(datas) > 1:
+            np.cumsum(sizes[:-1], out=starts[1:])
+        buf = np.frombuffer(b"".join(datas), dtype=np.uint8)
+        return cls(topic, np.asarray(log_ns, dtype=np.int64), buf, starts, sizes)
+
+
+class Leaf(NamedTuple):
+    offset: int
+    dtype: str
+    n: int              # -1: a scalar; else the number of elements
+
+
+class _Mismatch(Exception):
+    """A message does not follow the layout being planned (decoded one by one instead)."""
+
+
+@dataclass
+class Layout:
+    size: int
+    leaves: dict[str, Leaf] = field(default_factory=dict)
+    lengths: list[int] = field(default_factory=list)            # offsets of u32 lengths
+    strings: dict[str, tuple[int, int, tuple[str, ...]]] = field(default_factory=dict)
+
+
+def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
+    """The byte layout of one serialized message (offsets from the start of ``raw``)."""
+    from rosbags.interfaces import Nodetype as N
+
+    data = raw.tobytes()
+    base = 0 if ros1 else 4
+    if not ros1 and data[:2] != b"\x00\x01":   # little-endian CDR only
+        raise _Mismatch("not little-endian CDR")
+    lay = Layout(len(data))
+
+    def align(pos: int, n: int) -> int:
+        if ros1 or n <= 1:
+            return pos
+        return base + ((pos - base + n - 1) & -n)
+
+    def u32(pos: int) -> int:
+        if pos + 4 > len(data):
+            raise _Mismatch("short")
+        return int.from_bytes(data[pos:pos + 4], "little")
+
+    def string(pos: int) -> tuple[int, str]:
+        pos = align(pos, 4)
+        n = u32(pos)
+        lay.lengths.append(pos)
+        end = pos + 4 + n
+        if end > len(data):
+            raise _Mismatch("short")
+        text = data[pos + 4:end - (0 if ros1 else 1)]
+        return end, text.decode("utf-8", "replace")
+
+    def strings(pos: int, n: int, path: str) -> int:
+        start, names = pos, []
+        for _ in range(n):
+            pos, s = string(pos)
+            names.append(s)
+        lay.strings[path] = (start, pos, tuple(names))
+        return pos
+
+    def numbers(pos: int, tname: str, count: int, path: str) -> int:
+        size = np.dtype(_DTYPES[tname]).itemsize
+        if count:
+            pos = align(pos, size)
+        lay.leaves[path] = Leaf(pos, _DTYPES[tname], count)
+        pos += size * (1 if count < 0 else count)
+        if pos > len(data):
+            raise _Mismatch("short")
+        return pos
+
+    def walk(name: str, pos: int, prefix: str) -> int:
+        for fname, (nt, detail) in ts.fielddefs[name][1]:
+            path = prefix + fname
+            if nt == N.BASE:
+                if detail[0] == "string":
+                    pos, _ = string(pos)
+                else:
+                    pos = numbers(pos, detail[0], -1, path)
+            elif nt == N.NAME:
+                pos = walk(detail, pos, path + ".")
+            else:
+                sub, length = detail
+                if nt == N.SEQUENCE:
+                    pos = align(pos, 4)
+                    length = u32(pos)
+                    lay.lengths.append(pos)
+                    pos += 4
+                    if length > len(data):
+                        raise _Mismatch("count")
+                if sub[0] == N.BASE and sub[1][0] == "string":
+                    pos = strings(pos, length, path)
+                elif sub[0] == N.BASE:
+                    pos = numbers(pos, sub[1][0], length, path)
+                else:
+                    for i in range(length):
+                        pos = walk(sub[1], pos, f"{path}[{i}].")
+        return pos
+
+    if typename not in ts.fielddefs:
+        raise _Mismatch("type not defined")
+    end = walk(typename, base, "")
+    if end > len(data) or (ros1 and end != len(data)) or len(data) - end > 7:
+        raise _Mismatch("size")
+    return lay
+
+
+def _columns(mat: NDArray[np.uint8], leaf: Leaf) -> FloatArray:
+    n = 1 if leaf.n < 0 else leaf.n
+    dt = np.dtype(leaf.dtype)
+    block = np.ascontiguousarray(mat[:, leaf.offset:leaf.offset + n * dt.itemsize])
+    return block.view(dt).astype(np.float64).reshape(len(mat), n)
+
+
+class Decoded(NamedTuple):
+    """One batch decoded: per message its stamp (header, 0 if none) and its value row in a
+    group matrix; ``rows[k]`` are the message indices of group ``k``, ``values[k]`` their
+    numbers and ``names[k]`` their name list (or None)."""
+
+    stamp_ns: IntArray
+    rows: list[IntArray]
+    values: list[FloatArray]
+    names: list[tuple[str, ...] | None]
+    fallback: int
+
+
+class BatchDecoder:
+    """Decodes ``field`` (and the header stamp) of every message in a batch of one type."""
+
+    def __init__(self, typestore: Any, typename: str, fld: Field, ros1: bool,
+                 stamped: bool, errors: tuple[type[BaseException], ...],
+                 one_by_one: bool = False) -> None:
+        self.ts = typestore
+        self.typename = typename
+        self.field = fld
+        self.ros1 = ros1
+        self.stamped = stamped
+        self.errors = errors            # what rosbags raises on a damaged message
+        self.one_by_one = one_by_one    # the reference: every message through rosbags
+        self.names_path = MSG_TYPES[typename].names_path if typename in MSG_TYPES else ""
+        self._deser = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
+
+    def _one(self, data: bytes) -> tuple[int, FloatArray, tuple[str, ...] | None]:
+        try:
+            msg = self._deser(data, self.typename)
+        except self.errors as err:
+            raise ReaderError(f"a {self.typename} message does not deserialize "
+                              f"({type(err).__name__}: {str(err)[:80]}); is the bag "
+                              f"truncated or corrupt?") from err
+        try:
+            ns = header_ns(msg) if self.stamped else 0
+            row = values_of(msg, self.field)
+            names = tuple(getattr(msg, self.names_path)) if self.names_path else None
+        except (AttributeError, TypeError, ValueError) as err:
+            raise ReaderError(f"a message does not have the layout of {self.typename} "
+                              f"({type(err).__name__}: {err}); is the bag's type table "
+                              f"damaged?") from err
+        return ns, row, names
+
+    def _field_cols(self, mat: NDArray[np.uint8], lay: Layout) -> FloatArray:
+        cols = self._paths(mat, lay, self.field.paths)
+        if cols.shape[1] == 0 and self.field.fallback:
+            cols = self._paths(mat, lay, self.field.fallback)
+        return cols
+
+    @staticmethod
+    def _paths(mat: NDArray[np.uint8], lay: Layout, paths: tuple[str, ...]) -> FloatArray:
+        if not paths:   # a field without numbers (an episode marker): one constant
+            return np.zeros((len(mat), 1))
+        parts = []
+        for p in paths:
+            leaf = lay.leaves.get(p)
+            if leaf is None:         # e.g. points[0] of a trajectory without points
+                return np.empty((len(mat), 0))
+            parts.append(_columns(mat, leaf))
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+    def decode(self, batch: RawBatch) -> Decoded:
+        n = len(batch.log_ns)
+        stamp = np.zeros(n, dtype=np.int64)
+        rows: list[IntArray] = []
+        values: list[FloatArray] = []
+        names: list[tuple[str, ...] | None] = []
+        slow: list[int] = []
+        buf, starts = batch.buf, batch.starts
+        order = np.argsort(batch.sizes, kind="stable")
+        sizes_sorted = batch.sizes[order]
+        cuts = np.flatnonzero(np.diff(sizes_sorted)) + 1
+        for idx in np.split(order, cuts) if n and not self.one_by_one else ():
+            size = int(batch.sizes[idx[0]])
+            if size == 0 or size > len(buf):
+                slow.extend(idx.tolist())
+                continue
+            st = starts[idx]
+            if len(idx) == n and st[0] + n * size <= len(buf) and \
+                    np.array_equal(st, st[0] + size * np.arange(n)):
+                mat = buf[st[0]:st[0] + n * size].reshape(n, size)   # back to back: a view
+            else:  # rows of ``size`` bytes from each start: one copy, no index per byte
+                mat = np.lib.stride_tricks.sliding_window_view(buf, size)[st]
+            try:
+                lay = _plan(self.ts, self.typename, mat[0], self.ros1)
+            except _Mismatch:
+                slow.extend(idx.tolist())
+                continue
+            # every length field, the name list and the encapsulation bytes as in row 0
+            group_names = None
+            sig = [np.arange(off, off + 4) for off in lay.lengths]
+            if self.names_path and self.names_path in lay.strings:
+                a, b, group_names = lay.strings[self.names_path]
+                sig.append(np.arange(a, b))
+            elif self.names_path:
+                group_names = ()
+            if not self.ros1:
+                sig.append(np.arange(2))
+            cols = np.concatenate(sig) if sig else np.empty(0, dtype=np.int64)
+            same = (mat[:, cols] == mat[0, cols]).all(axis=1) if len(cols) else \
+                np.ones(len(idx), dtype=bool)
+            keep = idx[same]
+            slow.extend(idx[~same].tolist())
+            m = mat[same]
+            vals = self._field_cols(m, lay)
+            if self.stamped:
+                sec = lay.leaves["header.stamp.sec"]
+                nsec = lay.leaves["header.stamp.nanosec"]
+                s = _columns(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
+                    + _columns(m, nsec)[:, 0].astype(np.int64)
+                stamp[keep] = s
+            # the first message checked against rosbags' own decoding
+            ns0, row0, names0 = self._one(m[0].tobytes())
+            if (self.stamped and ns0 != stamp[keep[0]]) or row0.shape != vals[0].shape \
+                    or not np.array_equal(row0, vals[0], equal_nan=True) \
+                    or (self.names_path and names0 != group_names):
+                slow.extend(keep.tolist())
+                continue
+            rows.append(keep)
+            values.append(vals)
+            names.append(group_names)
+        if self.one_by_one:
+            slow = list(range(n))
+        for i in sorted(slow):
+            ns, row, nm = self._one(buf[starts[i]:starts[i] + batch.sizes[i]].tobytes())
+            stamp[i] = ns
+            rows.append(np.array([i], dtype=np.int64))
+            values.append(row.reshape(1, -1))
+            names.append(nm)
+        return Decoded(stamp, rows, values, names, len(slow))
