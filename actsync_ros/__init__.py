@@ -24,6 +24,7 @@ def __getattr__(name: str) -> Any:
     # (no numpy, h5py or scipy until they are needed).
     if name == "load":
         from .io.load import load as _load
+        from .sim import replay  # noqa: F401 - plugs the raw robosuite reader in
 
         return _load
     if name == "audit":

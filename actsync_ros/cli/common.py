@@ -109,7 +109,7 @@ def audit_config(args: argparse.Namespace) -> AuditConfig:
 
 
 def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
-    from ..io import load
+    from .. import load  # with the simulator's raw robosuite reader plugged in
 
     keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
     doc = read_config_file(getattr(args, "config", None))

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from ..core import Corpus
-from ..io import atomic_output, load
+from .. import load
+from ..io import atomic_output
 from .sections import EEF_GRIP, SECTIONS
 
 __all__ = ["run_eval", "load_task_corpora", "TOY_SIZES"]

@@ -8,49 +8,10 @@ from typing import Any
 
 from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
+from .formats import detect_format
 
-__all__ = ["load", "detect_format", "FORMATS", "apply_session_map", "session_names"]
-
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-
-
-def detect_format(path: Path) -> str:
-    """One of robomimic, robosuite-raw, rosbag2, mcap, ros1bag, lerobot."""
-    from .paths import require_regular
-
-    path = Path(path)
-    require_regular(path)  # a FIFO or device would block the read below
-    if not path.exists():
-        raise ReaderError(f"{path}: no such file or directory")
-    if path.is_dir():
-        if (path / "meta" / "info.json").is_file():
-            return "lerobot"
-        marks = ("metadata.yaml",)
-        if any((path / m).exists() for m in marks) or any(path.glob("*.mcap")) \
-                or any(path.glob("*.db3")):
-            return "rosbag2"
-        raise ReaderError(f"{path}: directory is not a ROS 2 bag "
-                          f"(no metadata.yaml, .mcap or .db3) or a LeRobot dataset "
-                          f"(no meta/info.json)")
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(16)
-    except OSError as err:
-        raise ReaderError(f"{path}: cannot read input ({err.strerror or err})") from err
-    if head.startswith(_HDF5_MAGIC):
-        from .robomimic import is_raw_robosuite, open_hdf5
-
-        with open_hdf5(path) as f:
-            return "robosuite-raw" if is_raw_robosuite(f) else "robomimic"
-    if head.startswith(b"\x89MCAP"):
-        return "mcap"
-    if head.startswith(b"#ROSBAG V2.0"):
-        return "ros1bag"
-    if head.startswith(b"SQLite format 3"):
-        return "rosbag2"
-    raise ReaderError(f"{path}: unsupported input (not RoboMimic/robosuite HDF5, a ROS 2 bag "
-                      f"directory, .mcap or ROS 1 .bag)")
-
+__all__ = ["load", "detect_format", "FORMATS", "apply_session_map", "session_names",
+           "register_reader"]
 
 def _read_robomimic(path: Path, **kw: Any) -> Corpus:
     from .robomimic import read_robomimic
@@ -58,13 +19,24 @@ def _read_robomimic(path: Path, **kw: Any) -> Corpus:
     return read_robomimic(path, state_keys=kw.get("state_keys"), session=kw.get("session"))
 
 
+#: readers that live above ``io`` (the raw robosuite replay needs the simulator adapter):
+#: they register themselves with :func:`register_reader` when their package is imported
+_PLUGINS: dict[str, Callable[..., Corpus]] = {}
+
+
+def register_reader(fmt: str, reader: Callable[..., Corpus]) -> None:
+    """Let a package above ``io`` read one input format (``sim`` registers raw robosuite
+    demos, so ``io`` never imports the simulator)."""
+    _PLUGINS[fmt] = reader
+
+
 def _read_raw(path: Path, **kw: Any) -> Corpus:
-    try:
-        from ..sim.replay import read_raw_robosuite
-    except ImportError as err:
-        raise ReaderError(f"{path}: raw robosuite demos need the simulator adapter "
-                          f"(install robosuite==1.5.2 mujoco==3.3.7): {err}") from err
-    return read_raw_robosuite(path, session=kw.get("session"))
+    reader = _PLUGINS.get("robosuite-raw")
+    if reader is None:
+        raise ReaderError(f"{path}: raw robosuite demos are replayed in the simulator: read "
+                          f"them with `actsync` or `actsync_ros.load` (which plug the replay "
+                          f"in), or import actsync_ros.sim.replay first")
+    return reader(path, session=kw.get("session"))
 
 
 def _read_bag(path: Path, **kw: Any) -> Corpus:

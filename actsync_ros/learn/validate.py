@@ -221,7 +221,8 @@ def audit_corrupted(ds: BCDataset, shift: int, cache: Cache, max_shift: int,
     shift) and audit it as a user would: ``audit(load(corrupt.hdf5))``. The audit itself is
     rerun every time (seconds), so a resumed run always reports the current engine's call."""
     from ..core import audit
-    from ..io import load, write_relabelled
+    from .. import load
+    from ..io import write_relabelled
 
     corrupt = cache.root / "data" / f"corrupt-{ds.sha256[:16]}-k{int(shift):+d}.hdf5"
     if not corrupt.exists():

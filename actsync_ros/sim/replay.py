@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
 from ..io.errors import ReaderError
+from ..io.load import register_reader
 from .env import SimError, make_robosuite_env
 
 __all__ = ["read_raw_robosuite", "ForwardKinematics", "replay_actions", "reset_to_state",
@@ -222,3 +223,14 @@ def replay_actions(task_or_env: str, initial_state: NDArray[Any], actions: NDArr
         return {k: np.stack(v) for k, v in rows.items()}
     finally:
         env.close()
+
+
+def _read_raw_input(path: Path, session: str | None = None) -> Corpus:
+    try:
+        return read_raw_robosuite(path, session=session)
+    except ImportError as err:  # robosuite or mujoco missing
+        raise ReaderError(f"{path}: raw robosuite demos need the simulator adapter "
+                          f"(install robosuite==1.5.2 mujoco==3.3.7): {err}") from err
+
+
+register_reader("robosuite-raw", _read_raw_input)
