@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..core.config import AuditConfig
 from .common import add_overwrite_option, info
 
 __all__ = ["register"]
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         shift=args.shift, seeds=tuple(range(args.first_seed, args.first_seed + n_seeds)),
         rollouts=prof["rollouts"] if args.rollouts is None else args.rollouts,
         horizon=args.horizon, workers=args.workers, budget=budget, optional=optional,
-        max_shift=args.max_shift,
+        **({} if args.max_shift is None else {"max_shift": args.max_shift}),
         audit_state_keys=tuple(k for k in (args.state_keys or "").split(",") if k),
         command="actsync " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     out = Path(args.output)
@@ -164,8 +165,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--lr", type=float, metavar="LR", help="Adam learning rate")
     p.add_argument("--extra", metavar="LIST",
                    help="optional conditions, comma-separated: wrong-sign, corrupt-2x")
-    p.add_argument("--max-shift", type=int, default=10, metavar="K",
-                   help="the audit's search range (default 10)")
+    p.add_argument("--max-shift", type=int, metavar="K",
+                   help="the audit's search range (default: the audit's own, "
+                        f"{AuditConfig.max_shift})")
     p.add_argument("--state-keys", metavar="K1,K2",
                    help="state features the audit uses (default: as actsync audit)")
     p.add_argument("--cache", metavar="DIR",

@@ -247,7 +247,7 @@ class OpenBag:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
-        from .load import detect_format
+        from .formats import detect_format
 
         self.path = Path(path)
         self.format = detect_format(self.path)
@@ -641,7 +641,7 @@ def _recorded_config(bag: OpenBag, rec: Mapping[str, Any]) -> BagConfig:
 def read_bag(path: Path | str, state_topic: str | None = None,
              action_topic: str | None = None, session: str | None = None,
              config: Mapping[str, Any] | BagConfig | None = None,
-             decode: str = "batch") -> Corpus:
+             decode: str = "batch", progress: bool = True) -> Corpus:
     """Read one bag (any supported container) into a Corpus.
 
     ``state_topic`` may name several topics separated by commas and each may carry a field
@@ -664,7 +664,7 @@ def read_bag(path: Path | str, state_topic: str | None = None,
             cfg = replace(cfg, action=Stream.parse(action_topic, "--action-topic"))
         sinks = _sinks(cfg, topics, path)
         try:
-            _fill(bag, sinks, path, reference=decode == "rosbags")
+            _fill(bag, sinks, path, reference=decode == "rosbags", progress=progress)
         except BaseException:
             for s in sinks:
                 s.buf.close()
@@ -731,7 +731,8 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
     return out
 
 
-def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False) -> None:
+def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
+          progress: bool = True) -> None:
     """Every wanted topic's messages decoded into its sinks: the container's fast path where
     there is one, else rosbags' reader (either way the same values, in the same order)."""
     from tqdm import tqdm
@@ -747,15 +748,25 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False)
         if s.role != "marker" or s.header:
             s.decoder = BatchDecoder(bag.typestore, s.msgtype, s.fld, bag.backend.ros1,
                                      s.header, errors, one_by_one=reference)
+    # messages against the index's count, their rate, and the bytes read so far; shown only
+    # on a terminal and only once a read has taken two seconds
     bar = tqdm(total=total, unit="msg", unit_scale=True, desc=f"reading {path.name}",
-               file=sys.stderr, disable=None, mininterval=0.5, leave=False)
+               file=sys.stderr, disable=None if progress else True, mininterval=0.5,
+               delay=2.0, leave=False)
+    read = [0]
+
+    def tick(batch: RawBatch) -> None:
+        read[0] += int(batch.sizes.sum())
+        bar.set_postfix_str(f"{read[0] / 1e6:.0f} MB", refresh=False)
+        bar.update(len(batch.log_ns))
+
     counted = [0]
 
     def drain(fast: bool) -> None:
         for batch in bag.batches(list(by_topic), fast=fast):
             for s in by_topic[batch.topic]:
                 counted[0] += s.add(batch, origin)
-            bar.update(len(batch.log_ns))
+            tick(batch)
 
     try:
         try:
@@ -765,7 +776,7 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False)
                 for s in sinks:  # start again on the generic path
                     s.buf.close()
                     s.buf, s.names = _Growing(s.buf.spill), None
-                counted[0] = 0
+                counted[0] = read[0] = 0
                 bar.reset()
                 drain(False)
         except errors as err:

@@ -46,7 +46,8 @@ def _read_bag(path: Path, **kw: Any) -> Corpus:
         raise ReaderError(f"{path}: bag support is not available ({err}); install rosbags "
                           f"and mcap-ros2-support") from err
     return read_bag(path, state_topic=kw.get("state_topic"), action_topic=kw.get("action_topic"),
-                    session=kw.get("session"), config=kw.get("bag_config"))
+                    session=kw.get("session"), config=kw.get("bag_config"),
+                    progress=kw.get("progress", True))
 
 
 def _read_lerobot(path: Path, **kw: Any) -> Corpus:
@@ -155,8 +156,8 @@ def _input_path(raw: object) -> Path:
 def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
          state_topic: str | None = None, action_topic: str | None = None,
          sessions: Mapping[str, str] | str | Path | None = None,
-         bag_config: Mapping[str, Any] | None = None, action_key: str | None = None
-         ) -> Corpus:
+         bag_config: Mapping[str, Any] | None = None, action_key: str | None = None,
+         progress: bool = True) -> Corpus:
     """Read one or more inputs (any supported format, detected from content) into one corpus.
 
     - ``state_keys`` (None): the observation keys used as state, a list or ``"k1,k2"``;
@@ -167,6 +168,8 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
       ``file.hdf5:demo_3``) or input session name to session name.
     - ``bag_config`` (None): the ``bags:`` section of a settings file, as a mapping.
     - ``action_key`` (None): the action feature of a LeRobot dataset (None: ``action``).
+    - ``progress`` (True): a progress bar on stderr for reads longer than two seconds (never
+      when stderr is not a terminal).
 
     Sessions: an episode's own ``session`` attribute wins; otherwise each input is one session
     named by its file stem, and inputs whose stems collide are named by the shortest path tail
@@ -190,7 +193,8 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
         fmt = detect_format(path)
         parts.append(FORMATS[fmt](path, state_keys=state_keys, state_topic=state_topic,
                                   action_topic=action_topic, bag_config=bag_config,
-                                  action_key=action_key, session=name if moved else None))
+                                  action_key=action_key, session=name if moved else None,
+                                  progress=progress))
     keys = parts[0].state_keys
     for p in parts[1:]:
         if p.state_keys != keys:

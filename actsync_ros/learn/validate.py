@@ -34,6 +34,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.config import AuditConfig
 from ..core.repair import relabel_indices
 from .bc import BCBudget, BCDataset, Policy, data_digest, load_bc_dataset, train_bc
 from .errors import LearnError
@@ -65,7 +66,7 @@ class ValidateConfig:
     workers: int = 1                             # rollout processes
     budget: BCBudget = field(default_factory=BCBudget)
     optional: tuple[str, ...] = ()               # extra conditions: wrong_sign, corrupt_2x
-    max_shift: int = 10                          # the audit's search range
+    max_shift: int = AuditConfig.max_shift       # the audit's search range (its default)
     audit_state_keys: tuple[str, ...] = ()       # the audit's state features (() = default)
     command: str = ""                            # how this run was started (recorded)
 
