@@ -12,9 +12,9 @@ Each batch holds one topic's messages in log-time order, the order rosbags yield
 """
 from __future__ import annotations
 
-import sqlite3
 import struct
 import zlib
+from itertools import islice
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -170,21 +170,36 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
 def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[RawBatch]:
     """Batches of the wanted topics (name -> type) from the .db3 files of a ROS 2 bag, in
     file order; a topic whose table row names another type holds none of them (as rosbags)."""
+    import apsw  # what rosbags reads sqlite3 bags with (faster rows than sqlite3)
+
     for f in files:
-        con = sqlite3.connect(f"file:{f}?mode=ro&immutable=1", uri=True)
+        con = apsw.Connection(f"file:{f}?mode=ro&immutable=1",
+                              flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
         try:
             ids = {int(i): str(nm) for i, nm, typ in
                    con.execute("SELECT id, name, type FROM topics")
                    if nm in topics and typ == topics[nm]}
-            for tid, topic in ids.items():
-                cur = con.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? "
-                                  "ORDER BY timestamp", (tid,))
-                while True:
-                    block = cur.fetchmany(BATCH)
-                    if not block:
-                        break
-                    stamps, datas = zip(*block)
-                    yield RawBatch.from_messages(topic, stamps, datas)
+            if not ids:
+                continue
+            # one scan in time order for all wanted topics (as rosbags reads it), split here
+            cur = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id "
+                              f"IN ({','.join('?' * len(ids))}) ORDER BY timestamp",
+                              tuple(ids))
+            while True:
+                block = list(islice(cur, BATCH))
+                if not block:
+                    break
+                tids, stamps, datas = zip(*block)
+                if len(ids) == 1:
+                    yield RawBatch.from_messages(next(iter(ids.values())), stamps, datas)
+                    continue
+                tid = np.fromiter(tids, dtype=np.int64, count=len(tids))
+                ns = np.fromiter(stamps, dtype=np.int64, count=len(stamps))
+                for i, topic in ids.items():  # each topic's bytes back to back
+                    mine = np.flatnonzero(tid == i)
+                    if len(mine):
+                        yield RawBatch.from_messages(topic, ns[mine],
+                                                     [datas[k] for k in mine.tolist()])
         finally:
             con.close()
 

@@ -7,6 +7,7 @@ not with the size of the bag.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import sqlite3
@@ -424,7 +425,7 @@ class _Growing:
     ``SPILL_BYTES`` go to an anonymous temporary file, so memory stays flat however long the
     stream; :meth:`blocks` gives them back in order."""
 
-    SPILL_BYTES = 32 << 20
+    SPILL_BYTES = 96 << 20
 
     def __init__(self, spill: bool = False) -> None:
         self.spill = spill
@@ -461,7 +462,8 @@ class _Growing:
 
         if self._file is None:
             self._file = tempfile.TemporaryFile(prefix="actsync-stream-")
-        np.column_stack([self._t[:self.n], self._x[:self.n]]).tofile(self._file)
+        self._t[:self.n].tofile(self._file)
+        self._x[:self.n].tofile(self._file)
         self._spilled.append(self.n)
         self.n = 0
 
@@ -476,12 +478,13 @@ class _Growing:
 
     def blocks(self) -> Iterator[tuple[FloatArray, FloatArray]]:
         """The rows in arrival order, one block at a time."""
-        w = (self.width or 0) + 1
+        w = self.width or 0
         if self._file is not None:
             self._file.seek(0)
             for rows in self._spilled:
-                b = np.fromfile(self._file, dtype=np.float64, count=rows * w).reshape(rows, w)
-                yield b[:, 0].copy(), b[:, 1:]
+                t = np.fromfile(self._file, dtype=np.float64, count=rows)
+                x = np.fromfile(self._file, dtype=np.float64, count=rows * w)
+                yield t, x.reshape(rows, w)
         if self.n:
             yield self._t[:self.n], self._x[:self.n]
 
@@ -768,6 +771,10 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
                 counted[0] += s.add(batch, origin)
             tick(batch)
 
+    # the sqlite3 and generic paths hold a batch of row tuples at a time: with the cycle
+    # collector running, each new batch makes it rescan the live ones (slower than linear)
+    gc_was = gc.isenabled()
+    gc.disable()
     try:
         try:
             try:
@@ -788,6 +795,8 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
         raise ReaderError(f"{path}: {err}") from err
     finally:
         bar.close()
+        if gc_was:
+            gc.enable()
     fallback = counted[0]
     bag.decoded_one_by_one = fallback
 

@@ -154,6 +154,17 @@ def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
     return lay
 
 
+def _merged(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Byte ranges joined where they touch or overlap."""
+    out: list[tuple[int, int]] = []
+    for a, b in sorted(spans):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
 def _columns(mat: NDArray[np.uint8], leaf: Leaf) -> FloatArray:
     n = 1 if leaf.n < 0 else leaf.n
     dt = np.dtype(leaf.dtype)
@@ -253,17 +264,17 @@ class BatchDecoder:
                 continue
             # every length field, the name list and the encapsulation bytes as in row 0
             group_names = None
-            sig = [np.arange(off, off + 4) for off in lay.lengths]
+            spans = [(off, off + 4) for off in lay.lengths]
             if self.names_path and self.names_path in lay.strings:
                 a, b, group_names = lay.strings[self.names_path]
-                sig.append(np.arange(a, b))
+                spans.append((a, b))
             elif self.names_path:
                 group_names = ()
             if not self.ros1:
-                sig.append(np.arange(2))
-            cols = np.concatenate(sig) if sig else np.empty(0, dtype=np.int64)
-            same = (mat[:, cols] == mat[0, cols]).all(axis=1) if len(cols) else \
-                np.ones(len(idx), dtype=bool)
+                spans.append((0, 2))
+            same = np.ones(len(idx), dtype=bool)
+            for a, b in _merged(spans):   # a few contiguous slabs, no gathered columns
+                same &= (mat[:, a:b] == mat[0, a:b]).all(axis=1)
             keep = idx[same]
             slow.extend(idx[~same].tolist())
             m = mat[same]
