@@ -71,7 +71,8 @@ class Cleaner:
 class Sampler:
     """One cleaned stream, fed in increasing blocks, sampled at sorted ``times``: the linear
     interpolation and whether each time lies inside the stream without a silence longer
-    than ``gap_s`` (the same numbers ``np.interp`` over the whole stream gives)."""
+    than ``gap_s`` or exactly on a sample (the same numbers ``np.interp`` over the whole
+    stream gives)."""
 
     def __init__(self, times: FloatArray, gap_s: float) -> None:
         self.times = np.asarray(times, dtype=np.float64)
@@ -101,8 +102,12 @@ class Sampler:
         k1 = int(np.searchsorted(self.times, t[-1], side="right"))
         g = self.times[self._k:k1]
         if len(g):
-            i = np.clip(np.searchsorted(t, g, side="left"), 1, len(t) - 1)
-            self.covered[self._k:k1] = (t[i] - t[i - 1]) <= self.gap_s
+            j = np.searchsorted(t, g, side="left")
+            i = np.clip(j, 1, len(t) - 1)
+            # inside the stream without a silence, or exactly on a sample (the first one
+            # after a pause needs no interpolation across it)
+            self.covered[self._k:k1] = ((t[i] - t[i - 1]) <= self.gap_s) | \
+                (t[np.minimum(j, len(t) - 1)] == g)
             with np.errstate(over="ignore", invalid="ignore"):
                 for j in range(x.shape[1]):
                     self.values[self._k:k1, j] = np.interp(g, t, x[:, j])
