@@ -5,8 +5,10 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from .common import (add_audit_options, add_input_options, add_overwrite_option, audit_config,
-                     baseline_refusal, check_paths, info, load_inputs, refusal, write_json)
+from ..core.report import with_engine
+from .common import (add_audit_options, add_engine_options, add_input_options,
+                     add_overwrite_option, audit_config, baseline_refusal, check_paths,
+                     engine_options, info, load_inputs, reader_settings, refusal, write_json)
 
 __all__ = ["register"]
 
@@ -14,12 +16,25 @@ EXIT_REFUSED = 3
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from ..core import audit
-
     check_paths(args, args.inputs, writes=[args.json, args.html])
     cfg = audit_config(args)
-    corpus = load_inputs(args, args.inputs)
-    report = audit(corpus, config=cfg)
+    opts = engine_options(args)
+    if (opts.engine, opts.workers, opts.cache_dir, opts.skip_bad) == ("local", 1, None, False):
+        from ..core import audit
+        from ..engine import engine_summary
+
+        corpus = load_inputs(args, args.inputs)   # one process: the corpus in memory
+        report = audit(corpus, config=cfg)
+        engine = engine_summary()
+        episodes = [{"id": e.episode_id, "session": e.session, "n_steps": e.n_steps}
+                    for e in corpus.episodes] if args.per_episode else None
+    else:
+        from ..engine import audit_inputs
+
+        reader, smap = reader_settings(args)
+        report, engine, episodes = audit_inputs(args.inputs, cfg, opts, reader, smap,
+                                                per_episode=args.per_episode)
+    report = with_engine(report, engine, episodes)
     if args.html is not None:
         from ..eval.html_report import write_html
 
@@ -141,6 +156,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_overwrite_option(p, "the --json file")
     add_audit_options(p)
     add_input_options(p)
+    add_engine_options(p)
     p.set_defaults(func=cmd_audit)
 
     p = sub.add_parser("repair", help="write a repaired copy when the audit says repair",

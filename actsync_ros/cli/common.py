@@ -12,7 +12,8 @@ from ..core.errors import ConfigError
 
 __all__ = ["add_audit_options", "add_input_options", "audit_config", "load_inputs",
            "read_config_file", "refusal", "write_json", "info", "add_overwrite_option",
-           "check_paths", "baseline_refusal", "DEFAULT_ESTIMATOR"]
+           "check_paths", "baseline_refusal", "DEFAULT_ESTIMATOR", "add_engine_options",
+           "engine_options", "reader_settings"]
 
 CONFIG_SECTIONS = ("audit", "bags")
 #: the one estimator whose confidence the decision ladder is calibrated for
@@ -35,6 +36,8 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
                    help="JSON/YAML file mapping episode ids to session names")
     p.add_argument("--config", metavar="YAML", type=Path,
                    help="settings file (see config/audit.yaml)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar while reading (it shows only on a terminal, after 2 s)")
 
 
 def add_audit_options(p: argparse.ArgumentParser) -> None:
@@ -58,6 +61,62 @@ def add_audit_options(p: argparse.ArgumentParser) -> None:
                         "decisions become relative to it")
     p.add_argument("--expected-shift-s", type=float, metavar="S",
                    help="the same in seconds")
+
+
+def add_engine_options(p: argparse.ArgumentParser) -> None:
+    """Where the audit runs (docs/scale.md): the engine, its workers, the cache, bad shards."""
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local (default: this process; --workers N reads in a process pool) "
+                        "or ray (a local Ray runtime, or the cluster at --ray-address)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="parallel workers (default 1)")
+    p.add_argument("--ray-address", metavar="ADDR",
+                   help="with --engine ray: the cluster to join (e.g. 10.0.0.1:6379 after "
+                        "`ray start --head`); default: start a local runtime")
+    p.add_argument("--cache", metavar="DIR",
+                   help="keep each input's decoded episodes in DIR, keyed by its content and "
+                        "the reader settings; a later audit reads only new or changed inputs")
+    p.add_argument("--cache-max-gb", type=float, default=20.0, metavar="GB",
+                   help="bound on the cache directory (default 20; oldest entries go first)")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="go on without inputs that cannot be read, listing them in the "
+                        "report (input_meta.skipped); default: stop with exit 2")
+    p.add_argument("--per-episode", action="store_true",
+                   help="include one row per episode in the JSON report (id, session, steps)")
+
+
+def engine_options(args: argparse.Namespace) -> Any:
+    """The engine settings of an `actsync audit` command line, checked."""
+    import math
+
+    from ..engine import EngineOptions
+
+    workers = getattr(args, "workers", 1)
+    if workers < 1:
+        raise ConfigError(f"--workers expects an integer >= 1, got {workers}")
+    gb = getattr(args, "cache_max_gb", 20.0)
+    if not (math.isfinite(gb) and gb > 0):
+        raise ConfigError(f"--cache-max-gb expects a number > 0, got {gb}")
+    if getattr(args, "ray_address", None) and getattr(args, "engine", "local") != "ray":
+        raise ConfigError("--ray-address needs --engine ray")
+    return EngineOptions(engine=getattr(args, "engine", "local"), workers=workers,
+                         ray_address=getattr(args, "ray_address", None),
+                         cache_dir=getattr(args, "cache", None), cache_max_gb=gb,
+                         skip_bad=bool(getattr(args, "skip_bad", False)))
+
+
+def reader_settings(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+    """The readers' keyword arguments of a command line (as `load_inputs` passes them) and
+    its session map (None when not given)."""
+    from ..io.load import load_session_map
+
+    keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
+    doc = read_config_file(getattr(args, "config", None))
+    reader = {"state_keys": keys, "state_topic": args.state_topic,
+              "action_topic": args.action_topic, "bag_config": doc.get("bags"),
+              "action_key": getattr(args, "action_key", None)}
+    smap = None if args.sessions is None else load_session_map(Path(args.sessions))
+    return reader, smap
 
 
 def read_config_file(path: Path | None) -> dict[str, dict[str, Any]]:
@@ -115,7 +174,8 @@ def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
     doc = read_config_file(getattr(args, "config", None))
     return load(*inputs, state_keys=keys, state_topic=args.state_topic,
                 action_topic=args.action_topic, sessions=args.sessions,
-                bag_config=doc.get("bags"), action_key=getattr(args, "action_key", None))
+                bag_config=doc.get("bags"), action_key=getattr(args, "action_key", None),
+                progress=not getattr(args, "quiet", False))
 
 
 def refusal(command: str, report: Any) -> str:

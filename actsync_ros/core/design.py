@@ -15,8 +15,8 @@ from numpy.typing import NDArray
 from .corpus import Corpus
 from .errors import ConfigError, CorpusError
 
-__all__ = ["ShiftDesign", "action_changes", "build_design", "demo_split", "make_rng",
-           "shift_grid"]
+__all__ = ["ShiftDesign", "action_changes", "build_design", "column_maxima", "demo_split",
+           "make_rng", "shift_grid", "tame_exponents"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -106,29 +106,61 @@ class ShiftDesign:
 _HUGE = 2.0 ** 100
 
 
+def tame_exponents(big: FloatArray) -> IntArray:
+    """Per column, the power of two a column of magnitude ``big`` is divided by (0: none)."""
+    big = np.asarray(big, dtype=np.float64)
+    out: IntArray = np.where(big > _HUGE, np.frexp(big)[1], 0).astype(np.int64)
+    return out
+
+
+def _apply_exponents(x: FloatArray, exps: IntArray) -> FloatArray:
+    cols = np.flatnonzero(exps)
+    if cols.size == 0:
+        return x
+    out = x.copy()
+    out[:, cols] = np.ldexp(x[:, cols], -exps[cols])
+    return out
+
+
 def _tame(x: FloatArray) -> FloatArray:
     """Columns of magnitude above 2**100 (units the sums of squares would overflow on, e.g.
     values near 1e300) divided by a power of two. That is exact, and every estimator
     standardises its inputs, so the scores are those of the data in sensible units."""
     if x.size == 0:
         return x
-    big = np.abs(x).max(axis=0)
-    cols = np.flatnonzero(big > _HUGE)
-    if cols.size == 0:
-        return x
-    out = x.copy()
-    out[:, cols] = np.ldexp(x[:, cols], -np.frexp(big[cols])[1])
-    return out
+    return _apply_exponents(x, tame_exponents(np.abs(x).max(axis=0)))
 
 
-def build_design(corpus: Corpus) -> ShiftDesign:
+def column_maxima(corpus: Corpus) -> tuple[FloatArray, FloatArray]:
+    """Largest magnitude per action column and per state column (of the selected features):
+    what `_tame` decides on, mergeable across shards with ``np.maximum``."""
+    eps = corpus.episodes
+    a = np.abs(np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps]))
+    s = np.abs(np.concatenate([e.state_matrix(corpus.state_keys) for e in eps]))
+    return (a.max(axis=0) if a.size else np.zeros(a.shape[1:]),
+            s.max(axis=0) if s.size else np.zeros(s.shape[1:]))
+
+
+def build_design(corpus: Corpus, exponents: tuple[IntArray, IntArray] | None = None,
+                 motion_sd: FloatArray | None = None, require_delta: bool = True
+                 ) -> ShiftDesign:
+    """The design of ``corpus``. A shard of a larger corpus passes the larger corpus's
+    ``exponents`` (`tame_exponents` of the merged `column_maxima`: actions, states) and
+    ``motion_sd`` (the standard deviation of its observed state changes), so that its rows
+    are exactly the rows the whole corpus's design has; ``require_delta`` False accepts a
+    shard without any observed state change."""
     eps = corpus.episodes
     T = np.array([e.n_steps for e in eps], dtype=np.int64)           # actions per episode
     mats = [e.state_matrix(corpus.state_keys) for e in eps]
     Ts = np.array([m.shape[0] for m in mats], dtype=np.int64)        # states per episode
     nd = np.minimum(Ts - 1, T)                                       # observed changes
-    actions = _tame(np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps]))
-    s_all = _tame(np.concatenate(mats))
+    a_raw = np.concatenate([np.asarray(e.actions, dtype=np.float64) for e in eps])
+    s_raw = np.concatenate(mats)
+    if exponents is None:
+        actions, s_all = _tame(a_raw), _tame(s_raw)
+    else:
+        actions = _apply_exponents(a_raw, exponents[0])
+        s_all = _apply_exponents(s_raw, exponents[1])
     n = int(T.sum())
     # Row r of episode e, local step t: its state is s_all[s_start[e] + t] when t < Ts[e].
     episode = np.repeat(np.arange(len(eps), dtype=np.int64), T)
@@ -148,10 +180,13 @@ def build_design(corpus: Corpus) -> ShiftDesign:
     deltas = np.take(s_all, src + 1, axis=0, mode="clip")
     deltas -= states
     deltas[~has_delta] = 0.0
-    if not has_delta.any():
+    if not has_delta.any() and require_delta:
         raise CorpusError("no episode has an observed state change")
-    sd = deltas[has_delta].std(axis=0)
-    sd = np.where(sd > 0, sd, 1.0)
+    if motion_sd is None:
+        sd = deltas[has_delta].std(axis=0)
+        sd = np.where(sd > 0, sd, 1.0)
+    else:
+        sd = motion_sd
     motion = np.linalg.norm(deltas / sd, axis=1)
     motion[~has_delta] = 0.0
     return ShiftDesign(actions=actions, states=states, deltas=deltas, has_delta=has_delta,

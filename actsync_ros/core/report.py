@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
 
-__all__ = ["Decision", "ShiftScore", "SessionEstimate", "AuditReport", "SCHEMA"]
+__all__ = ["Decision", "ShiftScore", "SessionEstimate", "AuditReport", "SCHEMA", "with_engine"]
 
 SCHEMA = "actsync.audit/1"
 Decision = Literal["clean", "repair", "inspect", "warn", "abstain"]
@@ -129,6 +129,19 @@ class AuditReport:
         lines.append(f"decision: {self.decision.upper()}")
         lines.extend(f"  - {r}" for r in self.reasons)
         return "\n".join(lines)
+
+
+def with_engine(report: AuditReport, engine: dict[str, Any],
+                episodes: list[dict[str, Any]] | None = None) -> AuditReport:
+    """The report with the engine that computed it (``engine``: name, workers, cache hits and
+    misses) and, when asked for, one row per episode (``episodes``). Inputs skipped as
+    unreadable are listed by the engine in ``input_meta.skipped``."""
+    import dataclasses
+
+    extras = {**report.extras, "engine": dict(engine)}
+    if episodes is not None:
+        extras["episodes"] = list(episodes)
+    return dataclasses.replace(report, extras=extras)
 
 
 def _dims(dims: list[int]) -> str:

@@ -102,12 +102,12 @@ class Sampler:
         k1 = int(np.searchsorted(self.times, t[-1], side="right"))
         g = self.times[self._k:k1]
         if len(g):
-            j = np.searchsorted(t, g, side="left")
-            i = np.clip(j, 1, len(t) - 1)
+            at = np.searchsorted(t, g, side="left")
+            i = np.clip(at, 1, len(t) - 1)
             # inside the stream without a silence, or exactly on a sample (the first one
             # after a pause needs no interpolation across it)
             self.covered[self._k:k1] = ((t[i] - t[i - 1]) <= self.gap_s) | \
-                (t[np.minimum(j, len(t) - 1)] == g)
+                (t[np.minimum(at, len(t) - 1)] == g)
             with np.errstate(over="ignore", invalid="ignore"):
                 for j in range(x.shape[1]):
                     self.values[self._k:k1, j] = np.interp(g, t, x[:, j])

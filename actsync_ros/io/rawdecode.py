@@ -42,8 +42,8 @@ class RawBatch(NamedTuple):
     sizes: IntArray
 
     @classmethod
-    def from_messages(cls, topic: str, log_ns: Sequence[int], datas: Sequence[bytes]
-                      ) -> RawBatch:
+    def from_messages(cls, topic: str, log_ns: Sequence[int] | IntArray,
+                      datas: Sequence[bytes]) -> RawBatch:
         sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
         starts = np.zeros(len(datas), dtype=np.int64)
         if len(datas) > 1:

@@ -1,0 +1,347 @@
+"""The driver: read every input where an engine runs, reduce the statistics, decide.
+
+It follows `core.audit.audit` step by step (validation, the action model, the sessions, the
+decision ladder) with the per-shift fit computed by `core.stats.fit_sharded`. Corpora the
+map-reduce does not cover (baseline estimators, named dimension groups, too few episodes
+to split, nothing usable) are gathered and audited by `core.audit.audit` itself; the
+shards are still read in parallel and cached.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+
+from ..core.action_models import action_groups, resolve_max_shift, target_compatible
+from ..core.audit import Estimate, _may_group_by_lag, audit, decide
+from ..core.config import AuditConfig
+from ..core.corpus import Corpus, Episode
+from ..core.design import shift_grid
+from ..core.errors import CorpusError
+from ..core.report import AuditReport, SessionEstimate, ShiftScore
+from ..core.search import select_shift
+from ..core.stats import fit_sharded
+from ..io.errors import ReaderError
+from .shards import LoadJob, ShardInfo, ShardLost, session_estimate, validate_shard
+
+__all__ = ["EngineOptions", "audit_inputs", "engine_summary"]
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    engine: str = "local"
+    workers: int = 1
+    ray_address: str | None = None
+    cache_dir: str | None = None
+    cache_max_gb: float = 20.0
+    skip_bad: bool = False
+
+
+@dataclass
+class _Shard:
+    info: ShardInfo
+    handle: Any
+    job: LoadJob
+
+
+class _Summary:
+    """What the audit's rules read off a corpus, without its rows: the metadata, the episode
+    count and one episode's widths."""
+
+    def __init__(self, shards: Sequence[_Shard], keys: tuple[str, ...], period: float | None,
+                 inputs: tuple[str, ...], meta: Mapping[str, Any]) -> None:
+        first = next(s.info for s in shards if s.info.n_episodes)
+        self.meta = meta
+        self.state_keys = keys
+        self.period_s = period
+        self.inputs = inputs
+        self.n_episodes = sum(s.info.n_episodes for s in shards)
+        self.episodes = (Episode(states={k: np.zeros((2, max(w, 1)))
+                                         for k, w in zip(keys, first.state_widths)},
+                                 actions=np.zeros((1, max(first.action_width, 1)))),)
+
+
+def make_engine(opts: EngineOptions) -> Any:
+    if opts.engine == "ray":
+        from .ray_engine import RayEngine
+
+        return RayEngine(opts.workers, opts.ray_address)
+    from .local import LocalEngine
+
+    return LocalEngine(opts.workers)
+
+
+def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions,
+                 reader: Mapping[str, Any], session_map: Mapping[str, str] | None = None,
+                 per_episode: bool = False
+                 ) -> tuple[AuditReport, dict[str, Any], list[dict[str, Any]] | None]:
+    """Audit ``inputs`` as one corpus with the chosen engine: the report, the engine's
+    summary (``engine`` of the report) and, with ``per_episode``, one row per episode."""
+    from ..io.load import _input_path, session_names
+
+    if not inputs:
+        raise ReaderError("no input given")
+    paths = [_input_path(raw) for raw in inputs]
+    names, renamed = session_names(paths)
+    several = len(paths) > 1
+    max_bytes = int(opts.cache_max_gb * (1 << 30))
+    jobs = [LoadJob(str(raw), {**reader, "session": name if moved else None},
+                    (name if moved else p.name) if several else None, session_map,
+                    opts.cache_dir, max_bytes)
+            for raw, p, name, moved in zip(inputs, paths, names, renamed)]
+    engine = make_engine(opts)
+    try:
+        loaded = engine.load(jobs)
+        if opts.cache_dir and Path(opts.cache_dir).is_dir():
+            from .cache import evict
+
+            evict(Path(opts.cache_dir), max_bytes)  # the bound holds after every run
+        shards: list[_Shard] = []
+        skipped: list[dict[str, str]] = []
+        for job, (info, handle) in zip(jobs, loaded):
+            if info.error is None:
+                shards.append(_Shard(info, handle, job))
+            elif not opts.skip_bad:
+                _raise(info, several)
+            else:
+                skipped.append({"input": info.input, "reason": info.error})
+        hits = sum(s.info.cache == "hit" for s in shards)
+        misses = sum(s.info.cache == "miss" for s in shards)
+        while True:
+            try:
+                report = _audit_shards(engine, shards, config, skipped, opts.skip_bad,
+                                       len(jobs), several)
+                break
+            except ShardLost as lost:
+                bad = shards[lost.index]
+                reason = (f"{bad.info.input}: the worker computing its statistics died "
+                          f"twice (out of memory, or the node was lost)")
+                if not opts.skip_bad:
+                    raise ReaderError(reason + "; rerun, or pass --skip-bad") from lost
+                skipped.append({"input": bad.info.input, "reason": reason})
+                shards = [s for s in shards if s is not bad]
+        summary = {"name": engine.name, "workers": int(engine.workers),
+                   "cache_hits": int(hits), "cache_misses": int(misses)}
+        rows = None
+        if per_episode:
+            rows = [{"id": i, "session": sid, "n_steps": n}
+                    for s in shards for i, sid, n in zip(s.info.episode_ids, s.info.sessions,
+                                                         s.info.n_steps)]
+        return report, summary, rows
+    finally:
+        engine.close()
+
+
+def engine_summary(name: str = "local", workers: int = 1) -> dict[str, Any]:
+    return {"name": name, "workers": workers, "cache_hits": 0, "cache_misses": 0}
+
+
+def _raise(info: ShardInfo, several: bool) -> None:
+    hint = "; pass --skip-bad to audit the other inputs" if several else ""
+    if info.error_kind == "CorpusError":
+        raise CorpusError(f"{info.error}{hint}")
+    raise ReaderError(f"{info.error}{hint}")
+
+
+def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
+                  skipped: list[dict[str, str]], skip_bad: bool, n_given: int,
+                  several: bool) -> AuditReport:
+    from ..io.load import _merge_meta
+
+    if not shards:
+        raise ReaderError(f"no input could be read: {skipped[0]['reason']}" if skipped
+                          else "no input given")
+    keys = shards[0].info.state_keys
+    for s in shards[1:]:
+        if s.info.state_keys != keys:
+            raise ReaderError(f"inputs disagree on state features: {keys} vs "
+                              f"{s.info.state_keys}; pass --state-keys")
+    periods = {s.info.period_s for s in shards if s.info.period_s is not None}
+    period = periods.pop() if len(periods) == 1 else None
+    meta = _merge_meta([s.info.meta for s in shards])
+    if several:
+        meta["session_names"] = [
+            {"input": s.info.input, "session": s.job.reader.get("session") or Path(
+                s.info.input).stem,
+             "named_by": "path (stems collide)" if s.job.reader.get("session")
+             else "file stem"} for s in shards]
+    if skip_bad:
+        meta["skipped"] = list(skipped)
+    inputs = tuple(s.info.input for s in shards)
+    used = [s for s in shards if s.info.n_episodes]
+    widths = sorted({s.info.action_width for s in used})
+    if len(widths) > 1:
+        raise CorpusError(f"episodes disagree on the action dimension: {widths}")
+    cfg = config
+    k = resolve_max_shift(cfg, period)
+    if k != cfg.max_shift:
+        cfg = dataclasses.replace(cfg, max_shift=k)
+    summary = _Summary(used, keys, period, inputs, meta) if used else None
+    n_total = sum(s.info.n_episodes for s in used)
+    gather = (summary is None or cfg.estimator != "ridge" or n_total < max(cfg.min_episodes, 2)
+              or bool(action_groups(cast(Corpus, summary)))
+              or _may_group_by_lag(cast(Corpus, summary), cfg))
+    if gather:
+        report = _gathered(engine, shards, keys, period, inputs, meta, config)
+    else:
+        assert summary is not None
+        report = _reduced(engine, used, cfg, summary, meta)
+    if skipped:
+        note = (f"{len(skipped)} of {n_given} inputs skipped as unreadable (see "
+                f"input_meta.skipped); the decision covers the other {len(shards)}")
+        report = dataclasses.replace(report, reasons=(*report.reasons, note))
+    return report
+
+
+def _gathered(engine: Any, shards: list[_Shard], keys: tuple[str, ...], period: float | None,
+              inputs: tuple[str, ...], meta: dict[str, Any], config: AuditConfig
+              ) -> AuditReport:
+    corpora = engine.fetch([s.handle for s in shards])
+    eps = [e for c in corpora for e in c.episodes]
+    return audit(Corpus(tuple(eps), keys, period, inputs, meta), config=config)
+
+
+class _Runner:
+    """``run(fn, args)`` over a view: each shard (or part of one) of it in order."""
+
+    def __init__(self, engine: Any, shards: list[_Shard],
+                 parts: Sequence[tuple[int, tuple[int, ...] | None]]) -> None:
+        self.engine, self.shards, self.parts = engine, shards, parts
+        self.n_eps = [len(v) if v is not None else shards[i].info.n_episodes
+                      for i, v in parts]
+
+    def __call__(self, fn: Any, args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        handles = [self.shards[i].handle for i, _ in self.parts]
+        try:
+            return list(self.engine.run(handles, [v for _, v in self.parts], fn, args))
+        except ShardLost as lost:
+            raise ShardLost(self.parts[lost.index][0]) from lost
+
+
+def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summary,
+             meta: dict[str, Any]) -> AuditReport:
+    whole = _Runner(engine, shards, [(i, None) for i in range(len(shards))])
+    problems = whole(validate_shard, [(cfg.max_shift,)] * len(shards))
+    for p in problems:
+        if p is not None:
+            raise CorpusError(p)
+    corpus = cast(Corpus, summary)
+    est = _estimate(whole, corpus, cfg)
+    if est is not None:
+        cfg = dataclasses.replace(cfg, action_model=est.action_model)
+    order: dict[str, list[tuple[int, int]]] = {}
+    for i, s in enumerate(shards):
+        for j, sid in enumerate(s.info.sessions):
+            order.setdefault(sid, []).append((i, j))
+    sessions: list[SessionEstimate] = []
+    if len(order) == 1:
+        sid = next(iter(order))
+        sessions.append(SessionEstimate(sid, summary.n_episodes,
+                                        None if est is None else est.shift,
+                                        None if est is None else est.confidence))
+    else:
+        views: dict[str, list[tuple[int, tuple[int, ...] | None]]] = {}
+        for sid, members in order.items():
+            by: dict[int, list[int]] = {}
+            for i, j in members:
+                by.setdefault(i, []).append(j)
+            views[sid] = [(i, None if len(js) == shards[i].info.n_episodes else tuple(js))
+                          for i, js in by.items()]
+        alone = [sid for sid, v in views.items() if len(v) == 1]
+        local = _Runner(engine, shards, [views[sid][0] for sid in alone])
+        found: dict[str, Estimate | None] = dict(
+            zip(alone, local(session_estimate, [(cfg,)] * len(alone))))
+        for sid, v in views.items():
+            if sid not in found:
+                try:
+                    found[sid] = _estimate(_Runner(engine, shards, v), corpus, cfg)
+                except CorpusError:
+                    found[sid] = None
+        for sid, members in order.items():
+            e = found[sid]
+            sessions.append(SessionEstimate(sid, len(members), None if e is None else e.shift,
+                                            None if e is None else e.confidence))
+    confident = {s.shift for s in sessions
+                 if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
+    agree = len(confident) <= 1
+    decision, reasons = decide(est, corpus, cfg, sessions, agree)
+    scores: tuple[ShiftScore, ...]
+    if est is None:
+        scores = tuple(ShiftScore(int(r), None) for r in range(-cfg.max_shift, cfg.max_shift + 1))
+    else:
+        scores = tuple(ShiftScore(int(r), float(s) if np.isfinite(s) else None)
+                       for r, s in zip(est.shifts, est.scores))
+    from ..core.audit import _expected_or_none
+
+    period = summary.period_s
+    return AuditReport(
+        inputs=summary.inputs, estimator=cfg.estimator, max_shift=cfg.max_shift,
+        n_episodes=summary.n_episodes, n_samples=sum(sum(s.info.n_steps) for s in shards),
+        period_s=period, shift=0 if est is None else est.shift,
+        confidence=0.0 if est is None else est.confidence,
+        decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
+        sessions_agree=agree, coupling=None if est is None else est.coupling,
+        n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
+        extras={"input_meta": dict(meta)} if meta else {},
+        action_model=cfg.action_model if est is None else est.action_model,
+        action_model_reason="" if est is None else est.model_reason,
+        max_shift_s=None if period is None else round(cfg.max_shift * period, 9),
+        expected_shift=_expected_or_none(cfg, corpus))
+
+
+def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:
+    """`core.audit.estimate` with the fit computed shard by shard."""
+    n = sum(run.n_eps)
+    if n < config.min_episodes:
+        return None
+    model = config.action_model
+    if model != "auto":
+        return _fit(run, config, model)._replace(
+            action_model=model, model_reason=f"action model {model} as configured")
+    ok, why = target_compatible(corpus)
+    if not ok:
+        return _fit(run, config, "delta")._replace(
+            action_model="delta", model_reason=f"auto: delta ({why})")
+    first = _fit(run, config, "target")
+    if first.confidence >= config.tau and (first.coupling or 0.0) >= config.min_coupling:
+        c = first.coupling or 0.0
+        return first._replace(
+            action_model="target",
+            model_reason=(f"auto: target ({why}; the target model alone is confident: "
+                          f"coupling {c:.3f}, confidence {first.confidence:.3f})"))
+    fits = {"target": first, "delta": _fit(run, config, "delta")}
+
+    def usable(m: str) -> bool:
+        c = fits[m].coupling
+        return c is not None and c >= config.min_coupling
+
+    rank = {m: (usable(m), fits[m].confidence) for m in fits}
+    pick = "target" if rank["target"] >= rank["delta"] else "delta"
+
+    def fmt(m: str) -> str:
+        c = fits[m].coupling
+        return (f"{m} coupling {'n/a' if c is None else f'{c:.3f}'} confidence "
+                f"{fits[m].confidence:.3f}")
+
+    return fits[pick]._replace(
+        action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
+
+
+def _fit(run: _Runner, config: AuditConfig, model: str) -> Estimate:
+    """`core.audit._fit` for the ridge estimator, shard by shard."""
+    params = config.estimator_params()
+    if model == "target":
+        params["action_model"] = "target"
+    est = fit_sharded(run, run.n_eps, shift_grid(config.max_shift), params)
+    sel = select_shift(est.shifts_, est.scores_)
+    if sel is None:
+        return Estimate(est.shifts_, est.scores_, 0, 0.0, None, est.n_pairs)
+    j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
+    gains = [1.0 - c[j] / b for c, b in zip(est.components_, est.component_baselines_)
+             if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
+    coupling = float(max(gains)) if gains else None
+    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, est.n_pairs)

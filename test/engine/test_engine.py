@@ -1,0 +1,220 @@
+"""Issue 14: the engines give the local audit's report, the cache reads only what is new,
+and a bad shard stops the audit or, with --skip-bad, is skipped and named."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from actsync_ros.core import audit
+from actsync_ros.core.config import AuditConfig
+from actsync_ros.core.perturb import label_shift
+from actsync_ros.core.synthetic import synthetic_corpus
+from actsync_ros.engine import EngineOptions, audit_inputs
+from actsync_ros.io import load
+from actsync_ros.io.bags_write import BagWriter
+from actsync_ros.io.lerobot_write import write_lerobot
+from test.conftest import write_corpus
+from test.fuzz.promise import check
+
+READER = {"state_keys": None, "state_topic": None, "action_topic": None, "bag_config": None,
+          "action_key": None}
+
+
+@pytest.fixture(scope="module")
+def six(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Seven inputs of 25 episodes, a label shift of 2 (the seventh is the one added)."""
+    root = tmp_path_factory.mktemp("six")
+    c = label_shift(synthetic_corpus(175, seed=21), 2)
+    return [write_corpus(root / f"day{i}.hdf5", c.subset(c.episodes[i * 25:(i + 1) * 25]))
+            for i in range(7)]
+
+
+def _same(local, other) -> None:  # type: ignore[no-untyped-def]
+    """Same shift, decision, sessions and scores (relative difference <= 1e-9)."""
+    a = np.array([np.nan if s.score is None else s.score for s in local.scores])
+    b = np.array([np.nan if s.score is None else s.score for s in other.scores])
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = ~np.isnan(a)
+    assert np.max(np.abs(a[ok] - b[ok]) / np.abs(a[ok])) <= 1e-9
+    assert (other.shift, other.decision, other.action_model) == \
+        (local.shift, local.decision, local.action_model)
+    assert other.confidence == pytest.approx(local.confidence, rel=1e-9)
+    assert [(s.id, s.n_episodes, s.shift) for s in other.sessions] == \
+        [(s.id, s.n_episodes, s.shift) for s in local.sessions]
+    da, db = local.to_dict(), other.to_dict()
+    for key in ("n_episodes", "n_samples", "n_pairs", "sessions_agree", "reasons", "inputs",
+                "input_meta", "period_s", "max_shift"):
+        assert db.get(key) == da.get(key), key
+
+
+def _engine(paths, opts: EngineOptions, **kw):  # type: ignore[no-untyped-def]
+    return audit_inputs([str(p) for p in paths], AuditConfig(), opts, READER, **kw)
+
+
+def test_ray_with_two_workers_equals_the_local_audit_on_six_inputs(six, ray_runtime):  # type: ignore[no-untyped-def]
+    local = audit(load(*six[:6]))
+    report, engine, _ = _engine(six[:6], EngineOptions(engine="ray", workers=2))
+    assert local.shift == -2 and local.decision == "repair"
+    _same(local, report)
+    assert engine == {"name": "ray", "workers": 2, "cache_hits": 0, "cache_misses": 0}
+    pooled, engine, _ = _engine(six[:6], EngineOptions(engine="local", workers=2))
+    _same(local, pooled)
+    assert engine["name"] == "local"
+
+
+def test_sessions_spanning_inputs_are_reduced_across_shards(six, tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
+    smap = {"day0": "A", "day1": "B", "day2": "A", "day3": "B", "day4": "A", "day5": "B"}
+    local = audit(load(*six[:6], sessions=smap))
+    report, _, _ = _engine(six[:6], EngineOptions(engine="ray", workers=2), session_map=smap)
+    assert [s.id for s in local.sessions] == ["A", "B"]
+    _same(local, report)
+
+
+def _bag(path: Path, seed: int, latency_s: float, n_ep: int = 8, period: float = 0.05) -> Path:
+    """A pose stream at 100 Hz driven by twist commands at 20 Hz stamped latency_s late."""
+    rng = np.random.default_rng(seed)
+    pose, twist = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped"
+    msgs, t0 = [], 10.0
+    for _ in range(n_ep):
+        n = int(rng.integers(110, 140))
+        a = np.zeros((n, 6))
+        for t in range(1, n):
+            a[t] = 0.85 * a[t - 1] + 0.15 * rng.normal(size=6)
+        knots = np.vstack([np.zeros(3), np.cumsum(0.02 * np.tanh(1.5 * a[:, :3]), axis=0)])
+        msgs += [(t0 + j * period + latency_s, "/cmd", twist, a[j]) for j in range(n)]
+        ts = np.arange(t0, t0 + n * period, 0.01)
+        u = (ts - t0) / period
+        j = np.minimum(u.astype(int), n - 1)
+        pos = knots[j] + (u - j)[:, None] * (knots[j + 1] - knots[j])
+        msgs += [(t, "/pose", pose, p + rng.normal(0, 2e-5, 3)) for t, p in zip(ts, pos)]
+        t0 += n * period + 2.0
+    msgs.sort(key=lambda m: m[0])
+    with BagWriter(path, "mcap") as w:
+        w.add_topic("/pose", pose)
+        w.add_topic("/cmd", twist)
+        for t, topic, typ, v in msgs:
+            ns = int(round(t * 1e9))
+            w.write(topic, ns, w.message(typ, ns, v))
+    return path
+
+
+def test_ray_equals_local_on_bags(tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
+    bags = [_bag(tmp_path / f"arm{i}", seed=30 + i, latency_s=0.10) for i in range(3)]
+    local = audit(load(*bags))
+    report, _, _ = _engine(bags, EngineOptions(engine="ray", workers=2))
+    assert local.n_episodes == 24 and local.shift == 2
+    _same(local, report)
+
+
+def test_ray_equals_local_on_lerobot_datasets(tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
+    c = label_shift(synthetic_corpus(60, seed=8), -3)
+    roots = []
+    for i, version in enumerate(("v2.1", "v3.0", "v3.0")):
+        eps = c.episodes[i * 20:(i + 1) * 20]
+        states = [np.asarray(e.states["robot0_eef_pos"])[:e.n_steps] for e in eps]
+        roots.append(write_lerobot(tmp_path / f"lr{i}", states, [e.actions for e in eps],
+                                   fps=20, version=version))
+    local = audit(load(*roots))
+    report, _, _ = _engine(roots, EngineOptions(engine="ray", workers=2))
+    assert local.n_episodes == 60 and local.shift == 3
+    _same(local, report)
+
+
+def _cli(argv: list[str], reads: list[Path], writes: list[Path]):  # type: ignore[no-untyped-def]
+    out = check(argv, reads=reads, writes=writes)
+    assert not out.broken, out
+    return out
+
+
+def test_cache_reads_only_the_new_input_and_gives_the_cold_result(six, tmp_path):  # type: ignore[no-untyped-def]
+    cache = tmp_path / "cache"
+    first, second, cold = tmp_path / "1.json", tmp_path / "2.json", tmp_path / "cold.json"
+    _cli(["audit", *six[:6], "--cache", cache, "--json", first], six[:6], [first])
+    assert json.loads(first.read_text())["engine"]["cache_misses"] == 6
+    _cli(["audit", *six, "--cache", cache, "--json", second], six, [second])
+    _cli(["audit", *six, "--json", cold], six, [cold])
+    rep, ref = json.loads(second.read_text()), json.loads(cold.read_text())
+    assert rep["engine"] == {"name": "local", "workers": 1, "cache_hits": 6, "cache_misses": 1}
+    assert ref["engine"]["cache_hits"] == 0
+    for key in ("shift", "decision", "confidence", "scores", "sessions", "n_samples",
+                "input_meta", "reasons"):
+        assert rep[key] == ref[key], key
+    # a damaged entry is a miss (and is rewritten), never trusted
+    entry = sorted(cache.iterdir())[0]
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+    third = tmp_path / "3.json"
+    _cli(["audit", *six, "--cache", cache, "--json", third], six, [third])
+    rep3 = json.loads(third.read_text())
+    assert (rep3["engine"]["cache_hits"], rep3["engine"]["cache_misses"]) == (6, 1)
+    assert rep3["scores"] == ref["scores"]
+    # the bound: a tiny one keeps at most one entry
+    _cli(["audit", *six[:3], "--cache", cache, "--cache-max-gb", "0.000001", "--json", "-"],
+         six[:3], [])
+    assert len(list(cache.glob("*.npz"))) <= 1
+
+
+def test_truncated_input_stops_the_audit_or_is_skipped_and_named(six, tmp_path):  # type: ignore[no-untyped-def]
+    bad = tmp_path / "broken.hdf5"
+    data = six[0].read_bytes()
+    bad.write_bytes(data[: len(data) // 3])
+    inputs = [*six[1:4], bad, six[4]]
+    out = tmp_path / "r.json"
+    res = _cli(["audit", *inputs, "--json", out], inputs, [out])
+    assert res.code == 2 and "broken.hdf5" in res.stderr
+    res = _cli(["audit", *inputs, "--engine", "local", "--workers", "2", "--json", out],
+               inputs, [out])
+    assert res.code == 2 and "broken.hdf5" in res.stderr and "--skip-bad" in res.stderr
+    res = _cli(["audit", *inputs, "--skip-bad", "--json", out], inputs, [out])
+    assert res.code == 0
+    rep = json.loads(out.read_text())
+    skipped = rep["input_meta"]["skipped"]
+    assert [s["input"] for s in skipped] == [str(bad)] and "broken.hdf5" in skipped[0]["reason"]
+    assert any("1 of 5 inputs skipped" in r for r in rep["reasons"])
+    rest = audit(load(*six[1:5]))
+    assert rep["shift"] == rest.shift and rep["decision"] == rest.decision
+    assert [s["score"] for s in rep["scores"]] == \
+        [s["score"] for s in rest.to_dict()["scores"]]
+
+
+def test_per_episode_rows_only_when_asked(six, tmp_path):  # type: ignore[no-untyped-def]
+    plain, rows = tmp_path / "p.json", tmp_path / "e.json"
+    _cli(["audit", *six[:2], "--json", plain], six[:2], [plain])
+    _cli(["audit", *six[:2], "--per-episode", "--workers", "2", "--json", rows], six[:2], [rows])
+    assert "episodes" not in json.loads(plain.read_text())
+    eps = json.loads(rows.read_text())["episodes"]
+    assert len(eps) == 50 and eps[0]["id"] == "day0.hdf5:demo_0" and eps[0]["session"] == "day0"
+
+
+def test_the_local_audit_does_not_import_ray():
+    code = ("import sys; from actsync_ros.cli.main import build_parser; "
+            "import actsync_ros.engine, actsync_ros.cli.audit_cmds; "
+            "print('ray' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"
+
+
+def test_ray_cli_reports_its_engine(six, tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
+    out = tmp_path / "ray.json"
+    _cli(["audit", *six[:3], "--engine", "ray", "--workers", "2", "--json", out], six[:3], [out])
+    rep = json.loads(out.read_text())
+    assert rep["engine"]["name"] == "ray" and rep["shift"] == -2
+
+
+def test_an_unreachable_cluster_address_is_a_one_line_error(six, tmp_path):  # type: ignore[no-untyped-def]
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "r.json"
+    res = _cli(["audit", six[0], "--engine", "ray", "--ray-address", f"127.0.0.1:{port}",
+                "--json", out], [six[0]], [out])
+    assert res.code == 2 and "nothing answers" in res.stderr
+    res = _cli(["audit", six[0], "--ray-address", "127.0.0.1:1", "--json", out], [six[0]], [out])
+    assert res.code == 2 and "--engine ray" in res.stderr
