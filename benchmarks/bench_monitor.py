@@ -2,13 +2,18 @@
 
 Starts ``actsync monitor`` as a subprocess (a random ROS_DOMAIN_ID, localhost discovery),
 publishes the streams from this process in real time for ``--seconds``, and reads back the
-node's own counters from /diagnostics. Reports: messages dropped by the node's ring buffers
-(must be 0), messages lost before the node saw them (DDS / queue), the node's CPU share (of one
-core, from /proc), and the audit time per 30-s window, both as the node measured it under load
-and offline (window -> blocks -> core audit on the same data, no ROS). Writes
+node's own counters from /diagnostics and /actsync/report. Reports: messages dropped by the
+node's ring buffers (must be 0), messages lost before the node saw them (DDS / queue), the CPU
+share of the node and of its audit worker process (of one core, from /proc), and the audit
+time per 30-s window: offline (window -> blocks -> core audit on the same data, no ROS), and
+under load as the worker measured it, with the round trip of the node's batch of four windows
+(snapshot -> shared memory -> audit -> socket) and the transfer's share of it; offline, the
+transfer of a batch through shared memory and pickled through the socket. ``--in-process`` runs the
+audits in the node's own audit thread instead (``audit_worker: false``), for comparison. The
+load average of the machine before and after goes into the JSON. Writes
 benchmarks/results/bench_monitor.json atomically.
 
-    .venv/bin/python benchmarks/bench_monitor.py [--seconds 45] [--out PATH]
+    .venv/bin/python benchmarks/bench_monitor.py [--seconds 45] [--in-process] [--out PATH]
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ STATE_HZ, CMD_HZ, WINDOW_S = 1000, 50, 30.0
 LEADS = (0, 1, 2, 3)
 
 
-def params_yaml() -> str:
+def params_yaml(worker: bool = True, depth: int = 200) -> str:
     lines = ["actsync_monitor:", "  ros__parameters:",
              f"    sessions: [{', '.join(repr(s) for s in SESSIONS)}]"]
     for s in SESSIONS:
@@ -43,7 +48,8 @@ def params_yaml() -> str:
                   f"    {s}.command_type: geometry_msgs/msg/TwistStamped",
                   f"    {s}.control_period_s: {1.0 / CMD_HZ}"]
     lines += [f"    window_s: {WINDOW_S}", "    audit_period_s: 2.0", "    max_shift: 10",
-              "    tau: 0.10", "    max_rate_hz: 1000.0", "    qos_depth: 200"]
+              "    tau: 0.10", "    max_rate_hz: 1000.0", f"    qos_depth: {depth}",
+              f"    audit_worker: {'true' if worker else 'false'}"]
     return "\n".join(lines) + "\n"
 
 
@@ -71,8 +77,8 @@ def cpu_seconds(pid: int) -> float:
 
 def offline_audit_ms(repeats: int = 15) -> dict[str, float]:
     """Audit time of one full 30-s window (1 kHz state, 50 Hz commands) without ROS."""
-    from actsync_ros.ros.config import parse_parameters
-    from actsync_ros.ros.session import SessionMonitor
+    from actsync_ros.monitor.config import parse_parameters
+    from actsync_ros.monitor.session import SessionMonitor
 
     cfg = parse_parameters({"sessions": ["s"], "s.state_topic": "/a", "s.command_topic": "/b",
                             "s.state_type": "geometry_msgs/msg/PoseStamped",
@@ -89,15 +95,49 @@ def offline_audit_ms(repeats: int = 15) -> dict[str, float]:
         res = mon.evaluate(0.0, 0.0)
         times.append(float(res.values["audit_ms"]))
         assert res.values["shift_frames"] == "-2", res.message
+    # the same window, four times (one batch of the node), through the worker's pipe
+    from actsync_ros.monitor.worker import AuditWorker
+
+    mon.reset()
+    for i, p in enumerate(pos):
+        mon.ingest("state", i / STATE_HZ, p, 0.0, 0.0)
+    for j, a in enumerate(lab[: int((WINDOW_S + 1) * CMD_HZ)]):
+        mon.ingest("command", j / CMD_HZ, a, 0.0, 0.0)
+    job = mon.snapshot()
+    assert job is not None
+    nbytes = sum(a.nbytes for a in (job.t_state, job.x_state, job.t_command, job.x_command))
+    batches = {}
+    for how, shared in (("shared_memory", True), ("pickled_through_socket", False)):
+        worker = AuditWorker(shared_memory=shared)
+        pipe, trip = [], []
+        try:
+            worker.run([job])                   # warm-up: the worker's interpreter starts
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                worker.run([job] * len(SESSIONS))
+                trip.append((time.perf_counter() - t0) * 1000)
+                pipe.append(worker.transfer_ms)
+        finally:
+            worker.close()
+        batches[how] = {"round_trip_ms_median": round(float(np.median(trip)), 2),
+                        "transfer_ms_median": round(float(np.median(pipe)), 2),
+                        "transfer_ms_p95": round(float(np.percentile(pipe, 95)), 2)}
     return {"median_ms": round(float(np.median(times)), 2),
             "p95_ms": round(float(np.percentile(times, 95)), 2),
             "window_samples": int(res.values["window_samples"]),
-            "state_samples": int(res.values["state_samples"])}
+            "state_samples": int(res.values["state_samples"]),
+            "worker_batch_of_4": {"array_bytes": nbytes * len(SESSIONS), **batches}}
 
 
-def run_live(seconds: float) -> dict[str, Any]:
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str, Any]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import String
     from geometry_msgs.msg import PoseStamped, TwistStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
@@ -106,13 +146,15 @@ def run_live(seconds: float) -> dict[str, Any]:
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     os.environ.update(env)
     tmp = Path(tempfile.mkdtemp(prefix="bench_monitor_"))
-    (tmp / "monitor.yaml").write_text(params_yaml())
+    (tmp / "monitor.yaml").write_text(params_yaml(worker, depth))
     log = open(tmp / "node.log", "w")
     proc = subprocess.Popen([str(Path(sys.executable).parent / "actsync"), "monitor",
                              "--ros-args", "--params-file", str(tmp / "monitor.yaml")],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
     latest: dict[str, dict[str, str]] = {}
     audit_ms: dict[str, list[float]] = {s: [] for s in SESSIONS}
+    details: dict[str, dict[str, Any]] = {}
+    batches: dict[float, tuple[float, float]] = {}     # stamp -> (round trip, pipe) ms
     lock = threading.Lock()
 
     def on_diag(msg: Any) -> None:
@@ -121,14 +163,24 @@ def run_live(seconds: float) -> dict[str, Any]:
                 vals = {kv.key: kv.value for kv in st.values}
                 latest[st.hardware_id] = vals | {"_level": str(st.level[0]),
                                                  "_message": st.message}
-                if vals.get("window_span_s") and float(vals["window_span_s"]) >= WINDOW_S - 1 \
-                        and vals.get("decision") != "none":
-                    audit_ms[st.hardware_id].append(float(vals["audit_ms"]))
+
+    def on_report(msg: Any) -> None:
+        import json as _json
+
+        doc = _json.loads(msg.data)
+        d = doc.get("details", {})
+        with lock:
+            details[doc["session"]] = d
+            if float(d.get("window_span_s", 0)) >= WINDOW_S - 1:
+                audit_ms[doc["session"]].append(float(d["audit_ms"]))
+                batches[doc["stamp"]] = (float(d.get("audit_wait_ms", 0.0)),
+                                         float(d.get("audit_transfer_ms", 0.0)))
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("bench_publisher", context=ctx)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    node.create_subscription(String, "/actsync/report", on_report, 50)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)
@@ -142,7 +194,9 @@ def run_live(seconds: float) -> dict[str, Any]:
         end = time.monotonic() + 20
         while time.monotonic() < end and len(latest) < len(SESSIONS):
             time.sleep(0.1)  # the node is up and discovered
+        kids = _children(proc.pid)
         cpu0, wall0 = cpu_seconds(proc.pid), time.monotonic()
+        kid0 = sum(cpu_seconds(k) for k in kids)
         t_stamp0 = time.time()
         per_tick = STATE_HZ // 100            # publish every 10 ms: 10 states per session
         n_ticks = int(seconds * 100)
@@ -176,10 +230,13 @@ def run_live(seconds: float) -> dict[str, Any]:
                         published[s][1] += 1
         wall = time.monotonic() - wall0
         cpu = cpu_seconds(proc.pid) - cpu0
+        kid_cpu = sum(cpu_seconds(k) for k in kids) - kid0
         time.sleep(2.5)  # one more audit reports the final counters
         with lock:
-            final = {s: dict(latest[s]) for s in SESSIONS}
+            final = {s: dict(latest[s]) | {f"d_{k}": v for k, v in details[s].items()}
+                     for s in SESSIONS}
             ams = {s: list(v) for s, v in audit_ms.items()}
+            trips = list(batches.values())
     finally:
         proc.terminate()
         try:
@@ -195,27 +252,36 @@ def run_live(seconds: float) -> dict[str, Any]:
         per_session[s] = {
             "label_lead": LEADS[i], "shift_frames": v["shift_frames"], "decision": v["decision"],
             "level": int(v["_level"]), "message": v["_message"],
-            "state_published": published[s][0], "state_received": int(v["state_received"]),
+            "state_published": published[s][0], "state_received": int(v["d_state_received"]),
             "command_published": published[s][1],
-            "command_received": int(v["command_received"]),
-            "buffer_drops": int(v["buffer_drops"]), "window_samples": int(v["window_samples"]),
-            "state_samples_in_window": int(v["state_samples"]),
+            "command_received": int(v["d_command_received"]),
+            "buffer_drops": int(v["d_buffer_drops"]), "window_samples": int(v["window_samples"]),
+            "state_samples_in_window": int(v["d_state_samples"]),
             "audit_ms_median": round(float(np.median(ams[s])), 2) if ams[s] else None,
             "audit_ms_max": round(max(ams[s]), 2) if ams[s] else None,
             "n_full_window_audits": len(ams[s]),
         }
     all_ms = [x for v in ams.values() for x in v]
+    trip = [t for t, _ in trips]
+    pipe = [p for _, p in trips]
+
+    def pct(xs: list[float]) -> dict[str, Any]:
+        return {"median": round(float(np.median(xs)), 2) if xs else None,
+                "p95": round(float(np.percentile(xs, 95)), 2) if xs else None,
+                "max": round(max(xs), 2) if xs else None, "n": len(xs)}
+
     return {
+        "audits_in": "worker process" if worker else "the node's audit thread",
         "seconds_published": round(wall, 1),
         "node_cpu_share_of_one_core": round(cpu / wall, 3),
+        "worker_cpu_share_of_one_core": round(kid_cpu / wall, 3) if kids else None,
         "buffer_drops_total": sum(p["buffer_drops"] for p in per_session.values()),
         "messages_lost_before_node": sum(
             p["state_published"] - p["state_received"] + p["command_published"]
             - p["command_received"] for p in per_session.values()),
-        "audit_ms_per_window_under_load": {
-            "median": round(float(np.median(all_ms)), 2) if all_ms else None,
-            "p95": round(float(np.percentile(all_ms, 95)), 2) if all_ms else None,
-            "n": len(all_ms)},
+        "audit_ms_per_window_under_load": pct(all_ms),
+        "batch_of_4_round_trip_ms": pct(trip),
+        "batch_of_4_transfer_ms": pct(pipe) if worker else None,
         "sessions": per_session,
     }
 
@@ -223,24 +289,30 @@ def run_live(seconds: float) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=45.0, help="real-time seconds to publish")
+    p.add_argument("--in-process", action="store_true",
+                   help="audit in the node's audit thread (audit_worker: false)")
+    p.add_argument("--qos-depth", type=int, default=200,
+                   help="the node's subscription queue depth (qos_depth)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_monitor.json")
     args = p.parse_args(argv)
     load0 = os.getloadavg()
     offline = offline_audit_ms()
-    live = run_live(args.seconds)
+    live = run_live(args.seconds, worker=not args.in_process, depth=args.qos_depth)
+    load1 = os.getloadavg()
     result = {
         "benchmark": "bench_monitor",
         "command": "python benchmarks/bench_monitor.py " + " ".join(argv or sys.argv[1:]),
         "setup": {"sessions": len(SESSIONS), "state_hz": STATE_HZ, "command_hz": CMD_HZ,
-                  "window_s": WINDOW_S, "audit_period_s": 2.0,
+                  "window_s": WINDOW_S, "audit_period_s": 2.0, "qos_depth": args.qos_depth,
                   "state_msg": "geometry_msgs/msg/PoseStamped",
                   "command_msg": "geometry_msgs/msg/TwistStamped"},
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "loadavg_at_start": [round(x, 2) for x in load0],
+                    "loadavg_at_end": [round(x, 2) for x in load1],
                     "note": "2 cores shared with other work; the publisher runs on the same "
                             "machine"},
         "offline_audit_ms_per_window": offline,
-        "target_audit_ms": 20.0,
+        "target_audit_ms_p95": 25.0,
         "live": live,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,8 @@ actsync_monitor:
     # arm.robot: ""                  # sessions naming the same robot must agree, else ERROR
     # arm.action_model: auto         # auto | delta | target (absolute position targets, e.g. JointState)
     # arm.expected_shift_s: .nan     # target commands: the robot's known offset (s); decisions relative to it
-    window_s: 30.0                   # sliding window audited per session, seconds
+    window_s: 30.0                   # sliding window audited per session, seconds (the change
+                                     # detector's defaults were measured at 30 s: docs/monitor.md)
     audit_period_s: 2.0              # how often the window is audited (wall clock)
     max_shift: 10                    # shifts searched: -max_shift..max_shift control steps
     tau: 0.10                        # confidence needed for a confident verdict
@@ -28,9 +29,12 @@ actsync_monitor:
     # block_steps: 0                 # steps per pseudo-episode of the held-out split; 0 = auto
     # min_blocks: 4                  # blocks needed before the first audit
     # stale_after_s: 0.0             # silence before STALE; 0 = max(5 s, 3 audit periods)
+    # seed: 0                        # seed of the held-out block split
+    # change_drift: 0.2              # CUSUM: evidence per audit an alternative shift must beat
+    # change_threshold: 5.0          # CUSUM: accumulated evidence that confirms a change (ERROR)
+    # change_settle_s: 0.0           # full windows pooled before the shift is final; 0 = window_s
     # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
-    # change_confirm: 2              # votes (confident audits) a shift needs, with a strict majority
-    # change_vote_s: 0.0             # how far back (seconds of stamps) audits vote; 0 = window_s
     # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window
     # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
     # qos_depth: 100                 # subscription queue depth
+    # audit_worker: true             # audit in a worker process (false: in the node's audit thread)

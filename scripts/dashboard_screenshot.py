@@ -29,8 +29,8 @@ MINUTES = 10.0
 def _runs() -> list[tuple[float, list]]:
     """[(stream time, [SessionResult per session])] every audit period."""
     from actsync_ros.eval.monitor_replay import load_episodes, monitor_params, teleop_stream
-    from actsync_ros.ros.config import parse_parameters
-    from actsync_ros.ros.session import SessionMonitor
+    from actsync_ros.monitor.config import parse_parameters
+    from actsync_ros.monitor.session import SessionMonitor
 
     eps = load_episodes(ROOT / "actsync_ros" / "data" / "lift_sample.hdf5")
     rng = np.random.default_rng(7)

@@ -15,8 +15,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ..ros.config import parse_parameters
-from ..ros.session import ERROR, SessionMonitor
+from ..monitor.config import parse_parameters
+from ..monitor.session import ERROR, SessionMonitor, run_audit
 
 __all__ = ["PERIOD", "load_episodes", "teleop_stream", "replay", "change_alarms",
            "monitor_params"]
@@ -76,9 +76,16 @@ def replay(events: Sequence[Event], params: Mapping[str, Any]) -> list[dict[str,
     rows = []
 
     def audit() -> None:
-        res = mon.evaluate(next_audit, next_audit)
-        rows.append({**res.values, "t": next_audit, "level": res.level,
-                     "message": res.message})
+        job = mon.snapshot()
+        outcome = None if job is None else run_audit(job)
+        if outcome is not None:
+            mon.apply(outcome, next_audit)
+        res = mon.status(next_audit, next_audit)
+        row = {**res.values, "t": next_audit, "level": res.level, "message": res.message}
+        if outcome is not None and outcome.report is not None:
+            row["scores"] = [(s.shift, s.score) for s in outcome.report.scores]
+            row["full"] = outcome.window_full
+        rows.append(row)
 
     for stamp, role, value in events:
         while stamp >= next_audit:

@@ -98,6 +98,8 @@ class BagConfig:
     block_s: float = 5.0                # ... and blocks last at least this long (high rates)
     min_s: float = 1.0                  # ... and episodes shorter than this are dropped too
     use_log_time: bool = False          # ignore header stamps, use the bag's log time
+    fixed_blocks: bool = False          # cut every run into block_steps blocks (the remainder
+    #                                     joins the last), as the live monitor's window does
     session: str | None = None          # session name (default: the bag's name)
 
     @classmethod
@@ -129,7 +131,7 @@ class BagConfig:
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise ConfigError(f"{where}: expected a positive integer, got {v!r}")
                 ch[k] = v
-            elif k == "use_log_time":
+            elif k in ("use_log_time", "fixed_blocks"):
                 if not isinstance(v, bool):
                     raise ConfigError(f"{where}: expected true or false, got {v!r}")
                 ch[k] = v
@@ -913,7 +915,8 @@ def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[s
     marker = next((cleaned["marker:marker"] for s in sinks if s.role == "marker"), None)
     # in steps, but never shorter than the durations: at 1 kHz, 20 steps are 20 ms
     policy = GridPolicy(cfg.gap_s, max(cfg.block_steps, int(round(cfg.block_s / period))),
-                        max(cfg.min_steps, int(np.ceil(cfg.min_s / period - 1e-9))))
+                        max(cfg.min_steps, int(np.ceil(cfg.min_s / period - 1e-9))),
+                        fixed_blocks=cfg.fixed_blocks)
     try:
         plan = plan_grid(cmd.t, actions, period, policy,
                          None if marker is None else marker.t, MAX_FILL_RATIO)

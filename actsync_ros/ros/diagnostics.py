@@ -17,7 +17,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String
 
-from .session import SessionResult
+from ..monitor.session import SessionResult
 
 __all__ = ["to_status", "to_array", "status_values", "report_message", "details",
            "parse_number", "STATUS_KEYS", "OPTIONAL_KEYS", "NUMERIC_KEYS", "UNKNOWN"]

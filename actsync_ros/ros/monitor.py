@@ -1,10 +1,12 @@
 """The live monitor node ``actsync_monitor`` (executable ``monitor``, also ``actsync monitor``).
 
 Subscription callbacks only validate a message and append it to its session's preallocated
-ring buffer. A worker thread wakes every ``audit_period_s`` (wall clock), audits each session's
-window (resampled onto the command grid, cut into blocks) and publishes one
+ring buffer. An audit thread wakes every ``audit_period_s`` (wall clock), copies each session's
+window out of its buffers and has a worker process (``monitor/worker.py``) grid and audit them,
+then feeds the outcomes to each session's change detector and publishes one
 ``DiagnosticStatus`` per session on ``/diagnostics`` and the JSON report on
-``/actsync/report``. The executor thread never waits for an audit.
+``/actsync/report``. The executor thread never waits for an audit, and an audit never competes
+with the callbacks for this interpreter. The logic itself is rclpy-free (``actsync_ros.monitor``).
 """
 from __future__ import annotations
 
@@ -22,11 +24,12 @@ from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ..core import ConfigError
-from .config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
+from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
+from ..monitor.session import SessionMonitor, cross_check, run_audit
+from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
 from .messages import extractor, header_stamp, message_class
 from .qos import OUTPUT_QOS, input_qos
-from .session import SessionMonitor, cross_check
 from .shutdown import stop_quietly
 
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
@@ -56,6 +59,10 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
   audit_period_s (2.0)     how often each window is audited
   max_shift (10)           shifts searched: -max_shift..max_shift control steps
   tau (0.10)               confidence needed for a confident verdict
+  change_drift (0.2), change_threshold (5.0)
+                           the CUSUM that confirms a change of shift (ERROR); measured to
+                           give no false alarm in 20+ h of replayed 20 Hz teleoperation
+  audit_worker (true)      audit in a worker process, off the callbacks' interpreter
 Unknown or malformed parameters stop the node at start with one line (exit 2).
 
 example: actsync monitor --ros-args --params-file config/monitor.yaml
@@ -87,6 +94,7 @@ class MonitorNode(Node):  # type: ignore[misc]
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run, name="actsync-audit", daemon=True)
+        self.audit_worker = AuditWorker() if self.config.audit_worker else None
         self._last_logged: dict[str, tuple[int, str, str]] = {}
         self._last_confirmed: dict[str, tuple[str, str]] = {}
         self.failed: str = ""
@@ -109,10 +117,23 @@ class MonitorNode(Node):  # type: ignore[misc]
 
     def _callback(self, mon: SessionMonitor, role: str, extract: Any) -> Any:
         clock = self.get_clock()
+        last_seq = [0]
 
-        def on_message(msg: Any) -> None:
+        def on_message(msg: Any, info: Any) -> None:
+            # a publisher that restarts numbers its messages from 1 again: a new episode
+            seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+            seq = seq if isinstance(seq, int) else 0       # 0: the middleware does not say
+            if 0 < seq < last_seq[0]:
+                mon.publisher_restarted(role)
+            if 0 < seq < 2**63:
+                last_seq[0] = seq
             stamp = header_stamp(msg)
-            recv = clock.now().nanoseconds * 1e-9 if stamp is None else 0.0
+            recv = 0.0
+            if stamp is None:
+                recv = clock.now().nanoseconds * 1e-9
+                if recv <= 0.0:     # use_sim_time before the first /clock message: no time
+                    mon.unclocked(role)
+                    return
             mon.ingest(role, stamp, extract(msg), recv, time.monotonic())
 
         return on_message
@@ -125,6 +146,8 @@ class MonitorNode(Node):  # type: ignore[misc]
         self._stop.set()
         if self._worker.is_alive():
             self._worker.join(timeout=30)
+        if self.audit_worker is not None:
+            self.audit_worker.close()
 
     def _run(self) -> None:
         try:
@@ -138,10 +161,21 @@ class MonitorNode(Node):  # type: ignore[misc]
             rclpy.try_shutdown(context=self.context)
 
     def audit_once(self) -> None:
-        now = self.get_clock().now()
+        jobs = [(m, m.snapshot()) for m in self.monitors]
+        todo = [(m, j) for m, j in jobs if j is not None]
+        t0 = time.perf_counter()
+        if self.audit_worker is not None:
+            outcomes = self.audit_worker.run([j for _, j in todo]) if todo else []
+        else:
+            outcomes = [run_audit(j) for _, j in todo]
+        wait_ms = (time.perf_counter() - t0) * 1000
+        transfer_ms = self.audit_worker.transfer_ms if self.audit_worker is not None else 0.0
         wall = time.monotonic()
+        for (m, _), outcome in zip(todo, outcomes):
+            m.apply(outcome, wall, wait_ms, transfer_ms)
+        now = self.get_clock().now()
         stamp_s = now.nanoseconds * 1e-9
-        results = [m.evaluate(wall, stamp_s) for m in self.monitors]
+        results = [m.status(wall, stamp_s) for m in self.monitors]
         results = cross_check(results, self.config.sessions, self.monitors)
         if self._stop.is_set():
             return

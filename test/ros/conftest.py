@@ -10,7 +10,7 @@ from typing import Any, NamedTuple
 
 import pytest
 
-from .streams import Event
+from ..monitor.streams import Event
 
 
 @pytest.fixture(scope="session", autouse=True)

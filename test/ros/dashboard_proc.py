@@ -125,7 +125,7 @@ class StatusPublisher:
 def result(name: str, level: int, shift: int | None, confidence: float | None,
            decision: str, message: str, period: float = 0.05) -> Any:
     """A SessionResult as the monitor makes it, with the values the session computes."""
-    from actsync_ros.ros.session import SessionResult
+    from actsync_ros.monitor.session import SessionResult
 
     values = {
         "shift_frames": "n/a" if shift is None else str(shift),

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from actsync_ros.core import ConfigError
-from actsync_ros.ros.config import parse_parameters
-from actsync_ros.ros.session import OK, WARN, SessionMonitor
+from actsync_ros.monitor.config import parse_parameters
+from actsync_ros.monitor.session import OK, WARN, SessionMonitor
 
-from .streams import PERIOD, Event, session_monitor
+from ..monitor.streams import PERIOD, Event, session_monitor
 
 
 def joint_targets(seed: int, seconds: float, lead: int = 0) -> list[Event]:

@@ -11,10 +11,10 @@ from typing import Any
 import pytest
 import yaml
 
-from actsync_ros.ros.config import GLOBAL_DEFAULTS
+from actsync_ros.monitor.config import GLOBAL_DEFAULTS
 from actsync_ros.ros.diagnostics import NUMERIC_KEYS, STATUS_KEYS, to_array
 
-from .streams import session_monitor, teleop
+from ..monitor.streams import session_monitor, teleop
 
 ROOT = Path(__file__).resolve().parents[2]
 AGGREGATOR = ROOT / "config" / "diagnostic_aggregator.yaml"

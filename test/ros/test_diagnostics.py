@@ -9,9 +9,9 @@ import pytest
 
 from actsync_ros.ros.diagnostics import (STATUS_KEYS, details, report_message, status_values,
                                          to_array, to_status)
-from actsync_ros.ros.session import WARN, SessionMonitor, SessionResult
+from actsync_ros.monitor.session import WARN, SessionMonitor, SessionResult
 
-from .streams import session_monitor, teleop
+from ..monitor.streams import session_monitor, teleop
 
 CONTRACT = ("shift_frames", "shift_s", "confidence", "decision", "window_samples")
 

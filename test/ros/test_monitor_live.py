@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from .conftest import Collector, Stream, publish_paced
-from .streams import PERIOD, Event, teleop
+from ..monitor.streams import PERIOD, Event, teleop
 
 rclpy = pytest.importorskip("rclpy")
 
 POSE, TWIST, ARRAY = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped",
                       "std_msgs/msg/Float64MultiArray")
-SECONDS = 20.0
+SECONDS = 28.0
 SPEED = 2.0
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
@@ -70,7 +70,7 @@ def run() -> Collector:
     params = [Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
               Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8),
-              Parameter("change_vote_s", value=4.0)]
+              Parameter("change_settle_s", value=2.0)]
     streams = []
     for name, spec in SESSIONS.items():
         st_type, cmd_type = spec.get("types", (POSE, TWIST))

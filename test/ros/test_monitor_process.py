@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from .conftest import Collector, Stream, publish_paced
-from .streams import teleop
+from ..monitor.streams import teleop
 
 rclpy = pytest.importorskip("rclpy")
 

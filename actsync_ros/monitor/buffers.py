@@ -18,6 +18,10 @@ __all__ = ["RingBuffer"]
 FloatArray = NDArray[np.float64]
 
 
+def _sorted(t: FloatArray) -> bool:
+    return bool(len(t) < 2 or np.all(t[1:] >= t[:-1]))
+
+
 class RingBuffer:
     def __init__(self, capacity: int, window_s: float, width: int | None = None) -> None:
         if capacity < 2:
@@ -72,7 +76,14 @@ class RingBuffer:
             if self._x is None or self._size == 0:
                 return np.zeros(0), np.zeros((0, self.width or 0))
             start = (self._head - self._size) % self.capacity
-            idx = (start + np.arange(self._size)) % self.capacity
-            t = self._t[idx]
+            end = start + self._size
+            if end <= self.capacity:          # one contiguous run: slices, no index arrays
+                t, x = self._t[start:end], self._x[start:end]
+            else:
+                t = np.concatenate((self._t[start:], self._t[:end - self.capacity]))
+                x = np.concatenate((self._x[start:], self._x[:end - self.capacity]))
+            first = int(np.searchsorted(t, since, side="left")) if _sorted(t) else None
+            if first is not None:
+                return t[first:].copy(), x[first:].copy()
             keep = t >= since
-            return t[keep], self._x[idx[keep]]
+            return t[keep], x[keep]

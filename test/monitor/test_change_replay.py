@@ -13,7 +13,7 @@ import pytest
 from actsync_ros.data import sample_path
 from actsync_ros.eval.monitor_replay import (change_alarms, load_episodes, monitor_params,
                                              replay, teleop_stream)
-from actsync_ros.ros.session import ERROR
+from actsync_ros.monitor.session import ERROR
 
 from .streams import session_monitor, teleop
 

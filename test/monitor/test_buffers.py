@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from actsync_ros.ros.buffers import RingBuffer
+from actsync_ros.monitor.buffers import RingBuffer
 
 
 def test_window_returns_rows_in_order_after_wrapping() -> None:

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from actsync_ros.core import ConfigError
-from actsync_ros.ros.config import MonitorConfig, parse_parameters
+from actsync_ros.monitor.config import MonitorConfig, parse_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,6 +52,10 @@ def test_integer_values_for_float_parameters_are_accepted() -> None:
     ({"sessions": ["arm", "arm"]}, r"lists a name twice"),
     ({"sessions": ["arm", "2nd"]}, r"session name '2nd' must start with a letter"),
     ({"block_steps": 5}, r"block_steps \(5\) must exceed max_shift \(10\)"),
+    ({"change_confirm": 2}, r"change_confirm is gone: .* set change_threshold instead"),
+    ({"change_threshold": 0.0}, r"change_threshold must be > 0"),
+    ({"change_drift": -0.1}, r"change_drift must be >= 0"),
+    ({"audit_worker": 1}, r"audit_worker expects true or false, got 1"),
 ])
 def test_invalid_parameters_are_rejected(change: dict[str, Any], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
@@ -75,3 +79,38 @@ def test_auto_block_length_scales_with_the_window() -> None:
     cfg = parse_parameters(_example())
     assert cfg.blocks_for(0.05) == 100          # 30 s / 0.05 s = 600 steps -> capped at 100
     assert parse_parameters(_example() | {"window_s": 8.0}).blocks_for(0.05) == 40  # 4 * K
+
+
+def test_the_audit_settings_are_the_cores_nested_not_redeclared() -> None:
+    import dataclasses
+
+    from actsync_ros.core import AuditConfig
+    from actsync_ros.monitor.config import AUDIT_PARAMETERS, GLOBAL_DEFAULTS
+
+    own = {f.name for f in dataclasses.fields(MonitorConfig)}
+    assert not own & set(AUDIT_PARAMETERS)
+    for key in AUDIT_PARAMETERS:
+        assert GLOBAL_DEFAULTS[key] == getattr(AuditConfig(), key)
+    cfg = parse_parameters(_example() | {"max_shift": 7, "tau": 0.2, "seed": 3})
+    assert isinstance(cfg.audit, AuditConfig)
+    assert (cfg.audit.max_shift, cfg.audit.tau, cfg.audit.seed) == (7, 0.2, 3)
+    assert cfg.audit.max_shift_s is None and cfg.audit.low_data_episodes == 2
+    with pytest.raises(ConfigError, match=r"parameter tau expects"):
+        parse_parameters(_example() | {"tau": -0.5})
+
+
+def test_the_defaults_listed_in_the_yaml_are_the_configs() -> None:
+    """config/monitor.yaml shows the further settings commented out with their defaults: they
+    must be the defaults the node runs with (the change detector's were measured)."""
+    import re
+
+    from actsync_ros.monitor.config import GLOBAL_DEFAULTS
+
+    text = (ROOT / "config" / "monitor.yaml").read_text()
+    listed = dict(re.findall(r"^\s*#\s*([a-z_]+):\s*([^\s#]+)", text, flags=re.M))
+    shown = {k: yaml.safe_load(v) for k, v in listed.items() if k in GLOBAL_DEFAULTS}
+    assert {"change_drift", "change_threshold", "change_settle_s", "audit_worker"} <= set(shown)
+    for key, value in shown.items():
+        assert value == GLOBAL_DEFAULTS[key], key
+    for key in ("window_s", "audit_period_s", "max_shift", "tau"):
+        assert _example()[key] == GLOBAL_DEFAULTS[key], key

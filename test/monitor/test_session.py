@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actsync_ros.ros.session import ERROR, OK, STALE, WARN, SessionMonitor
-from actsync_ros.ros.window import window_corpus
+from actsync_ros.monitor.session import ERROR, STALE, WARN, SessionMonitor
+from actsync_ros.monitor.window import window_corpus
 
 from .streams import session_monitor, teleop
 
@@ -44,23 +44,24 @@ def test_too_little_data_says_so() -> None:
 
 def test_a_confirmed_change_of_shift_is_an_error() -> None:
     mon = session_monitor()
-    ev = teleop(0, 26.0, lead=[(0.0, 0), (15.0, 4)])
-
-    def upto(lo: float, hi: float, wall: float) -> object:
-        _feed(mon, [e for e in ev if lo <= e.stamp < hi], wall=wall)
-        return mon.evaluate(wall, 0.0)
-
-    first = upto(0.0, 10.0, 0.0)
-    assert (first.level, first.values["shift_frames"]) == (OK, "0")
-    assert upto(10.0, 10.5, 0.1).values["last_confident_shift"] == "0"  # seen twice: confirmed
-    once = upto(10.5, 25.0, 0.2)
-    assert (once.level, once.values["shift_frames"]) == (WARN, "-4")    # seen once: not yet
-    res = upto(25.0, 25.5, 0.3)
-    assert res.level == ERROR and res.message.startswith("shift changed from +0 to -4; now: "
-                                                         "commands lead the state by 4 frames")
-    assert res.report is not None and res.report["shift"] == -4
-    later = upto(25.5, 26.0, 0.3 + mon.config.hold_s + 0.1)
-    assert later.level == WARN  # the ERROR holds for one window, then the new shift stands
+    ev = teleop(0, 40.0, lead=[(0.0, 0), (20.0, 4)])
+    results = []
+    for hi in np.arange(0.5, 40.01, 0.5):          # one audit per 0.5 s of stream
+        _feed(mon, [e for e in ev if hi - 0.5 <= e.stamp < hi], wall=hi)
+        results.append((hi, mon.evaluate(hi, 0.0)))
+    before = [r for t, r in results if t < 20.0]
+    assert all(r.level != ERROR for r in before)
+    assert before[-1].values["last_confident_shift"] == "0"
+    assert before[-1].values["last_confident_final"] == "True"
+    errors = [(t, r) for t, r in results if r.level == ERROR]
+    assert errors, "the change was not reported"
+    t_err, first = errors[0]
+    assert 20.0 < t_err < 20.0 + 2 * mon.config.window_s
+    assert first.message.startswith("shift changed from +0 to -4; now: ")
+    assert first.report is not None and first.report["shift"] == -4
+    # the ERROR holds for one window (change_hold_s), then the new shift stands
+    assert all(r.level == ERROR for t, r in results if t_err <= t < t_err + mon.config.hold_s)
+    assert results[-1][1].level == WARN and results[-1][1].values["shift_frames"] == "-4"
 
 
 def test_bad_messages_are_counted_and_skipped() -> None:

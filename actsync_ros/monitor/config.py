@@ -4,6 +4,10 @@ Names follow the contract: global parameters (``window_s`` ...) plus, per sessio
 ``sessions``, dotted parameters ``<session>.state_topic`` and so on. Values arrive as a plain
 ``{name: value}`` mapping (from the node's parameter overrides), so this module needs no rclpy
 and a typo is an error, never a silent default.
+
+The audit's own settings are not re-declared here: :class:`MonitorConfig` nests the core's
+:class:`~actsync_ros.core.AuditConfig`, and the node parameters of :data:`AUDIT_PARAMETERS`
+(``max_shift``, ``tau``, ``estimator``, ``seed``) are its fields, with its defaults and checks.
 """
 from __future__ import annotations
 
@@ -17,11 +21,19 @@ from ..core import AuditConfig, ConfigError
 from .messages import MESSAGE_TYPES, field_choices
 
 __all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULTS",
-           "SESSION_DEFAULTS", "IGNORED_PARAMETERS"]
+           "SESSION_DEFAULTS", "IGNORED_PARAMETERS", "AUDIT_PARAMETERS", "LIVE_AUDIT"]
+
+#: node parameters that are fields of the nested AuditConfig (its defaults, its checks)
+AUDIT_PARAMETERS = ("max_shift", "tau", "estimator", "seed")
+#: how a live window differs from a dataset: the low-data rung counts blocks, not demos, and
+#: the search range is ``max_shift`` frames (the window's period is known)
+LIVE_AUDIT = AuditConfig(low_data_episodes=2, max_shift_s=None)
 
 # parameters every rclpy node has; not ours to validate
 IGNORED_PARAMETERS = ("use_sim_time", "start_type_description_service")
 _IGNORED_PREFIXES = ("qos_overrides.",)
+#: parameters of earlier versions, and what replaced them
+_RETIRED = {"change_confirm": "change_threshold", "change_vote_s": "change_settle_s"}
 _SESSION_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
@@ -45,22 +57,38 @@ class SessionConfig:
 @dataclass(frozen=True)
 class MonitorConfig:
     sessions: tuple[SessionConfig, ...]
+    audit: AuditConfig = LIVE_AUDIT    # the core's settings (max_shift, tau, estimator, seed)
     window_s: float = 30.0             # sliding window audited per session (seconds of stamps)
     audit_period_s: float = 2.0        # wall-clock period of the audits
-    max_shift: int = 10                # search r in [-max_shift, max_shift] control steps
-    tau: float = 0.10                  # confidence needed for a confident (non-warn) decision
-    estimator: str = "ridge"           # core estimator name
-    seed: int = 0                      # seed of the held-out block split
     block_steps: int = 0               # control steps per pseudo-episode; 0 = auto from window
     min_blocks: int = 4                # blocks needed before the first audit
     stale_after_s: float = 0.0         # silence (wall clock) before STALE; 0 = auto
     change_hold_s: float = 0.0         # how long a shift change stays ERROR; 0 = window_s
-    change_confirm: int = 2            # votes a shift needs (and a strict majority of them)
-    change_vote_s: float = 0.0         # how far back confident audits vote; 0 = window_s
+    change_drift: float = 0.2          # CUSUM: evidence per audit an alternative must beat
+    change_threshold: float = 5.0      # CUSUM: accumulated evidence that confirms a change
+    change_settle_s: float = 0.0       # full-window audits pooled before the shift is final
+                                       # (seconds of audits); 0 = window_s
     backjump_s: float = 0.5            # a stamp this far behind the newest resets the window
     max_rate_hz: float = 1000.0        # highest message rate buffered in full (sizes buffers)
     qos_depth: int = 100               # subscription queue depth
     gap_factor: float = 3.0            # a stream silence longer than this many periods splits
+    audit_worker: bool = True          # audit in a worker process (False: in the audit thread)
+
+    @property
+    def max_shift(self) -> int:
+        return self.audit.max_shift
+
+    @property
+    def tau(self) -> float:
+        return self.audit.tau
+
+    @property
+    def estimator(self) -> str:
+        return self.audit.estimator
+
+    @property
+    def seed(self) -> int:
+        return self.audit.seed
 
     @property
     def stale_s(self) -> float:
@@ -73,17 +101,19 @@ class MonitorConfig:
         return self.change_hold_s if self.change_hold_s > 0 else self.window_s
 
     @property
-    def vote_s(self) -> float:
-        return self.change_vote_s if self.change_vote_s > 0 else self.window_s
+    def settle_audits(self) -> int:
+        """Full-window audits pooled before the confirmed shift is final (one window's worth
+        unless ``change_settle_s`` says otherwise)."""
+        settle = self.change_settle_s if self.change_settle_s > 0 else self.window_s
+        return max(1, math.ceil(settle / self.audit_period_s - 1e-9))
 
     @property
     def buffer_capacity(self) -> int:
         return int(math.ceil(self.window_s * self.max_rate_hz * 1.25)) + 64
 
     def audit_config(self) -> AuditConfig:
-        """The core's settings for a live window: the low-data rung counts blocks, not demos."""
-        return AuditConfig(max_shift=self.max_shift, tau=self.tau, estimator=self.estimator,
-                           seed=self.seed, low_data_episodes=2, max_shift_s=None)
+        """The core's settings for a live window."""
+        return self.audit
 
     def audit_config_for(self, session: SessionConfig) -> AuditConfig:
         """The core's settings for one session's window: its action model and, for absolute
@@ -91,7 +121,7 @@ class MonitorConfig:
         import dataclasses
 
         exp = None if math.isnan(session.expected_shift_s) else session.expected_shift_s
-        return dataclasses.replace(self.audit_config(), action_model=session.action_model,
+        return dataclasses.replace(self.audit, action_model=session.action_model,
                                    expected_shift_s=exp)
 
     def blocks_for(self, period_s: float) -> int:
@@ -102,17 +132,23 @@ class MonitorConfig:
         return max(4 * self.max_shift, min(100, window_steps // 6))
 
 
-GLOBAL_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(MonitorConfig)
-                                   if f.name != "sessions"}
+GLOBAL_DEFAULTS: dict[str, Any] = {
+    **{f.name: f.default for f in fields(MonitorConfig) if f.name not in ("sessions", "audit")},
+    **{k: getattr(LIVE_AUDIT, k) for k in AUDIT_PARAMETERS}}
 SESSION_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(SessionConfig)
                                     if f.name != "name" and f.default is not MISSING}
 _REQUIRED_SESSION = ("state_topic", "state_type", "command_topic", "command_type")
 _TYPES = {f.name: f.type for f in fields(MonitorConfig)} | {
-    f.name: f.type for f in fields(SessionConfig)}
+    f.name: f.type for f in fields(SessionConfig)} | {
+    f.name: f.type for f in fields(AuditConfig) if f.name in AUDIT_PARAMETERS}
 
 
 def _coerce(name: str, key: str, value: Any) -> Any:
     want = _TYPES[key]
+    if want in ("bool", bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"parameter {name} expects true or false, got {value!r}")
+        return value
     if want in ("float", float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"parameter {name} expects a number, got {value!r}")
@@ -127,25 +163,21 @@ def _coerce(name: str, key: str, value: Any) -> Any:
 
 
 def _check_global(c: MonitorConfig) -> None:
-    positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor")
+    positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor", "change_threshold")
     for key in positive:
         if not getattr(c, key) > 0:
             raise ConfigError(f"parameter {key} must be > 0, got {getattr(c, key)}")
-    for key in ("stale_after_s", "change_hold_s", "change_vote_s", "backjump_s"):
+    for key in ("stale_after_s", "change_hold_s", "change_drift", "change_settle_s",
+                "backjump_s"):
         if getattr(c, key) < 0:
             raise ConfigError(f"parameter {key} must be >= 0, got {getattr(c, key)}")
-    if c.max_shift < 1:
-        raise ConfigError(f"parameter max_shift must be >= 1, got {c.max_shift}")
     if c.block_steps and c.block_steps <= c.max_shift:
         raise ConfigError(f"parameter block_steps ({c.block_steps}) must exceed max_shift "
                           f"({c.max_shift}), or be 0 for automatic")
     if c.min_blocks < 2:
         raise ConfigError(f"parameter min_blocks must be >= 2, got {c.min_blocks}")
-    if c.change_confirm < 1:
-        raise ConfigError(f"parameter change_confirm must be >= 1, got {c.change_confirm}")
     if c.qos_depth < 1:
         raise ConfigError(f"parameter qos_depth must be >= 1, got {c.qos_depth}")
-    c.audit_config()  # the core validates tau, estimator name etc.
     from ..core import ESTIMATORS
 
     if c.estimator not in ESTIMATORS:
@@ -217,6 +249,10 @@ def parse_parameters(values: Mapping[str, Any]) -> MonitorConfig:
             per[head][tail] = _coerce(key, tail, value)
         elif key in known_global:
             glob[key] = _coerce(key, key, value)
+        elif key in _RETIRED:
+            raise ConfigError(f"parameter {key} is gone: shift changes are confirmed by a "
+                              f"CUSUM now; set {_RETIRED[key]} instead (see "
+                              f"config/monitor.yaml)")
         elif dot:
             raise ConfigError(f"parameter {key} names session {head!r}, which is not listed in "
                               f"sessions {names}")
@@ -232,6 +268,11 @@ def parse_parameters(values: Mapping[str, Any]) -> MonitorConfig:
         s = SessionConfig(name=n, **per[n])
         _check_session(s)
         built.append(s)
-    cfg = MonitorConfig(sessions=tuple(built), **glob)
+    audit = {k: glob.pop(k) for k in AUDIT_PARAMETERS if k in glob}
+    try:
+        nested = AuditConfig.from_mapping(audit, base=LIVE_AUDIT)
+    except ConfigError as err:
+        raise ConfigError(f"parameter {err}") from err
+    cfg = MonitorConfig(sessions=tuple(built), audit=nested, **glob)
     _check_global(cfg)
     return cfg

@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from actsync_ros.ros.config import parse_parameters
-from actsync_ros.ros.session import SessionMonitor
+from actsync_ros.monitor.config import parse_parameters
+from actsync_ros.monitor.session import SessionMonitor
 
 PERIOD = 0.05
 

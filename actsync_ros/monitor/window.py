@@ -1,10 +1,11 @@
 """One session's sliding window -> a corpus of contiguous blocks on the command grid.
 
-Pure numpy (no rclpy), so the benchmark and the tests can drive it directly. The command stream
-defines the control grid: the action a_j is the command stamped t_j and the state s_j is the
-state stream interpolated at t_j (s_T at t_{T-1} + period). Silences in either stream split the
-window; each run is cut into blocks of ``block_steps`` control steps that serve as the
-pseudo-episodes the audit's demo-level held-out split needs.
+Pure numpy (no rclpy), so the benchmark and the tests can drive it directly. The grid is the
+bag reader's (``io.grid``): the action a_j is the command stamped t_j (dropped ticks filled by
+holding), the state s_j the state stream interpolated at t_j, the next state at the next grid
+point. Silences longer than ``gap_factor`` periods in either stream split the window; each run
+is cut into blocks of ``block_steps`` control steps (the remainder joins the last block) that
+serve as the pseudo-episodes the audit's demo-level held-out split needs.
 """
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import Corpus, Episode
-from ..io.resample import clean_stream, median_period, split_by_gaps
+from ..io.grid import GridPolicy, cut_blocks, grid_rows, plan_grid, sample_all
+from ..io.resample import clean_stream, median_period
 
 __all__ = ["WindowCorpus", "window_corpus", "STATE_KEY"]
 
@@ -28,25 +30,6 @@ class WindowCorpus(NamedTuple):
     n_steps: int               # control steps in the usable blocks
     n_blocks: int
     reason: str                # why there is no corpus (empty when there is one)
-
-
-def _runs(t_cmd: FloatArray, t_state: FloatArray, period: float, gap_factor: float
-          ) -> list[tuple[int, int]]:
-    """Command index ranges [a, b) with no command gap and whose span the state stream covers
-    without a gap."""
-    gap = gap_factor * period
-    out = []
-    state_runs = split_by_gaps(t_state, gap)
-    for a, b in split_by_gaps(t_cmd, gap):
-        for sa, sb in state_runs:
-            lo, hi = t_state[sa], t_state[sb - 1]
-            # commands j whose grid point t_j and successor point t_j + period lie inside
-            ja = int(np.searchsorted(t_cmd, lo, side="left"))
-            jb = int(np.searchsorted(t_cmd, hi - period, side="right"))
-            ja, jb = max(ja, a), min(jb, b)
-            if jb > ja:
-                out.append((ja, jb))
-    return out
 
 
 def _clean(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -78,25 +61,22 @@ def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
     period = float(period_s) if period_s > 0 else median_period(t_c)
     if period is None or len(t_s) < 2 or len(t_c) < 2:
         return WindowCorpus(None, period, 0, 0, "not enough messages yet")
+    # the bag reader's path, with the live window's blocks: every run cut into blocks
+    policy = GridPolicy(gap_factor * period, block_steps, min_run_steps or block_steps,
+                        fixed_blocks=True)
+    plan = plan_grid(t_c, x_c, period, policy)
+    smp, _ = sample_all(plan.times, [(t_s, x_s)], policy.gap_s)
+    spans, _, _ = cut_blocks(plan, smp.covered, policy)
     episodes: list[Episode] = []
     n_steps = 0
-    min_run_steps = min_run_steps or block_steps
-    for a, b in _runs(t_c, t_s, period, gap_factor):
-        n = b - a
-        if n < min_run_steps:
-            continue
-        n_full = max(n // block_steps, 1)   # a short run (one teleop episode) is one block
-        bounds = [a + i * block_steps for i in range(n_full)] + [b]
-        for lo, hi in zip(bounds[:-1], bounds[1:]):
-            grid = np.append(t_c[lo:hi], t_c[hi - 1] + period)
-            states = np.empty((len(grid), x_s.shape[1]))
-            for j in range(x_s.shape[1]):
-                states[:, j] = np.interp(grid, t_s, x_s[:, j])
-            episodes.append(Episode(
-                states={STATE_KEY: states}, actions=np.ascontiguousarray(x_c[lo:hi]),
-                episode_id=f"{session}/{len(episodes)}", session=session,
-                timestamps=t_c[lo:hi].copy()))
-            n_steps += hi - lo
+    for span in spans:
+        seg = plan.segments[span.segment]
+        episodes.append(Episode(
+            states={STATE_KEY: grid_rows(smp, plan, span)},
+            actions=np.ascontiguousarray(seg.actions[span.start:span.stop]),
+            episode_id=f"{session}/{len(episodes)}", session=session,
+            timestamps=seg.grid[span.start:span.stop].copy()))
+        n_steps += span.stop - span.start
     if len(episodes) < min_blocks:
         return WindowCorpus(None, period, n_steps, len(episodes),
                             f"collecting data: {len(episodes)} of {min_blocks} blocks of "

@@ -1,0 +1,418 @@
+"""One monitored session: its two buffers, its counters and its verdict over time.
+
+No rclpy here. The node feeds :meth:`SessionMonitor.ingest` from its callbacks (append-only).
+An audit is three steps, so that the heavy middle one can run in a worker process
+(``monitor/worker.py``): :meth:`SessionMonitor.snapshot` copies the window out of the buffers
+into an :class:`AuditJob`, :func:`run_audit` grids it and runs the core audit (pure, picklable
+in and out), and :meth:`SessionMonitor.apply` feeds the outcome to the change detector.
+:meth:`SessionMonitor.status` turns the verdict into a status; :meth:`SessionMonitor.evaluate`
+does all of it in-process (tests, the offline replay). Levels use the
+``diagnostic_msgs/DiagnosticStatus`` numbers.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
+from .buffers import RingBuffer
+from .change import ShiftChangeDetector, Step
+from .config import MonitorConfig, SessionConfig
+from .window import window_corpus
+
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "SessionMonitor", "SessionResult",
+           "Counters", "AuditJob", "AuditOutcome", "run_audit", "cross_check", "describe"]
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+CONFIDENT = ("clean", "repair", "inspect")
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class Counters:
+    """Per-stream message counts; written by the callback thread, read by the audit thread."""
+    received: int = 0
+    accepted: int = 0
+    empty: int = 0
+    non_finite: int = 0
+    wrong_length: int = 0
+    out_of_order: int = 0
+    receive_stamped: int = 0       # accepted with the receive time (no header / zero stamp)
+    restarts: int = 0              # the publisher restarted (a new episode began)
+    no_clock: int = 0              # no header and no time yet (use_sim_time before /clock)
+
+
+class SessionResult(NamedTuple):
+    name: str
+    level: int
+    message: str
+    values: dict[str, str]
+    report: dict[str, Any] | None       # the JSON report of this evaluation's audit, if any
+
+
+class AuditJob(NamedTuple):
+    """One window to audit: copies of the buffered streams and how to grid them."""
+    session: str
+    t_state: FloatArray
+    x_state: FloatArray
+    t_command: FloatArray
+    x_command: FloatArray
+    breaks: tuple[float, ...]      # command stamps where a new episode began (publisher restart)
+    period_s: float                # the declared control period (0 = infer)
+    config: AuditConfig
+    block_steps_auto: int          # 0 = MonitorConfig.blocks_for(period)
+    window_s: float
+    min_blocks: int
+    gap_factor: float
+    window_full: bool
+
+
+class AuditOutcome(NamedTuple):
+    report: AuditReport | None
+    reason: str                    # why there is no report
+    n_blocks: int
+    window_samples: int
+    audit_ms: float                # time to grid and audit the window (where it ran)
+    extra: dict[str, Any]
+    window_full: bool
+
+
+def _block_steps(job: AuditJob, period: float) -> int:
+    if job.block_steps_auto > 0:
+        return job.block_steps_auto
+    if period <= 0:
+        return 4 * job.config.max_shift
+    window_steps = int(job.window_s / period)
+    return max(4 * job.config.max_shift, min(100, window_steps // 6))
+
+
+def _grid(job: AuditJob, period: float, block: int) -> tuple[Any, int, int, str]:
+    """(corpus or None, blocks, steps, reason). A publisher restart (``job.breaks``) starts a
+    new episode: each part between breaks is gridded alone, so no block straddles one."""
+    kw = dict(period_s=period, block_steps=block, gap_factor=job.gap_factor,
+              session=job.session, min_run_steps=min(block, 3 * job.config.max_shift))
+    if not job.breaks:
+        w = window_corpus(job.t_state, job.x_state, job.t_command, job.x_command,
+                          min_blocks=job.min_blocks, **kw)  # type: ignore[arg-type]
+        return w.corpus, w.n_blocks, w.n_steps, w.reason
+    edges = [-np.inf, *job.breaks, np.inf]
+    episodes: list[Episode] = []
+    keys: tuple[str, ...] = ()
+    steps = 0
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        s = (job.t_state >= lo) & (job.t_state < hi)
+        c = (job.t_command >= lo) & (job.t_command < hi)
+        w = window_corpus(job.t_state[s], job.x_state[s], job.t_command[c], job.x_command[c],
+                          min_blocks=1, **kw)  # type: ignore[arg-type]
+        if w.corpus is not None:
+            keys = w.corpus.state_keys
+            episodes += [dataclasses.replace(e, episode_id=f"{job.session}/{len(episodes) + i}")
+                         for i, e in enumerate(w.corpus.episodes)]
+            steps += w.n_steps
+    if len(episodes) < job.min_blocks:
+        return None, len(episodes), steps, (f"collecting data: {len(episodes)} of "
+                                            f"{job.min_blocks} blocks of {block} steps")
+    return Corpus(tuple(episodes), keys, period, (f"live:{job.session}",)), len(episodes), \
+        steps, ""
+
+
+def run_audit(job: AuditJob) -> AuditOutcome:
+    """Grid one window onto its command grid, cut it into blocks and audit it."""
+    t0 = time.perf_counter()
+    t_c = job.t_command
+    period = job.period_s
+    if period <= 0 and len(t_c) > 1:
+        period = float(np.median(np.diff(t_c)))
+    block = _block_steps(job, period)
+    corpus, n_blocks, n_steps, reason = _grid(job, period, block)
+    extra = {"period_s": period if period > 0 else None, "block_steps": block,
+             "state_samples": len(job.t_state), "command_samples": len(t_c),
+             "window_span_s": float(t_c[-1] - t_c[0]) if len(t_c) > 1 else 0.0}
+    report = None
+    if corpus is not None:
+        try:
+            report = audit(corpus, config=job.config)
+        except CoreError as err:          # e.g. a window the core refuses: say why, carry on
+            report, reason = None, f"audit refused the window: {err}"
+    return AuditOutcome(report, reason, n_blocks, n_steps,
+                        (time.perf_counter() - t0) * 1000, extra, job.window_full)
+
+
+@dataclass
+class _Verdict:
+    report: AuditReport | None = None
+    audit_ms: float = 0.0
+    wait_ms: float = 0.0                 # snapshot to outcome (transfer + queue + audit)
+    transfer_ms: float = 0.0             # moving the batch to the worker and back
+    n_blocks: int = 0
+    window_samples: int = 0
+    reason: str = ""
+    settled: str = ""                    # what the first full windows corrected, if anything
+    change: str = ""
+    changed_at: float = -np.inf
+    seen: tuple[int, int, int] = (-1, -1, -1)  # accepted counts + resets of the last audit
+    fresh: bool = False                  # the last status has a new audit to publish
+    step: Step = Step("none", None, None, 0.0)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def describe(report: AuditReport) -> str:
+    """The human line for one audit."""
+    r, conf = report.shift, report.confidence
+    ms = "" if report.shift_s is None else f" ({abs(report.shift_s) * 1000:.0f} ms)"
+    frames = f"{abs(r)} frame{'s' if abs(r) != 1 else ''}{ms}"
+    reason = report.reasons[0] if report.reasons else ""
+    if report.decision == "clean":
+        return f"aligned: no shift between commands and state, confidence {conf:.2f}"
+    if report.decision in ("repair", "inspect"):
+        way = "lead" if r < 0 else "lag"
+        return (f"commands {way} the state by {frames}, confidence {conf:.2f}: "
+                f"repair before training")
+    if report.decision == "warn":
+        return f"weak estimate {r:+d} frames: {reason}"
+    return f"abstain: {reason}"
+
+
+class SessionMonitor:
+    def __init__(self, session: SessionConfig, config: MonitorConfig) -> None:
+        self.session = session
+        self.config = config
+        cap = config.buffer_capacity
+        self.state = RingBuffer(cap, config.window_s)
+        self.command = RingBuffer(cap, config.window_s)
+        self.counts = {"state": Counters(), "command": Counters()}
+        self.last_receive = {"state": -np.inf, "command": -np.inf}
+        self.resets = 0
+        self.first_stamp = np.inf          # oldest command stamp since start or the last reset
+        self.breaks: list[float] = []      # stamps where a restarted publisher began anew
+        self._pending_break = False
+        self.detector = ShiftChangeDetector(config.change_drift, config.change_threshold,
+                                            config.settle_audits)
+        self._verdict = _Verdict()
+
+    # ---- callback side: cheap, never raises on bad data ------------------------------------
+    def ingest(self, role: str, stamp: float | None, x: FloatArray, receive_time: float,
+               wall_time: float) -> bool:
+        """Validate and buffer one message of ``role`` ("state" or "command"); False if skipped."""
+        c = self.counts[role]
+        buf = self.state if role == "state" else self.command
+        c.received += 1
+        if x.size == 0:
+            c.empty += 1
+            return False
+        if buf.width is not None and x.size != buf.width:
+            c.wrong_length += 1
+            return False
+        if not np.all(np.isfinite(x)):
+            c.non_finite += 1
+            return False
+        by_receive = stamp is None
+        if stamp is None:
+            stamp = receive_time
+        if stamp <= buf.newest:
+            if stamp < buf.newest - self.config.backjump_s:
+                self.reset()          # bag loop, sim-time restart: start a fresh window
+            else:
+                c.out_of_order += 1
+                return False
+        if self._pending_break and stamp > max(self.state.newest, self.command.newest):
+            self._pending_break = False
+            if np.isfinite(self.first_stamp):
+                self.breaks.append(stamp)
+        buf.append(stamp, x)
+        if role == "command" and stamp < self.first_stamp:
+            self.first_stamp = stamp
+        c.accepted += 1
+        c.receive_stamped += by_receive
+        self.last_receive[role] = wall_time
+        return True
+
+    def publisher_restarted(self, role: str) -> None:
+        """A publisher of ``role`` started anew (its sequence numbers restarted): the data from
+        the next message on is a new episode, never stitched onto the data before."""
+        self.counts[role].restarts += 1
+        self._pending_break = True
+
+    def unclocked(self, role: str) -> None:
+        """A message without a header arrived before the clock had a time (``use_sim_time``
+        before the first ``/clock``): it cannot be placed, so it is counted and dropped."""
+        self.counts[role].received += 1
+        self.counts[role].no_clock += 1
+
+    @property
+    def last_confident(self) -> int | None:
+        """The confirmed confident shift (None before the first one)."""
+        return self.detector.reference
+
+    @property
+    def last_report(self) -> AuditReport | None:
+        return self._verdict.report
+
+    def reset(self) -> None:
+        self.state.clear()
+        self.command.clear()
+        self.first_stamp = np.inf
+        self.breaks.clear()
+        self._pending_break = False
+        self.resets += 1
+        # stamps went back: the window grows again from empty, the shift is provisional
+        self.detector.provisional()
+
+    @property
+    def window_full(self) -> bool:
+        """True once the commands span the whole window (data has started to slide out)."""
+        return self.command.newest - self.first_stamp >= self.config.window_s
+
+    # ---- audit side --------------------------------------------------------------------------
+    def snapshot(self) -> AuditJob | None:
+        """The current window as an :class:`AuditJob`, or None when no message arrived since
+        the last one (nothing new to audit)."""
+        v = self._verdict
+        seen = (self.counts["state"].accepted, self.counts["command"].accepted, self.resets)
+        if seen == v.seen:
+            return None
+        v.seen = seen
+        cfg = self.config
+        cut = max(self.state.newest, self.command.newest) - cfg.window_s
+        t_s, x_s = self.state.window(cut)
+        t_c, x_c = self.command.window(cut)
+        breaks = tuple(b for b in list(self.breaks) if b > cut)
+        return AuditJob(self.session.name, t_s, x_s, t_c, x_c, breaks,
+                        self.session.control_period_s, cfg.audit_config_for(self.session),
+                        cfg.block_steps, cfg.window_s, cfg.min_blocks, cfg.gap_factor,
+                        self.window_full)
+
+    def apply(self, outcome: AuditOutcome, wall_time: float, wait_ms: float = 0.0,
+              transfer_ms: float = 0.0) -> None:
+        """Take one audit's outcome: the verdict, and the change detector's step. ``wait_ms``:
+        snapshot to outcome for the node's batch; ``transfer_ms``: the part of it spent moving
+        the windows to the worker process and back."""
+        v = self._verdict
+        v.transfer_ms = transfer_ms
+        v.report, v.reason = outcome.report, outcome.reason
+        v.n_blocks, v.window_samples = outcome.n_blocks, outcome.window_samples
+        v.audit_ms, v.wait_ms, v.extra = outcome.audit_ms, wait_ms, outcome.extra
+        v.fresh = True
+        rep = outcome.report
+        if rep is None:
+            return
+        confident = rep.shift if rep.decision in CONFIDENT else None
+        step = self.detector.update([s.shift for s in rep.scores],
+                                    [s.score for s in rep.scores], confident=confident,
+                                    window_full=outcome.window_full)
+        v.step = step
+        if step.kind == "changed":
+            v.change = f"shift changed from {step.old:+d} to {step.new:+d}"
+            v.changed_at = wall_time
+            v.settled = ""
+        elif step.kind == "settled":
+            v.settled = f"moved from {step.old:+d} to {step.new:+d} with more data"
+
+    def evaluate(self, wall_time: float, stamp: float) -> SessionResult:
+        """Audit the current window in-process (when new data arrived) and give its status."""
+        job = self.snapshot()
+        if job is not None:
+            self.apply(run_audit(job), wall_time)
+        return self.status(wall_time, stamp)
+
+    def status(self, wall_time: float, stamp: float) -> SessionResult:
+        """The session's status now; carries the JSON report when an audit was applied since
+        the last status."""
+        v = self._verdict
+        cfg = self.config
+        fresh, v.fresh = v.fresh, False
+        values = self._values()
+        report_json = None
+        if v.report is not None:
+            level, message = (OK if v.report.decision == "clean" else WARN), describe(v.report)
+            if fresh:
+                report_json = v.report.to_dict()
+        elif v.reason:
+            level, message = WARN, v.reason
+        else:
+            level, message = STALE, "no data yet"
+        if wall_time - v.changed_at < cfg.hold_s:
+            level, message = ERROR, f"{v.change}; now: {message}"
+        silent = [role for role in ("state", "command")
+                  if wall_time - self.last_receive[role] > cfg.stale_s]
+        if silent:
+            topics = {"state": self.session.state_topic, "command": self.session.command_topic}
+            if all(np.isinf(self.last_receive[r]) for r in silent):
+                what = "no messages yet on " + ", ".join(topics[r] for r in silent)
+            else:
+                ago = min(wall_time - self.last_receive[r] for r in silent)
+                what = (f"no messages on {', '.join(topics[r] for r in silent)} for "
+                        f"{ago:.1f} s")
+            level, message = STALE, what if v.report is None else f"{what}; last: {message}"
+        values["level"] = LEVEL_NAMES[level]
+        if report_json is not None:
+            report_json.update(session=self.session.name, stamp=stamp, level=LEVEL_NAMES[level],
+                               message=message, audit_ms=round(v.audit_ms, 3),
+                               window_samples=v.window_samples, blocks=v.n_blocks)
+        return SessionResult(self.session.name, level, message, values, report_json)
+
+    def _values(self) -> dict[str, str]:
+        v = self._verdict
+        rep = v.report
+        out: dict[str, Any] = {
+            "shift_frames": "n/a" if rep is None else rep.shift,
+            "shift_s": "n/a" if rep is None or rep.shift_s is None else rep.shift_s,
+            "confidence": "n/a" if rep is None else round(rep.confidence, 4),
+            "decision": "none" if rep is None else rep.decision,
+            "window_samples": v.window_samples,
+            "blocks": v.n_blocks,
+            "audit_ms": round(v.audit_ms, 2),
+            "last_confident_shift": "none" if self.last_confident is None
+            else self.last_confident,
+            "last_confident_final": self.detector.final,
+            "change_statistic": round(self.detector.statistic, 4),
+            "audit_wait_ms": round(v.wait_ms, 2),
+            "audit_transfer_ms": round(v.transfer_ms, 2),
+            "episode_breaks": len(self.breaks),
+            "resets": self.resets,
+            "state_topic": self.session.state_topic,
+            "command_topic": self.session.command_topic,
+            "buffer_drops": self.state.dropped + self.command.dropped,
+        }
+        if rep is not None and rep.reasons:
+            out["reason"] = rep.reasons[0]
+        if v.settled:
+            out["last_confident_note"] = v.settled
+        out.update(v.extra)
+        for role, c in self.counts.items():
+            for k, n in vars(c).items():
+                out[f"{role}_{k}"] = n
+            out[f"{role}_stamp_source"] = (
+                "none" if c.accepted == 0 else "header" if c.receive_stamped == 0
+                else "receive" if c.receive_stamped == c.accepted else "mixed")
+        return {k: str(val) for k, val in out.items()}
+
+
+def cross_check(results: Sequence[SessionResult], sessions: Sequence[SessionConfig],
+                monitors: Sequence[SessionMonitor]) -> list[SessionResult]:
+    """Sessions sharing a ``robot`` must agree on their confident shifts, else all go ERROR."""
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(sessions):
+        if s.robot:
+            groups.setdefault(s.robot, []).append(i)
+    out = list(results)
+    for robot, idx in groups.items():
+        shifts = {i: monitors[i].last_confident for i in idx}
+        known = {i: r for i, r in shifts.items() if r is not None}
+        if len(set(known.values())) > 1:
+            text = ", ".join(f"{sessions[i].name} {r:+d}" for i, r in known.items())
+            for i in known:
+                res = out[i]
+                if res.level == STALE:
+                    continue
+                vals = dict(res.values, level="ERROR")
+                out[i] = res._replace(level=ERROR, values=vals, message=(
+                    f"sessions of robot {robot} disagree ({text}); {res.message}"))
+    return out
