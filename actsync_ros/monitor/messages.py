@@ -1,9 +1,7 @@
-"""Message types the monitor reads, and how each becomes a vector (no rclpy here).
-
-One table keyed by the ROS type name; each entry lists the fields a session may pick
-(``<session>.state_field`` / ``command_field``), the first being the default. The extractors
-only read attributes, so they work on rclpy messages and on any object of the same shape. The
-message classes themselves and header stamps are the ROS adapter's (``ros/messages.py``).
+"""The message types the live monitor subscribes to: a view of the one message-type table
+(``io.msgtypes``, shared with the bag reader, the bag writer and ``sim_teleop``), so a field
+has the same name and the same numbers live and in a bag. No rclpy here: the extractors only
+read attributes; the message classes themselves are the ROS adapter's (``ros/messages.py``).
 """
 from __future__ import annotations
 
@@ -13,63 +11,40 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..io.msgtypes import FIELD_ALIASES, MSG_TYPES, field_of, values_of
+
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
 
 
-def _xyz(v: Any) -> list[float]:
-    return [v.x, v.y, v.z]
-
-
-def _quat(q: Any) -> list[float]:
-    return [q.x, q.y, q.z, q.w]
-
-
-def _arr(seq: Any) -> FloatArray:
-    return np.asarray(seq, dtype=np.float64)
-
-
 class MessageKind(NamedTuple):
-    module: str
+    module: str          # the rclpy message module
     cls: str
     has_header: bool
-    fields: dict[str, Extract]        # first key = default field
 
 
-MESSAGE_TYPES: dict[str, MessageKind] = {
-    "geometry_msgs/msg/PoseStamped": MessageKind("geometry_msgs.msg", "PoseStamped", True, {
-        "position": lambda m: _arr(_xyz(m.pose.position)),
-        "pose": lambda m: _arr(_xyz(m.pose.position) + _quat(m.pose.orientation)),
-    }),
-    "geometry_msgs/msg/Pose": MessageKind("geometry_msgs.msg", "Pose", False, {
-        "position": lambda m: _arr(_xyz(m.position)),
-        "pose": lambda m: _arr(_xyz(m.position) + _quat(m.orientation)),
-    }),
-    "geometry_msgs/msg/TwistStamped": MessageKind("geometry_msgs.msg", "TwistStamped", True, {
-        "twist": lambda m: _arr(_xyz(m.twist.linear) + _xyz(m.twist.angular)),
-        "linear": lambda m: _arr(_xyz(m.twist.linear)),
-    }),
-    "geometry_msgs/msg/Twist": MessageKind("geometry_msgs.msg", "Twist", False, {
-        "twist": lambda m: _arr(_xyz(m.linear) + _xyz(m.angular)),
-        "linear": lambda m: _arr(_xyz(m.linear)),
-    }),
-    "sensor_msgs/msg/JointState": MessageKind("sensor_msgs.msg", "JointState", True, {
-        "position": lambda m: _arr(m.position),
-        "velocity": lambda m: _arr(m.velocity),
-        "effort": lambda m: _arr(m.effort),
-    }),
-    "std_msgs/msg/Float64MultiArray": MessageKind("std_msgs.msg", "Float64MultiArray", False, {
-        "data": lambda m: _arr(m.data),
-    }),
-}
+def _kind(name: str) -> MessageKind:
+    pkg, _, cls = name.split("/")
+    return MessageKind(f"{pkg}.msg", cls, MSG_TYPES[name].header)
+
+
+#: the types a session may subscribe to
+MESSAGE_TYPES: dict[str, MessageKind] = {n: _kind(n) for n in (
+    "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose",
+    "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist",
+    "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray")}
 
 
 def field_choices(type_name: str) -> tuple[str, ...]:
-    return tuple(MESSAGE_TYPES[type_name].fields)
+    """The fields a session may take from ``type_name`` (older names accepted too)."""
+    fields = tuple(MSG_TYPES[type_name].fields)
+    return fields + tuple(a for a, f in FIELD_ALIASES.items() if f in fields)
 
 
-def extractor(type_name: str, field: str = "") -> Extract:
-    kind = MESSAGE_TYPES[type_name]
-    return kind.fields[field or next(iter(kind.fields))]
+def extractor(type_name: str, field: str = "", role: str = "state") -> Extract:
+    """message -> its field's numbers; an empty ``field`` is the type's default for the role
+    (as in the bag reader)."""
+    _, fld = field_of(type_name, "?", field or None, role)
+    return lambda m: values_of(m, fld)

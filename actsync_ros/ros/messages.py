@@ -11,8 +11,14 @@ from typing import Any
 
 from ..monitor.messages import MESSAGE_TYPES, MessageKind, extractor, field_choices
 
-__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "extractor",
-           "header_stamp"]
+__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "ros_class",
+           "extractor", "header_stamp"]
+
+
+def ros_class(type_name: str) -> Any:
+    """The rclpy class of any ``pkg/msg/Name`` (headers, points, ... as well)."""
+    pkg, _, cls = type_name.rpartition("/")
+    return getattr(importlib.import_module(pkg.replace("/", ".")), cls)
 
 
 def message_class(type_name: str) -> type:

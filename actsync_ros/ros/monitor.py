@@ -88,7 +88,7 @@ class MonitorNode(Node):  # type: ignore[misc]
                      s.command_qos)):
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
-                    self._callback(mon, role, extractor(mtype, fld)),
+                    self._callback(mon, role, extractor(mtype, fld, role)),
                     input_qos(qos, self.config.qos_depth)))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)

@@ -63,19 +63,13 @@ def shifted_steps(steps: Iterator[dict[str, Any]], shift: int
         past.append(np.asarray(s["action"]))
 
 
-def _stamp(msg_header: Any, t: float) -> None:
-    msg_header.stamp.sec = int(t)
-    msg_header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
-
-
 def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Publish until the episodes are done or Ctrl-C."""
     import rclpy
-    from geometry_msgs.msg import PoseStamped, TwistStamped
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
 
+    from ..io.msgtypes import build_message
     from ..sim.env import CONTROL_FREQ, make_env
+    from .messages import ros_class
     from ..sim.generate import iter_expert_episode
     from .shutdown import stop_quietly
 
@@ -94,10 +88,17 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
         with stop_quietly():  # Ctrl-C may land anywhere, even while the env is built
             node = rclpy.create_node("actsync_sim_teleop")
             pre = args.prefix.rstrip("/")
-            joints = node.create_publisher(JointState, f"{pre}/joint_states", 10)
-            pose = node.create_publisher(PoseStamped, f"{pre}/eef_pose", 10)
-            cmd = node.create_publisher(TwistStamped, f"{pre}/cmd", 10)
-            grip = node.create_publisher(Float64MultiArray, f"{pre}/gripper_cmd", 10)
+            kinds = {"joint_states": "sensor_msgs/msg/JointState",
+                     "eef_pose": "geometry_msgs/msg/PoseStamped",
+                     "cmd": "geometry_msgs/msg/TwistStamped",
+                     "gripper_cmd": "std_msgs/msg/Float64MultiArray"}
+            pubs = {k: node.create_publisher(ros_class(t), f"{pre}/{k}", 10)
+                    for k, t in kinds.items()}
+
+            def publish(key: str, t: float, values: Any, **kw: Any) -> None:
+                # the one builder the bag writer uses too (io.msgtypes)
+                pubs[key].publish(build_message(ros_class, kinds[key], int(round(t * 1e9)),
+                                                values, as_list=True, **kw))
             period = 1.0 / CONTROL_FREQ
             log = node.get_logger()
             log.info(f"{args.task}: publishing {pre}/joint_states, {pre}/eef_pose, {pre}/cmd "
@@ -121,26 +122,13 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
                     now = ros0 + n * period / args.rate
                     n += 1
                     obs = step["obs"]
-                    js = JointState()
-                    _stamp(js.header, now)
-                    js.name = [f"robot0_joint{i + 1}" for i in range(len(obs["robot0_joint_pos"]))]
-                    js.position = [float(v) for v in obs["robot0_joint_pos"]]
-                    joints.publish(js)
-                    ps = PoseStamped()
-                    _stamp(ps.header, now)
-                    ps.header.frame_id = "world"
-                    p, q = obs["robot0_eef_pos"], obs["robot0_eef_quat"]
-                    ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = map(float, p)
-                    (ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z,
-                     ps.pose.orientation.w) = map(float, q)
-                    pose.publish(ps)
-                    tw = TwistStamped()
-                    _stamp(tw.header, now + args.latency_ms / 1000.0)
-                    tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = map(float, label[:3])
-                    tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = map(
-                        float, label[3:6])
-                    cmd.publish(tw)
-                    grip.publish(Float64MultiArray(data=[float(v) for v in label[6:]]))
+                    q = obs["robot0_joint_pos"]
+                    publish("joint_states", now, q,
+                            names=[f"robot0_joint{i + 1}" for i in range(len(q))], frame_id="")
+                    publish("eef_pose", now, np.r_[obs["robot0_eef_pos"], obs["robot0_eef_quat"]],
+                            frame_id="world")
+                    publish("cmd", now + args.latency_ms / 1000.0, label[:6], frame_id="")
+                    publish("gripper_cmd", now, label[6:])
                     success = success or bool(step["success"])
                 episode += 1
                 log.info(f"episode {episode} (seed {args.seed + episode - 1}) done, "
