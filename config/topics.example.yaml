@@ -29,4 +29,6 @@ bags:
   block_s: 5.0                    # blocks last at least this long (matters above ~40 Hz)
   min_s: 1.0                      # episodes shorter than this are dropped too (high rates)
   use_log_time: false             # true: ignore header stamps, use the bag's log (receive) time
+  fixed_blocks: false             # true: cut every run into block_steps blocks, the remainder
+                                  # joining the last (the live monitor's window does this)
   session: null                   # session name of this bag (default: the bag's name)
