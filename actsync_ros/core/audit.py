@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -38,26 +39,34 @@ def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
     if corpus.n_episodes < config.min_episodes:
         return None
     design = build_design(corpus)
+    return choose_model(corpus, config, lambda m: _fit(design, config, m))
+
+
+def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estimate]
+                 ) -> Estimate:
+    """The estimate under the configured action model, or, for ``auto``, under the model
+    that explains the data better; ``fit(model)`` scores every shift under one model (here
+    on a design in memory, in ``engine`` shard by shard)."""
     model = config.action_model
     if model == "target" and config.estimator != "ridge":
         raise ConfigError(f"the target action model needs the ridge estimator, not "
                           f"{config.estimator}")
     if model != "auto":
-        return _fit(design, config, model)._replace(
+        return fit(model)._replace(
             action_model=model, model_reason=f"action model {model} as configured")
     ok, why = target_compatible(corpus)
     if not ok or config.estimator != "ridge":
         why = why if not ok else f"estimator {config.estimator} has only the delta model"
-        return _fit(design, config, "delta")._replace(
+        return fit("delta")._replace(
             action_model="delta", model_reason=f"auto: delta ({why})")
-    first = _fit(design, config, "target")
+    first = fit("target")
     if first.confidence >= config.tau and (first.coupling or 0.0) >= config.min_coupling:
         c = first.coupling or 0.0
         return first._replace(
             action_model="target",
             model_reason=(f"auto: target ({why}; the target model alone is confident: "
                           f"coupling {c:.3f}, confidence {first.confidence:.3f})"))
-    fits = {"target": first, "delta": _fit(design, config, "delta")}
+    fits = {"target": first, "delta": fit("delta")}
 
     def usable(m: str) -> bool:
         c = fits[m].coupling

@@ -16,8 +16,8 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..core.action_models import action_groups, resolve_max_shift, target_compatible
-from ..core.audit import Estimate, _may_group_by_lag, audit, decide
+from ..core.action_models import action_groups, resolve_max_shift
+from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, decide
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
@@ -298,37 +298,7 @@ def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | N
     n = sum(run.n_eps)
     if n < config.min_episodes:
         return None
-    model = config.action_model
-    if model != "auto":
-        return _fit(run, config, model)._replace(
-            action_model=model, model_reason=f"action model {model} as configured")
-    ok, why = target_compatible(corpus)
-    if not ok:
-        return _fit(run, config, "delta")._replace(
-            action_model="delta", model_reason=f"auto: delta ({why})")
-    first = _fit(run, config, "target")
-    if first.confidence >= config.tau and (first.coupling or 0.0) >= config.min_coupling:
-        c = first.coupling or 0.0
-        return first._replace(
-            action_model="target",
-            model_reason=(f"auto: target ({why}; the target model alone is confident: "
-                          f"coupling {c:.3f}, confidence {first.confidence:.3f})"))
-    fits = {"target": first, "delta": _fit(run, config, "delta")}
-
-    def usable(m: str) -> bool:
-        c = fits[m].coupling
-        return c is not None and c >= config.min_coupling
-
-    rank = {m: (usable(m), fits[m].confidence) for m in fits}
-    pick = "target" if rank["target"] >= rank["delta"] else "delta"
-
-    def fmt(m: str) -> str:
-        c = fits[m].coupling
-        return (f"{m} coupling {'n/a' if c is None else f'{c:.3f}'} confidence "
-                f"{fits[m].confidence:.3f}")
-
-    return fits[pick]._replace(
-        action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
+    return choose_model(corpus, config, lambda m: _fit(run, config, m))
 
 
 def _fit(run: _Runner, config: AuditConfig, model: str) -> Estimate:
