@@ -120,7 +120,7 @@ def main() -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     sec = {r["run"]: r["seconds"] for r in runs}
     out = {
-        "command": "cd /work/main && .venv/bin/python benchmarks/bench_corpus.py"
+        "command": ".venv/bin/python benchmarks/bench_corpus.py"
                    + ("" if (args.episodes, args.files) == (2000, 50)
                       else f" --episodes {args.episodes} --files {args.files}"),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
