@@ -260,7 +260,10 @@ def ros1_batches(reader: Any, topics: Sequence[str]) -> Iterator[RawBatch]:
     for topic, es in entries.items():
         if not es:
             continue
-        arr = np.array([(e.time, e.chunk_pos, e.offset) for e in es], dtype=np.int64)
+        arr = np.empty((len(es), 3), dtype=np.int64)   # no list of tuples on the way
+        for k, name in enumerate(("time", "chunk_pos", "offset")):
+            arr[:, k] = np.fromiter((getattr(e, name) for e in es), dtype=np.int64,
+                                    count=len(es))
         arr = arr[np.argsort(arr[:, 0], kind="stable")]   # rosbags: by time, stable
         chunks = arr[:, 1]
         starts = np.r_[0, np.flatnonzero(np.diff(chunks)) + 1]

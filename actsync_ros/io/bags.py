@@ -427,7 +427,7 @@ class _Growing:
     ``SPILL_BYTES`` go to an anonymous temporary file, so memory stays flat however long the
     stream; :meth:`blocks` gives them back in order."""
 
-    SPILL_BYTES = 96 << 20
+    SPILL_BYTES = 48 << 20
 
     def __init__(self, spill: bool = False) -> None:
         self.spill = spill
@@ -451,6 +451,8 @@ class _Growing:
             self._to_disk()
         if self.n + k > len(self._t):
             cap = max(2 * len(self._t), self.n + k, 1024)
+            if self.spill:  # never more than a spill's worth (plus this batch) in memory
+                cap = min(cap, max(self.n + k, self.SPILL_BYTES // ((x.shape[1] + 1) * 8)))
             t2, x2 = np.empty(cap), np.empty((cap, x.shape[1]))
             if self.n:
                 t2[:self.n], x2[:self.n] = self._t[:self.n], self._x[:self.n]
