@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from actsync_ros.monitor.config import MonitorConfig
+
 ROOT = Path(__file__).resolve().parents[1]
 SESSIONS = ("s0", "s1", "s2", "s3")
 STATE_HZ, CMD_HZ, WINDOW_S = 1000, 50, 30.0
@@ -291,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=45.0, help="real-time seconds to publish")
     p.add_argument("--in-process", action="store_true",
                    help="audit in the node's audit thread (audit_worker: false)")
-    p.add_argument("--qos-depth", type=int, default=200,
-                   help="the node's subscription queue depth (qos_depth)")
+    p.add_argument("--qos-depth", type=int, default=MonitorConfig.qos_depth,
+                   help="the node's subscription queue depth (default: the node's, "
+                        f"{MonitorConfig.qos_depth})")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_monitor.json")
     args = p.parse_args(argv)
     load0 = os.getloadavg()

@@ -36,5 +36,5 @@ actsync_monitor:
     # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
     # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window
     # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
-    # qos_depth: 100                 # subscription queue depth
+    # qos_depth: 1000                # subscription queue depth (1 s of a 1 kHz stream)
     # audit_worker: true             # audit in a worker process (false: in the node's audit thread)

@@ -70,7 +70,7 @@ class MonitorConfig:
                                        # (seconds of audits); 0 = window_s
     backjump_s: float = 0.5            # a stamp this far behind the newest resets the window
     max_rate_hz: float = 1000.0        # highest message rate buffered in full (sizes buffers)
-    qos_depth: int = 100               # subscription queue depth
+    qos_depth: int = 1000              # subscription queue depth (1 s of a 1 kHz stream)
     gap_factor: float = 3.0            # a stream silence longer than this many periods splits
     audit_worker: bool = True          # audit in a worker process (False: in the audit thread)
 
