@@ -683,7 +683,9 @@ def read_bag(path: Path | str, state_topic: str | None = None,
                               f"({topics[s.topic][0]}) but none could be read: its index and "
                               f"its data disagree (a damaged or edited bag)")
     try:
-        return _assemble(path, cfg, sinks, env_args, session)
+        # how the messages were decoded: in batches, and how many needed rosbags one by one
+        return _assemble(path, cfg, sinks, env_args, session,
+                         {"decoder": decode, "decoded_one_by_one": bag.decoded_one_by_one})
     finally:
         for s in sinks:
             s.buf.close()
@@ -839,7 +841,7 @@ def _counts(sink: _Sink, c: StreamCounts, kept: int) -> dict[str, int]:
 
 
 def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str, Any] | None,
-              session: str | None) -> Corpus:
+              session: str | None, decoding: dict[str, Any]) -> Corpus:
     small = {s.role + ":" + s.key: _clean(s) for s in sinks if s.role not in _ROLES_SAMPLED}
     sampled: dict[str, tuple[Sampler | None, dict[str, int]]] = {}
     name = session or cfg.session or path.stem or path.name
@@ -872,6 +874,7 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
         "time_source": {s.topic: ("header" if s.header else "log") for s in sinks
                         if s.role != "marker"},
         "streams": streams,
+        "decoding": decoding,
     }
     if not episodes and "reason" not in stats:
         stats["reason"] = (f"no episode of at least {stats.get('min_steps', cfg.min_steps)} "

@@ -137,6 +137,10 @@ def test_read_bag_gives_the_reference_corpus(varied_bag, monkeypatch, spill):
         assert a.states.keys() == b.states.keys()
         for k in a.states:
             assert np.array_equal(a.states[k], b.states[k]), k
+    mine, theirs = fast.meta["bags"][0].pop("decoding"), ref.meta["bags"][0].pop("decoding")
     assert fast.meta == ref.meta
+    n_joints = 400   # every message of /joints: the reference decodes them all one by one
+    assert theirs["decoded_one_by_one"] >= n_joints
+    assert 0 < mine["decoded_one_by_one"] < theirs["decoded_one_by_one"] // 2
     streams = fast.meta["bags"][0]["streams"]
     assert streams["/joints"]["malformed"] > 0    # the 5-joint messages are counted
