@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -359,6 +359,16 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
             sessions.append(SessionEstimate(sid, sub.n_episodes,
                                             None if e is None else e.shift,
                                             None if e is None else e.confidence))
+    return report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
+                     n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
+                     period_s=corpus.period_s, meta=corpus.meta)
+
+
+def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Corpus,
+              cfg: AuditConfig, *, inputs: tuple[str, ...], n_episodes: int, n_samples: int,
+              period_s: float | None, meta: Mapping[str, Any] | None) -> AuditReport:
+    """The decision on an estimate and its per-session estimates, as a report (the sizes
+    given apart from ``corpus``: the sharded engine never holds the whole corpus)."""
     confident = {s.shift for s in sessions
                  if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
     agree = len(confident) <= 1
@@ -370,18 +380,17 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
         scores = tuple(ShiftScore(int(r), float(s) if np.isfinite(s) else None)
                        for r, s in zip(est.shifts, est.scores))
     return AuditReport(
-        inputs=corpus.inputs, estimator=cfg.estimator, max_shift=cfg.max_shift,
-        n_episodes=corpus.n_episodes, n_samples=corpus.n_samples, period_s=corpus.period_s,
+        inputs=inputs, estimator=cfg.estimator, max_shift=cfg.max_shift,
+        n_episodes=n_episodes, n_samples=n_samples, period_s=period_s,
         shift=0 if est is None else est.shift,
         confidence=0.0 if est is None else est.confidence,
         decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
         sessions_agree=agree, coupling=None if est is None else est.coupling,
         n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
-        extras={"input_meta": dict(corpus.meta)} if corpus.meta else {},
+        extras={"input_meta": dict(meta)} if meta else {},
         action_model=cfg.action_model if est is None else est.action_model,
         action_model_reason="" if est is None else est.model_reason,
-        max_shift_s=(None if corpus.period_s is None
-                     else round(cfg.max_shift * corpus.period_s, 9)),
+        max_shift_s=None if period_s is None else round(cfg.max_shift * period_s, 9),
         expected_shift=_expected_or_none(cfg, corpus))
 
 

@@ -17,12 +17,12 @@ from typing import Any, cast
 import numpy as np
 
 from ..core.action_models import action_groups, resolve_max_shift
-from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, decide
+from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, report_of
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
 from ..core.errors import CorpusError
-from ..core.report import AuditReport, SessionEstimate, ShiftScore
+from ..core.report import AuditReport, SessionEstimate
 from ..core.search import select_shift
 from ..core.stats import fit_sharded
 from ..io.errors import ReaderError
@@ -265,32 +265,10 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
             e = found[sid]
             sessions.append(SessionEstimate(sid, len(members), None if e is None else e.shift,
                                             None if e is None else e.confidence))
-    confident = {s.shift for s in sessions
-                 if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
-    agree = len(confident) <= 1
-    decision, reasons = decide(est, corpus, cfg, sessions, agree)
-    scores: tuple[ShiftScore, ...]
-    if est is None:
-        scores = tuple(ShiftScore(int(r), None) for r in range(-cfg.max_shift, cfg.max_shift + 1))
-    else:
-        scores = tuple(ShiftScore(int(r), float(s) if np.isfinite(s) else None)
-                       for r, s in zip(est.shifts, est.scores))
-    from ..core.audit import _expected_or_none
-
-    period = summary.period_s
-    return AuditReport(
-        inputs=summary.inputs, estimator=cfg.estimator, max_shift=cfg.max_shift,
-        n_episodes=summary.n_episodes, n_samples=sum(sum(s.info.n_steps) for s in shards),
-        period_s=period, shift=0 if est is None else est.shift,
-        confidence=0.0 if est is None else est.confidence,
-        decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
-        sessions_agree=agree, coupling=None if est is None else est.coupling,
-        n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,
-        extras={"input_meta": dict(meta)} if meta else {},
-        action_model=cfg.action_model if est is None else est.action_model,
-        action_model_reason="" if est is None else est.model_reason,
-        max_shift_s=None if period is None else round(cfg.max_shift * period, 9),
-        expected_shift=_expected_or_none(cfg, corpus))
+    return report_of(est, sessions, corpus, cfg, inputs=summary.inputs,
+                     n_episodes=summary.n_episodes,
+                     n_samples=sum(sum(s.info.n_steps) for s in shards),
+                     period_s=summary.period_s, meta=meta)
 
 
 def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:
