@@ -1,6 +1,7 @@
 """Real DDS for the monitor tests: one random ROS_DOMAIN_ID per test run, localhost only."""
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import threading
@@ -131,3 +132,41 @@ def _cls(type_name: str) -> type:
     from actsync_ros.ros.messages import message_class
 
     return message_class(type_name)
+
+
+class Running(NamedTuple):
+    ctx: Any
+    monitor: Any
+    helper: Any          # a node of the test's own, to publish from
+    collector: Collector
+
+
+@contextlib.contextmanager
+def running_monitor(params: Sequence[Any], helper_name: str) -> Iterator[Running]:
+    """A MonitorNode with ``params`` and a helper node spinning in one executor of their own
+    context; stopped, destroyed and shut down on exit."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from actsync_ros.ros.monitor import MonitorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    monitor = MonitorNode(context=ctx, parameter_overrides=list(params))
+    helper = rclpy.create_node(helper_name, context=ctx)
+    collector = Collector(helper)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(monitor)
+    ex.add_node(helper)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    monitor.start()
+    try:
+        yield Running(ctx, monitor, helper, collector)
+    finally:
+        monitor.stop()
+        ex.shutdown()
+        monitor.destroy_node()
+        helper.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        spinner.join(5)

@@ -6,14 +6,13 @@ clock). Window 8 s, audits every 0.5 s.
 from __future__ import annotations
 
 import json
-import threading
 import time
 from typing import Any
 
 import numpy as np
 import pytest
 
-from .conftest import Collector, Stream, publish_paced
+from .conftest import Collector, Stream, publish_paced, running_monitor
 from ..monitor.streams import PERIOD, Event, teleop
 
 rclpy = pytest.importorskip("rclpy")
@@ -60,13 +59,8 @@ SESSIONS: dict[str, dict[str, Any]] = {
 
 @pytest.fixture(scope="module")
 def run() -> Collector:
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from actsync_ros.ros.monitor import MonitorNode
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
     params = [Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
               Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8),
@@ -83,26 +77,10 @@ def run() -> Collector:
             params.append(Parameter(f"{name}.robot", value=spec["robot"]))
         streams.append(Stream(f"/t/{name}/state", st_type, f"/t/{name}/cmd", cmd_type,
                               spec["events"], spec.get("header", True), spec.get("pause")))
-    monitor = MonitorNode(context=ctx, parameter_overrides=params)
-    helper = rclpy.create_node("test_publisher", context=ctx)
-    collector = Collector(helper)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(monitor)
-    ex.add_node(helper)
-    spinner = threading.Thread(target=ex.spin, daemon=True)
-    spinner.start()
-    monitor.start()
-    try:
-        publish_paced(helper, streams, SPEED)
+    with running_monitor(params, "test_publisher") as r:
+        publish_paced(r.helper, streams, SPEED)
         time.sleep(1.2)  # a last audit or two; shorter than stale_after_s
-    finally:
-        monitor.stop()
-        ex.shutdown()
-        monitor.destroy_node()
-        helper.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        spinner.join(5)
-    return collector
+    return r.collector
 
 
 def _last(run: Collector, name: str) -> tuple[int, str, dict[str, str]]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import threading
 import time
 from typing import Any
 
@@ -23,7 +22,7 @@ from actsync_ros.io.msgtypes import build_message
 from actsync_ros.monitor.config import LIVE_AUDIT
 
 from ..monitor.streams import PERIOD, teleop
-from .conftest import Collector
+from .conftest import running_monitor
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -40,16 +39,12 @@ def _events() -> list[Any]:
 
 @pytest.fixture(scope="module")
 def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from actsync_ros.ros.messages import ros_class
-    from actsync_ros.ros.monitor import MonitorNode
 
     bag_path = tmp_path_factory.mktemp("nodebag") / "published"
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
     params = [Parameter("sessions", value=["arm"]), Parameter("window_s", value=120.0),
               Parameter("audit_period_s", value=0.5), Parameter("max_shift", value=8),
               Parameter("min_blocks", value=2), Parameter("arm.state_topic", value="/nb/state"),
@@ -58,19 +53,12 @@ def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
               Parameter("arm.command_topic", value="/nb/cmd"),
               Parameter("arm.command_type", value=TWIST),
               Parameter("arm.control_period_s", value=PERIOD)]
-    monitor = MonitorNode(context=ctx, parameter_overrides=params)
-    helper = rclpy.create_node("bag_publisher", context=ctx)
-    collector = Collector(helper)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(monitor)
-    ex.add_node(helper)
-    threading.Thread(target=ex.spin, daemon=True).start()
-    monitor.start()
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    pubs = {"state": helper.create_publisher(ros_class(POSE), "/nb/state", qos),
-            "command": helper.create_publisher(ros_class(TWIST), "/nb/cmd", qos)}
-    topics = {"state": ("/nb/state", POSE), "command": ("/nb/cmd", TWIST)}
-    try:
+    with running_monitor(params, "bag_publisher") as r:
+        helper, collector = r.helper, r.collector
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {"state": helper.create_publisher(ros_class(POSE), "/nb/state", qos),
+                "command": helper.create_publisher(ros_class(TWIST), "/nb/cmd", qos)}
+        topics = {"state": ("/nb/state", POSE), "command": ("/nb/cmd", TWIST)}
         with BagWriter(bag_path, "mcap") as bag:
             for topic, typ in topics.values():
                 bag.add_topic(topic, typ)
@@ -86,13 +74,7 @@ def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
                 pubs[e.role].publish(build_message(ros_class, typ, ns, e.value, as_list=True))
                 bag.write(topic, ns, bag.message(typ, ns, e.value))
         time.sleep(2.5)  # a few more audits of the complete window
-    finally:
-        monitor.stop()
-        ex.shutdown()
-        helper.destroy_node()
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    reports = [json.loads(r) for r in collector.reports]
+    reports = [json.loads(text) for text in collector.reports]
     assert reports, "the node published no report"
     return reports[-1], bag_path
 

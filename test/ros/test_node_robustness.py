@@ -13,14 +13,13 @@ Streams are published at twice real time; audits every 0.5 s, window 8 s.
 from __future__ import annotations
 
 import json
-import threading
 import time
 from typing import Any
 
 import pytest
 
 from ..monitor.streams import teleop
-from .conftest import Collector, to_message
+from .conftest import Collector, running_monitor, to_message
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -47,16 +46,12 @@ def _clock_msg(t: float) -> Any:
 
 @pytest.fixture(scope="module")
 def run() -> Collector:
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
 
     from actsync_ros.ros.messages import message_class
-    from actsync_ros.ros.monitor import MonitorNode
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
     params = [Parameter("use_sim_time", value=True), Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
               Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8)]
@@ -66,29 +61,21 @@ def run() -> Collector:
                    Parameter(f"{name}.command_topic", value=f"/r/{name}/cmd"),
                    Parameter(f"{name}.command_type", value=cmd),
                    Parameter(f"{name}.control_period_s", value=0.05)]
-    monitor = MonitorNode(context=ctx, parameter_overrides=params)
-    helper = rclpy.create_node("robustness_publisher", context=ctx)
-    collector = Collector(helper)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(monitor)
-    ex.add_node(helper)
-    spinner = threading.Thread(target=ex.spin, daemon=True)
-    spinner.start()
-    monitor.start()
-    qos = QoSProfile(depth=200)
-    clock = helper.create_publisher(Clock, "/clock", qos)
+    with running_monitor(params, "robustness_publisher") as r:
+        helper, collector = r.helper, r.collector
+        qos = QoSProfile(depth=200)
+        clock = helper.create_publisher(Clock, "/clock", qos)
 
-    def pubs(name: str) -> dict[str, Any]:
-        st, cmd = SESSIONS[name]
-        return {"state": helper.create_publisher(message_class(st), f"/r/{name}/state", qos),
-                "command": helper.create_publisher(message_class(cmd), f"/r/{name}/cmd", qos)}
+        def pubs(name: str) -> dict[str, Any]:
+            st, cmd = SESSIONS[name]
+            return {"state": helper.create_publisher(message_class(st), f"/r/{name}/state", qos),
+                    "command": helper.create_publisher(message_class(cmd), f"/r/{name}/cmd", qos)}
 
-    out = {name: pubs(name) for name in SESSIONS}
-    streams = {"simclock": teleop(11, SECONDS, lead=2), "restart": teleop(12, SECONDS, lead=2),
-               "quiet": teleop(13, SECONDS, lead=1)}
-    merged = sorted(((e.stamp, i, name, e) for name, ev in streams.items()
-                     for i, e in enumerate(ev)), key=lambda m: (m[0], m[1]))
-    try:
+        out = {name: pubs(name) for name in SESSIONS}
+        streams = {"simclock": teleop(11, SECONDS, lead=2), "restart": teleop(12, SECONDS, lead=2),
+                   "quiet": teleop(13, SECONDS, lead=1)}
+        merged = sorted(((e.stamp, i, name, e) for name, ev in streams.items()
+                         for i, e in enumerate(ev)), key=lambda m: (m[0], m[1]))
         time.sleep(1.0)  # discovery
         for e in streams["simclock"][:6]:   # before any /clock: the node has no time yet
             out["simclock"][e.role].publish(to_message(ARRAY, None, e.value))
@@ -115,13 +102,6 @@ def run() -> Collector:
                 out[name][e.role].publish(to_message(st if e.role == "state" else cmd,
                                                      1000.0 + e.stamp, e.value))
         time.sleep(1.2)
-    finally:
-        monitor.stop()
-        ex.shutdown()
-        monitor.destroy_node()
-        helper.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        spinner.join(5)
     return collector
 
 
