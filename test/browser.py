@@ -15,6 +15,7 @@ import subprocess
 import tempfile
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -186,3 +187,16 @@ def start_browser(width: int = 1280, height: int = 900, timeout: float = 30.0) -
     browser.call("Page.enable")
     browser.call("Runtime.enable")
     return browser
+
+
+def browser_or_skip() -> Iterator[Browser]:
+    """For a pytest fixture (``yield from browser_or_skip()``): a started browser, or the test
+    skipped with the reason it cannot start here."""
+    import pytest
+
+    try:
+        b = start_browser()
+    except BrowserUnavailable as err:
+        pytest.skip(f"no headless browser here: {err}")
+    with b:
+        yield b

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from test.browser import Browser, BrowserUnavailable, start_browser
+from test.browser import Browser, browser_or_skip
 from test.conftest import ROOT, run_cli
 from test.fuzz.promise import check
 
@@ -35,12 +35,7 @@ def audited(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    try:
-        b = start_browser()
-    except BrowserUnavailable as err:
-        pytest.skip(f"no headless browser here: {err}")
-    with b:
-        yield b
+    yield from browser_or_skip()
 
 
 def _self_contained(text: str) -> None:

@@ -27,6 +27,7 @@ from actsync_ros import audit, load
 from actsync_ros.core import CoreError, Corpus, Episode
 from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.io import demos_from_corpus, write_demos
+from test.builders import write_raw_robosuite
 
 from .promise import check, fuzz_examples, mutate_bytes, record
 
@@ -55,25 +56,9 @@ def bases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     eps = [Episode({EEF: e.states[EEF]}, e.actions, e.episode_id) for e in full.episodes[:4]]
     compact = Corpus(tuple(eps), (EEF,))
     write_demos(root / "compact.hdf5", demos_from_corpus(compact), ENV_ARGS)
-    _write_raw(root / "raw.hdf5")
+    write_raw_robosuite(root / "raw.hdf5", T=24)
     return {"full": root / "full.hdf5", "compact": root / "compact.hdf5",
             "raw": root / "raw.hdf5"}
-
-
-def _write_raw(path: Path, T: int = 24) -> None:
-    rng = np.random.default_rng(0)
-    states = np.zeros((T, 32))
-    states[:, 0] = np.arange(T) * 0.05
-    states[:, 1:8] = [0, 0.2, 0, -2.6, 0, 2.9, 0.78]
-    states[:, 1:8] += np.cumsum(rng.normal(0, 0.01, (T, 7)), axis=0)
-    with h5py.File(path, "w") as f:
-        data = f.create_group("data")
-        data.attrs["env"] = "Lift"
-        data.attrs["env_info"] = json.dumps({"control_freq": 20})
-        g = data.create_group("demo_1")
-        g.attrs["model_file"] = "<mujoco model='x'/>"
-        g.create_dataset("states", data=states)
-        g.create_dataset("actions", data=rng.uniform(-1, 1, (T, 7)))
 
 
 @contextmanager

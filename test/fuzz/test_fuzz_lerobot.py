@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 from actsync_ros import audit, load
 from actsync_ros.core import CoreError
 from actsync_ros.io.lerobot_write import write_lerobot
+from test.builders import target_episodes
 
 from .promise import check, fuzz_examples, record
 
@@ -43,16 +44,7 @@ def _settings(default: int) -> settings:
 def bases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Small valid datasets in both layouts (5 episodes of 30-40 frames, 3 named joints)."""
     root = tmp_path_factory.mktemp("fuzz_lerobot")
-    rng = np.random.default_rng(0)
-    S, A = [], []
-    for _ in range(5):
-        T = int(rng.integers(30, 40))
-        a = np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0)
-        s = np.zeros_like(a)
-        for t in range(1, T):
-            s[t] = s[t - 1] + 0.6 * (a[t - 1] - s[t - 1])
-        S.append(s)
-        A.append(a)
+    S, A = target_episodes(5, (30, 40))
     return {v: write_lerobot(root / v, S, A, fps=20, version=v, state_names=NAMES,
                              action_names=NAMES) for v in ("v2.1", "v3.0")}
 

@@ -20,6 +20,7 @@ import pytest
 from actsync_ros import load
 from actsync_ros.io.lerobot_write import write_lerobot
 from test.conftest import run_cli
+from test.builders import target_episodes
 
 datasets = pytest.importorskip("datasets")
 
@@ -49,16 +50,7 @@ def _hf_features(features: dict) -> object:  # type: ignore[type-arg]
 
 @pytest.fixture(scope="module")
 def repaired(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    rng = np.random.default_rng(0)
-    S, A = [], []
-    for _ in range(12):
-        T = int(rng.integers(40, 60))
-        a = np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0)
-        s = np.zeros_like(a)
-        for t in range(1, T):
-            s[t] = s[t - 1] + 0.6 * (a[t - 1] - s[t - 1])
-        S.append(s)
-        A.append(a)
+    S, A = target_episodes(12, (40, 60))
     root = tmp_path_factory.mktemp("client")
     src = write_lerobot(root / "shifted", S, A, fps=20, version="v3.0",
                         state_names=["a", "b", "c"], action_names=["a", "b", "c"])

@@ -16,6 +16,7 @@ from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.io import ReaderError, demos_from_corpus, write_demos
 from actsync_ros.sim.replay import read_raw_robosuite
 from test.fuzz.promise import check
+from test.builders import write_raw_robosuite
 
 ENV_ARGS = {"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}}
 EEF = "robot0_eef_pos"
@@ -195,27 +196,6 @@ def test_huge_actions_give_a_clean_verdict_without_overflow(base: Path, tmp_path
 
 # --- raw robosuite demo.hdf5 ------------------------------------------------------------------
 
-def _write_raw(path: Path, T: int = 40, mutate: Callable[[h5py.File], None] | None = None
-               ) -> Path:
-    """A tiny raw robosuite file as collect_human_demonstrations.py writes it."""
-    rng = np.random.default_rng(0)
-    states = np.zeros((T, 32))
-    states[:, 0] = np.arange(T) * 0.05
-    states[:, 1:8] = [0, 0.2, 0, -2.6, 0, 2.9, 0.78]
-    states[:, 1:8] += np.cumsum(rng.normal(0, 0.01, (T, 7)), axis=0)
-    with h5py.File(path, "w") as f:
-        data = f.create_group("data")
-        data.attrs["env"] = "Lift"
-        data.attrs["env_info"] = json.dumps({"control_freq": 20})
-        g = data.create_group("demo_1")
-        g.attrs["model_file"] = "<mujoco model='x'/>"
-        g.create_dataset("states", data=states)
-        g.create_dataset("actions", data=rng.uniform(-1, 1, (T, 7)))
-        if mutate is not None:
-            mutate(f)
-    return path
-
-
 def _raw_replace(name: str, data: object) -> Callable[[h5py.File], None]:
     return lambda f: _replace(f, f"data/demo_1/{name}", data)
 
@@ -258,7 +238,7 @@ RAW_CASES: dict[str, tuple[Callable[[h5py.File], None], str]] = {
 def test_malformed_raw_robosuite_is_refused_before_the_simulator(case: str, tmp_path: Path
                                                                  ) -> None:
     mutate, match = RAW_CASES[case]
-    path = _write_raw(tmp_path / "demo.hdf5", mutate=mutate)
+    path = write_raw_robosuite(tmp_path / "demo.hdf5", mutate=mutate)
     with pytest.raises(ReaderError, match=match):
         read_raw_robosuite(path)
     with pytest.raises(ReaderError):
@@ -269,7 +249,7 @@ def test_malformed_raw_robosuite_is_refused_before_the_simulator(case: str, tmp_
 
 def test_raw_robosuite_without_model_file_still_reads(tmp_path: Path) -> None:
     # forward kinematics uses robosuite's own Panda, so the stored MJCF is not needed
-    path = _write_raw(tmp_path / "demo.hdf5",
+    path = write_raw_robosuite(tmp_path / "demo.hdf5",
                       mutate=lambda f: f["data/demo_1"].attrs.__delitem__("model_file"))
     corpus = read_raw_robosuite(path, chunk=20)
     assert corpus.n_episodes == 2 and corpus.period_s == pytest.approx(0.05)

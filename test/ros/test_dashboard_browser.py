@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from ..browser import Browser, BrowserUnavailable, start_browser
+from ..browser import Browser, browser_or_skip
 from .dashboard_proc import Dashboard, StatusPublisher, result
 from .test_dashboard import check_status_schema
 
@@ -17,12 +17,7 @@ rclpy = pytest.importorskip("rclpy")
 
 @pytest.fixture()
 def browser() -> Iterator[Browser]:
-    try:
-        b = start_browser()
-    except BrowserUnavailable as err:
-        pytest.skip(f"no headless browser here: {err}")
-    with b:
-        yield b
+    yield from browser_or_skip()
 
 
 def _card(b: Browser, name: str) -> dict[str, Any]:

@@ -1,0 +1,48 @@
+"""Small inputs with known content that several test modules build the same way."""
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+
+def write_raw_robosuite(path: Path, T: int = 40,
+                        mutate: Callable[[h5py.File], None] | None = None) -> Path:
+    """A tiny raw robosuite file as collect_human_demonstrations.py writes it (one demo of
+    ``T`` steps); ``mutate`` may damage it before it is closed."""
+    rng = np.random.default_rng(0)
+    states = np.zeros((T, 32))
+    states[:, 0] = np.arange(T) * 0.05
+    states[:, 1:8] = [0, 0.2, 0, -2.6, 0, 2.9, 0.78]
+    states[:, 1:8] += np.cumsum(rng.normal(0, 0.01, (T, 7)), axis=0)
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env"] = "Lift"
+        data.attrs["env_info"] = json.dumps({"control_freq": 20})
+        g = data.create_group("demo_1")
+        g.attrs["model_file"] = "<mujoco model='x'/>"
+        g.create_dataset("states", data=states)
+        g.create_dataset("actions", data=rng.uniform(-1, 1, (T, 7)))
+        if mutate is not None:
+            mutate(f)
+    return path
+
+
+def target_episodes(n: int, lengths: tuple[int, int], seed: int = 0
+                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(states, actions) of ``n`` episodes of 3 joints that follow absolute position targets
+    with no delay (s_t moves 60 % of the way to a_{t-1}); lengths drawn from ``lengths``."""
+    rng = np.random.default_rng(seed)
+    S, A = [], []
+    for _ in range(n):
+        T = int(rng.integers(*lengths))
+        a = np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0)
+        s = np.zeros_like(a)
+        for t in range(1, T):
+            s[t] = s[t - 1] + 0.6 * (a[t - 1] - s[t - 1])
+        S.append(s)
+        A.append(a)
+    return S, A
