@@ -55,6 +55,9 @@ def cmd_repair(args: argparse.Namespace) -> int:
 
     src, dst = Path(args.input), Path(args.output)
     check_paths(args, [args.input], **_outputs(src, args.output))
+    by_parts = args.per_segment or args.per_session or args.per_channel or args.subframe
+    if by_parts:
+        return _repair_parts(args, src, dst)
     forced = args.shift != "auto" and args.force
     if args.force and args.shift == "auto":
         raise WriterError("--force needs an explicit --shift N (the audit's estimate is only "
@@ -97,6 +100,50 @@ def cmd_repair(args: argparse.Namespace) -> int:
             f"confidence {report.confidence:.3f}")
     print(f"actsync repair: wrote {dst} (repair shift {shift:+d}"
           + (f", forced; {seen})" if forced else f", confidence {prov['confidence']:.3f})"))
+    return 0
+
+
+def _repair_parts(args: argparse.Namespace, src: Path, dst: Path) -> int:
+    """``repair --per-segment | --per-session | --per-channel | --subframe``: every part by
+    its own shift, where its own verdict allows it (or with --force)."""
+    from ..core import audit
+    from ..core.errors import ConfigError
+    from ..core.parts import plan_parts
+    from ..io import write_relabelled
+    from ..io.lerobot import is_lerobot
+
+    if args.per_segment and args.per_session:
+        raise ConfigError("--per-segment and --per-session exclude each other: the segments "
+                          "are found over all sessions; choose one")
+    if args.shift != "auto":
+        raise ConfigError("--shift N repairs the whole input by one shift; leave it out with "
+                          "--per-segment, --per-session, --per-channel or --subframe")
+    if is_lerobot(src):
+        raise ConfigError(f"{src}: a repair by parts writes RoboMimic HDF5; for a LeRobot "
+                          f"dataset repair one reviewed shift with --shift N --force")
+    cfg = audit_config(args)
+    corpus = load_inputs(args, [args.input])
+    report = audit(corpus, config=cfg)
+    by = "segment" if args.per_segment else "session" if args.per_session else None
+    plan = plan_parts(corpus, report, cfg, by=by, per_channel=args.per_channel,
+                      force=args.force, subframe=args.subframe)
+    what = ", ".join(f"{p['part']}: {p['shift']:+d}" + ("" if p["repaired"] else " kept")
+                     for p in plan.parts)
+    if not plan.repaired:
+        info(f"actsync repair: refused, nothing written: no part needs and allows a repair "
+             f"({'; '.join(p['part'] + ': ' + p['why'] for p in plan.parts)})")
+        return EXIT_REFUSED
+    prov = {"operation": "repair", "by": by or "corpus", "per_channel": args.per_channel,
+            "subframe": args.subframe, "forced": args.force, "decision": report.decision,
+            "audit_shift": report.shift, "confidence": report.confidence,
+            "estimator": cfg.estimator, "parts": plan.parts}
+    write_relabelled(src, dst, plan.offsets, prov)
+    print(f"actsync repair: wrote {dst} by parts ({what})")
+    for p in plan.parts:
+        print(f"  {p['part']} (episodes {p['episodes'][0]}..{p['episodes'][-1]}, dims "
+              f"{p['action_dims'][0]}-{p['action_dims'][-1]}): "
+              + (f"repaired by {p['repair_offset']:+g}" if p["repaired"] else "kept")
+              + f"; {p['why']}")
     return 0
 
 
@@ -167,7 +214,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--shift", default="auto", metavar="auto|N",
                    help="repair shift r (default auto: the audit's estimate)")
     p.add_argument("--force", action="store_true",
-                   help="with --shift N: write even when the audit does not decide repair")
+                   help="with --shift N: write even when the audit does not decide repair; "
+                        "with --per-*: also repair parts whose own verdict is inspect or warn")
+    parts = p.add_argument_group("repair by parts (each part by its own shift, where its "
+                                 "own verdict allows it)")
+    parts.add_argument("--per-segment", action="store_true",
+                       help="each run of constant shift (the report's segments)")
+    parts.add_argument("--per-session", action="store_true",
+                       help="each session, audited on its own")
+    parts.add_argument("--per-channel", action="store_true",
+                       help="each channel (the report's channels) by its own shift")
+    parts.add_argument("--subframe", action="store_true",
+                       help="write interpolated labels at the real-valued shift_subframe "
+                            "(default: the integer shift)")
     add_overwrite_option(p)
     add_audit_options(p)
     add_input_options(p)

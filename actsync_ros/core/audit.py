@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -12,12 +12,14 @@ from threadpoolctl import threadpool_limits
 from .action_models import (ActionGroup, action_groups, expected_frames, group_corpus,
                             resolve_max_shift, target_compatible)
 from .config import AuditConfig
-from .corpus import Corpus
+from .corpus import Corpus, Episode
 from .design import build_design
 from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
+from .evidence import EpisodeLosses, Subframe, episode_costs, subframe, vertex
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import select_shift
+from .segments import Run, find_runs
 
 __all__ = ["audit", "estimate", "Estimate", "decide"]
 
@@ -31,6 +33,7 @@ class Estimate(NamedTuple):
     n_pairs: int
     action_model: str = "delta"
     model_reason: str = ""
+    evidence: EpisodeLosses | None = None     # per-episode losses (ridge), for the intervals
 
 
 def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
@@ -90,6 +93,8 @@ def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
     params = config.estimator_params()
     if model == "target":
         params["action_model"] = "target"
+    if config.estimator == "ridge":
+        params["per_episode"] = True
     est = make_estimator(config.estimator, **params)
     # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
     with threadpool_limits(limits=1, user_api="blas"):
@@ -107,7 +112,8 @@ def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
         coupling = float(max(gains)) if gains else None
     elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
         coupling = float(1.0 - sel.best / est.baseline_)
-    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, n_pairs)
+    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, n_pairs,
+                    evidence=getattr(est, "episode_losses_", None))
 
 
 def _fmt_shift(s: SessionEstimate) -> str:
@@ -115,9 +121,10 @@ def _fmt_shift(s: SessionEstimate) -> str:
 
 
 def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
-           sessions: list[SessionEstimate], sessions_agree: bool
-           ) -> tuple[Decision, list[str]]:
-    """The deployment rule as a ladder; the first rung that applies decides."""
+           sessions: list[SessionEstimate], sessions_agree: bool,
+           runs: Sequence[Run] = ()) -> tuple[Decision, list[str]]:
+    """The deployment rule as a ladder; the first rung that applies decides. ``runs``: the
+    runs of constant shift when the latency changes during collection."""
     n = corpus.n_episodes
     unusable = corpus.meta.get("unusable") if n == 0 else None
     if isinstance(unusable, list) and unusable:
@@ -136,6 +143,8 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
                      and (s.confidence or 0) >= config.abstain_confidence]
         return "abstain", ["sessions disagree: " + ", ".join(_fmt_shift(s) for s in confident)
                            + "; audit and repair each session separately"]
+    if len(runs) > 1:
+        return "inspect", [_changed(runs, corpus)]
     if est.coupling is not None and est.coupling < config.min_coupling:
         return "abstain", [f"weak action-state coupling: the best shift explains "
                            f"{est.coupling:.3f} of the held-out state change "
@@ -171,6 +180,20 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
                            f"inspect before rewriting, or repair with --shift {est.shift} --force"]
     return "repair", [f"confident homogeneous shift {est.shift:+d} on {n} episodes: "
                       f"safe to repair"]
+
+
+def _changed(runs: Sequence[Run], corpus: Corpus) -> str:
+    eps = getattr(corpus, "episodes", None) or ()
+
+    def at(k: int) -> str:
+        return f"episode {k}" + (f" ({eps[k].episode_id})" if k < len(eps) and
+                                 eps[k].episode_id else "")
+
+    parts = ", ".join(f"{r.shift:+d} on episodes {r.start}-{r.stop - 1} (confidence "
+                      f"{r.confidence:.2f})" for r in runs)
+    where = ", ".join(at(r.start) for r in runs[1:])
+    return (f"latency changes during collection, at {where}: shift {parts}; not repaired "
+            f"as a whole: repair each part with repair --per-segment, or inspect the logs")
 
 
 def _target_without_expected(est: Estimate, corpus: Corpus, config: AuditConfig
@@ -359,20 +382,95 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
             sessions.append(SessionEstimate(sid, sub.n_episodes,
                                             None if e is None else e.shift,
                                             None if e is None else e.confidence))
+    detail, runs = _latency(corpus, cfg, est)
     return report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
                      n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
-                     period_s=corpus.period_s, meta=corpus.meta)
+                     period_s=corpus.period_s, meta=corpus.meta, subframe=detail, runs=runs)
+
+
+class _Part(NamedTuple):
+    """A run of constant shift and its own audit (None for the whole corpus)."""
+
+    run: Run
+    estimate: Estimate | None
+    decision: Decision
+    reasons: tuple[str, ...]
+
+
+def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
+             ) -> tuple[Subframe | None, list[_Part]]:
+    """The sub-frame estimate with its interval, and the runs of constant shift (one run
+    when the latency does not change)."""
+    if est is None or est.evidence is None:
+        return None, []
+    fine = _fine_fits(corpus, cfg, est)
+    sub = subframe(est.shifts, est.shift, est.evidence, fine, seed=cfg.seed)
+    whole = Run(0, corpus.n_episodes, est.shift, est.confidence)
+    fits: dict[tuple[int, int], Estimate | None] = {}
+    fixed = dataclasses.replace(cfg, action_model=est.action_model)
+
+    def audit_run(a: int, b: int) -> tuple[int, float] | None:
+        try:
+            e = estimate(corpus.subset(corpus.episodes[a:b]), fixed)
+        except CorpusError:
+            e = None
+        fits[(a, b)] = e
+        return None if e is None else (e.shift, e.confidence)
+
+    runs = find_runs(episode_costs(est.evidence), est.shifts, whole, audit_run, cfg.tau)
+    if len(runs) == 1:
+        return sub, []
+    parts = []
+    for r in runs:
+        e = fits.get((r.start, r.stop))
+        part = corpus.subset(corpus.episodes[r.start:r.stop])
+        one = [SessionEstimate("segment", part.n_episodes, r.shift, r.confidence)]
+        d, why = decide(e, part, fixed, one, True)
+        parts.append(_Part(r, e, d, tuple(why)))
+    return sub, parts
+
+
+def _fine_fits(corpus: Corpus, cfg: AuditConfig, est: Estimate
+               ) -> list[tuple[float, EpisodeLosses]] | None:
+    """Where every episode carries its state re-gridded between the commands
+    (``Episode.substates``), one fit per fraction of a frame (the estimate's own first)."""
+    keys = corpus.state_keys
+    subs = [e.substates for e in corpus.episodes]
+    if est.evidence is None or any(s is None or any(k not in s for k in keys) for s in subs):
+        return None
+    widths = {int(np.asarray(s[k]).shape[1]) for s in subs if s is not None for k in keys}
+    if len(widths) != 1 or (n_sub := widths.pop()) < 2:
+        return None
+    out: list[tuple[float, EpisodeLosses]] = [(0.0, est.evidence)]
+    for j in range(1, n_sub):
+        eps = [Episode(states={k: np.asarray(s[k])[:, j] for k in keys}, actions=e.actions,
+                       episode_id=e.episode_id, session=e.session)
+               for e, s in zip(corpus.episodes, subs) if s is not None]
+        f = _fit(build_design(corpus.with_episodes(eps)), cfg, est.action_model)
+        if f.evidence is None:
+            return None
+        out.append((j / n_sub, f.evidence))
+    return out
 
 
 def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Corpus,
               cfg: AuditConfig, *, inputs: tuple[str, ...], n_episodes: int, n_samples: int,
-              period_s: float | None, meta: Mapping[str, Any] | None) -> AuditReport:
+              period_s: float | None, meta: Mapping[str, Any] | None,
+              subframe: Subframe | None = None, runs: Sequence[Any] = ()) -> AuditReport:
     """The decision on an estimate and its per-session estimates, as a report (the sizes
-    given apart from ``corpus``: the sharded engine never holds the whole corpus)."""
+    given apart from ``corpus``: the sharded engine never holds the whole corpus).
+    ``subframe`` and ``runs`` (`_latency`) add the sub-frame estimate and the runs of
+    constant shift; without them the sub-frame estimate is the parabola vertex of the
+    score curve, with no interval."""
     confident = {s.shift for s in sessions
                  if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
     agree = len(confident) <= 1
-    decision, reasons = decide(est, corpus, cfg, sessions, agree)
+    decision, reasons = decide(est, corpus, cfg, sessions, agree,
+                               [p.run for p in runs])
+    if subframe is None and est is not None:
+        v = vertex(est.shifts.astype(np.float64), est.scores)
+        subframe = Subframe(v, None, None, "parabola through the control-rate scores", 0.0)
+    segments = _segments(runs, est, corpus, decision, period_s)
     scores: tuple[ShiftScore, ...]
     if est is None:
         scores = tuple(ShiftScore(int(r), None) for r in range(-cfg.max_shift, cfg.max_shift + 1))
@@ -391,7 +489,36 @@ def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Cor
         action_model=cfg.action_model if est is None else est.action_model,
         action_model_reason="" if est is None else est.model_reason,
         max_shift_s=None if period_s is None else round(cfg.max_shift * period_s, 9),
-        expected_shift=_expected_or_none(cfg, corpus))
+        expected_shift=_expected_or_none(cfg, corpus),
+        shift_subframe=None if subframe is None else subframe.shift_subframe,
+        shift_interval=None if subframe is None else subframe.interval,
+        stability=None if subframe is None else subframe.stability,
+        subframe={} if subframe is None else {"method": subframe.method,
+                                               "resolution": round(subframe.resolution, 3)},
+        segments=segments)
+
+
+def _segments(parts: Sequence[Any], est: Estimate | None, corpus: Corpus, decision: Decision,
+              period_s: float | None) -> tuple[dict[str, Any], ...]:
+    """The report's ``segments``: the runs of constant shift, or the whole corpus as one."""
+    def ids(a: int, b: int) -> list[str] | None:
+        eps = getattr(corpus, "episodes", None)
+        if not eps or b > len(eps):
+            return None
+        return [eps[a].episode_id, eps[b - 1].episode_id]
+
+    def entry(a: int, b: int, shift: int, conf: float, dec: str) -> dict[str, Any]:
+        return {"episodes": [a, b - 1], "episode_ids": ids(a, b), "shift": int(shift),
+                "shift_s": None if period_s is None else round(shift * period_s, 9),
+                "confidence": round(float(conf), 6), "decision": dec}
+
+    if parts:
+        return tuple(entry(p.run.start, p.run.stop, p.run.shift, p.run.confidence,
+                           p.decision) for p in parts)
+    n = int(getattr(corpus, "n_episodes", 0) or 0)
+    if est is None or n == 0:
+        return ()
+    return (entry(0, n, est.shift, est.confidence, decision),)
 
 
 def _expected_or_none(cfg: AuditConfig, corpus: Corpus) -> int | None:

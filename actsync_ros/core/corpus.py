@@ -23,6 +23,12 @@ class Episode:
     state is the one reached after the final action); ``T_s == T`` is accepted, in which case the
     final action has no observed state change. ``timestamps`` (seconds, length T), when known,
     are the control-step times.
+
+    ``substates``, when the state was sampled faster than the commands (bags, the live
+    node), maps a feature name to an array of shape ``(T_s, n_sub, d)``: the same feature
+    re-gridded at ``j / n_sub`` of a control period after each step (``[:, 0]`` equals
+    ``states``). The audit searches the latency on that finer grid. Anything that rebuilds an
+    episode without them simply loses the finer grid (the control-rate estimate remains).
     """
 
     states: Mapping[str, FloatArray]
@@ -30,6 +36,7 @@ class Episode:
     episode_id: str = ""
     session: str = "default"
     timestamps: FloatArray | None = None
+    substates: Mapping[str, FloatArray] | None = None
 
     @property
     def n_steps(self) -> int:

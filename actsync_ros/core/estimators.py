@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, action_changes, demo_split, make_rng, shift_grid
 from .errors import ConfigError
+from .evidence import EpisodeLosses
 
 __all__ = ["ShiftEstimator", "RidgeHuberEstimator", "InSampleLagEstimator",
            "CorrelationEstimator", "VoteEstimator", "RandomEstimator", "ESTIMATORS",
@@ -85,13 +86,19 @@ def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
                              y_std: FloatArray, tr: NDArray[np.int64], va: NDArray[np.int64],
                              shifts: NDArray[np.int64], lags: int, alpha: float, delta: float,
-                             with_submodel: bool = False, min_local: int = 0
+                             with_submodel: bool = False, min_local: int = 0,
+                             per_episode: dict[str, FloatArray] | None = None
                              ) -> tuple[FloatArray, FloatArray | None]:
     """Held-out Huber score of a ridge fit from [shifted actions, covariates z] to y, for all
     shifts: per shift, the sufficient statistics of its valid training rows (one Gram matrix
     of [A, Z, Y]), then one batched solve, then the Huber loss on its valid held-out rows.
     Equivalent to fitting each shift separately on its valid rows. Working one shift at a time
-    keeps every temporary small (cache-sized), which is what makes this fast."""
+    keeps every temporary small (cache-sized), which is what makes this fast.
+
+    ``per_episode``, when given, is filled with the same losses summed per episode (E x S
+    arrays ``loss`` and, with the submodel, ``loss_sub``; ``rows``, the valid rows) over the
+    held-out rows and also the training rows, each scored by the fit of the training rows:
+    the evidence the episode-resampling intervals and the change-point search use."""
     S = len(shifts)
     if len(tr) == 0 or len(va) == 0:  # nothing to fit or to score on: no shift is scored
         return np.full(S, np.nan), (np.full(S, np.nan) if with_submodel else None)
@@ -164,6 +171,13 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
         # The actions-only model is a sub-block of the same centred system.
         Wa = np.linalg.solve(G[:, :pa, :pa], B[:, :pa])
         c0a = ym - np.einsum("sp,spy->sy", xm[:, :pa], Wa)
+    if per_episode is not None:
+        _episode_losses(per_episode, design, a_pad, zero, z_std, y_std, tr, m_tr,
+                        shifts, lags, delta, ok, W, c0, Wa, c0a)
+        ep_va = design.episode[va]
+        E = design.n_episodes
+        for j in range(S):
+            per_episode["rows"][:, j] += np.bincount(ep_va, weights=m_va[j], minlength=E)
     full = np.full(S, np.nan)
     sub = np.full(S, np.nan) if Wa is not None else None
     # Held-out rows: [Av | Zv], Av gathered per shift (zero rows where invalid); the loss of
@@ -188,13 +202,72 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
         pred += c0[j]
         pred -= Yv
         w = mj.astype(np.float64)
-        full[j] = float(w @ _huber_rows_inplace(pred, delta)) / (float(nv[j]) * dy)
+        h = _huber_rows_inplace(pred, delta)
+        full[j] = float(w @ h) / (float(nv[j]) * dy)
+        if per_episode is not None:
+            per_episode["loss"][:, j] += np.bincount(ep_va, weights=w * h, minlength=E)
         if sub is not None and Wa is not None and c0a is not None:
             pred_a = Av @ Wa[j]
             pred_a += c0a[j]
             pred_a -= Yv
-            sub[j] = float(w @ _huber_rows_inplace(pred_a, delta)) / (float(nv[j]) * dy)
+            h = _huber_rows_inplace(pred_a, delta)
+            sub[j] = float(w @ h) / (float(nv[j]) * dy)
+            if per_episode is not None:
+                per_episode["loss_sub"][:, j] += np.bincount(ep_va, weights=w * h,
+                                                             minlength=E)
     return full, sub
+
+
+def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: FloatArray,
+                    zero: int, z_std: FloatArray, y_std: FloatArray, rows: NDArray[np.int64],
+                    valid: NDArray[np.bool_], shifts: NDArray[np.int64], lags: int,
+                    delta: float, ok: NDArray[np.bool_], W: FloatArray, c0: FloatArray,
+                    Wa: FloatArray | None, c0a: FloatArray | None) -> None:
+    """Per episode and shift, the Huber loss of the training rows under the training fit,
+    and their number of valid rows (see `_ridge_scores_all_shifts`, which adds the held-out
+    rows while it scores them). A shift that could not be fit is NaN for every episode."""
+    E, S = design.n_episodes, len(shifts)
+    ep = design.episode[rows]
+    da = a_pad.shape[1]
+    pa = da * (lags + 1)
+    loss = np.full((E, S), np.nan)
+    loss_sub = np.full((E, S), np.nan) if Wa is not None else None
+    counts = np.zeros((E, S))
+    A = np.empty((len(rows), pa))
+    Al = A if lags == 0 else np.empty((len(rows), da))
+    Z, Y = z_std[rows], y_std[rows]
+    for j in range(S):
+        mj = valid[j]
+        counts[:, j] = np.bincount(ep, weights=mj, minlength=E)
+        if not ok[j]:
+            continue
+        loss[:, j] = 0.0
+        if loss_sub is not None:
+            loss_sub[:, j] = 0.0
+        for lag in range(lags + 1):
+            idx = np.where(mj, rows + (int(shifts[j]) - lag), zero)
+            np.take(a_pad, idx, axis=0, out=Al, mode="clip")
+            if lags:
+                A[:, lag * da:(lag + 1) * da] = Al
+        w = mj.astype(np.float64)
+        pred = A @ W[j, :pa]
+        if Z.shape[1]:
+            pred += Z @ W[j, pa:]
+        pred += c0[j]
+        pred -= Y
+        loss[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred, delta),
+                                  minlength=E)
+        if loss_sub is not None and Wa is not None and c0a is not None:
+            pred_a = A @ Wa[j]
+            pred_a += c0a[j]
+            pred_a -= Y
+            loss_sub[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred_a, delta),
+                                          minlength=E)
+    out["loss"] = loss
+    if loss_sub is not None:
+        out["loss_sub"] = loss_sub
+    out["rows"] = counts
+    out["dy"] = np.array(float(y_std.shape[1]))
 
 
 def _valid_rows(design: ShiftDesign, rows: NDArray[np.int64], shifts: NDArray[np.int64],
@@ -250,7 +323,7 @@ class RidgeHuberEstimator(_Base):
                  train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1,
                  action_lags: int = 0, state_covariate: bool = False,
                  velocity_covariate: bool = False, ensemble: bool = True,
-                 action_model: str = "delta") -> None:
+                 action_model: str = "delta", per_episode: bool = False) -> None:
         self.alpha = alpha
         self.delta = delta
         self.motion_percentile = motion_percentile
@@ -262,6 +335,7 @@ class RidgeHuberEstimator(_Base):
         self.velocity_covariate = velocity_covariate
         self.ensemble = ensemble
         self.action_model = action_model
+        self.per_episode = per_episode
 
     def _validate(self) -> None:
         if not self.alpha >= 0:
@@ -282,11 +356,17 @@ class RidgeHuberEstimator(_Base):
         n_splits = int(self.n_splits)
         comps: list[FloatArray] = []
         bases: list[FloatArray] = []
+        self.episode_losses_: EpisodeLosses | None = None
         for k in range(n_splits):
             train_ep = demo_split(design.n_episodes, self.train_frac, self.seed, k)
-            c, b = self._score_split(design, shifts, moving, design.rows_of(train_ep))
+            per: dict[str, FloatArray] | None = {} if self.per_episode and k == 0 else None
+            c, b = self._score_split(design, shifts, moving, design.rows_of(train_ep), per)
             comps.append(np.array(c))
             bases.append(np.array(b))
+            if per:
+                loss = [per["loss"]] + ([per["loss_sub"]] if len(c) > 1 else [])
+                self.episode_losses_ = EpisodeLosses(np.stack(loss), per["rows"], ~train_ep,
+                                                     float(per["dy"]))
         # Average over splits (a shift not finite in every split is not finite).
         self.components_ = np.mean(np.stack(comps), axis=0)            # C x S
         self.component_baselines_ = np.mean(np.stack(bases), axis=0)   # C
@@ -297,7 +377,8 @@ class RidgeHuberEstimator(_Base):
         return self
 
     def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64],
-                     moving: NDArray[np.bool_], train_rows: NDArray[np.bool_]
+                     moving: NDArray[np.bool_], train_rows: NDArray[np.bool_],
+                     per_episode: dict[str, FloatArray] | None = None
                      ) -> tuple[list[FloatArray], list[float]]:
         lags = int(self.action_lags)
         target = self.action_model == "target"
@@ -325,7 +406,7 @@ class RidgeHuberEstimator(_Base):
         scores, sub_scores = _ridge_scores_all_shifts(
             design, a_std, z_std, y_std, tr_all, va_all, shifts, lags, self.alpha, self.delta,
             with_submodel=self.velocity_covariate and self.ensemble and not target,
-            min_local=min_local)
+            min_local=min_local, per_episode=per_episode)
         # Coupling baseline: the same model without the actions (the train mean, or a ridge
         # on the non-action covariates) on the zero-shift rows.
         ok0 = design.pair_mask(0, lags + min_local) & usable

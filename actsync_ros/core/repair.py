@@ -12,7 +12,7 @@ from .corpus import Corpus, Episode
 from .errors import CorpusError
 
 __all__ = ["Relabel", "relabel_indices", "relabel_episode", "repair", "label_shift",
-           "kept_steps", "check_shift_keeps"]
+           "kept_steps", "check_shift_keeps", "relabel_actions", "relabel_episode_parts"]
 
 
 class Relabel(NamedTuple):
@@ -78,3 +78,42 @@ def label_shift(corpus: Corpus, k: int) -> Corpus:
     """Inject the contract's label shift k: a_t <- a_{t+k}. Undone by ``repair(., -k)`` up to
     trimming."""
     return repair(corpus, k)
+
+
+def relabel_actions(actions: NDArray[np.float64], offsets: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Steps kept and their new actions: column j of step t takes a_{t + offsets[j]} (linear
+    interpolation for a real offset); kept are the steps where every column's source lies
+    inside the episode."""
+    a = np.asarray(actions)
+    T = int(a.shape[0])
+    o = np.asarray(offsets, dtype=np.float64)
+    lo = max(0, int(np.ceil(-o.min() - 1e-9)))
+    hi = T - max(0, int(np.ceil(o.max() - 1e-9)))
+    keep = np.arange(lo, max(lo, hi), dtype=np.int64)
+    if not keep.size:
+        return keep, a[:0].copy()
+    if np.all(o == np.round(o)) and np.all(o == o[0]):
+        return keep, a[keep + int(o[0])]
+    out = np.empty((keep.size, a.shape[1]), dtype=np.float64)
+    for j in range(a.shape[1]):
+        x = keep + o[j]
+        i0 = np.clip(np.floor(x + 1e-9).astype(np.int64), 0, T - 1)
+        f = np.clip(x - i0, 0.0, 1.0)
+        i1 = np.minimum(i0 + 1, T - 1)
+        out[:, j] = (1.0 - f) * a[i0, j] + f * a[i1, j]
+    return keep, out.astype(a.dtype) if a.dtype.kind == "f" else out
+
+
+def relabel_episode_parts(ep: Episode, offsets: NDArray[np.float64]) -> Episode:
+    """An episode relabelled by per-dimension offsets (states trimmed to the kept steps)."""
+    keep, acts = relabel_actions(ep.actions, offsets)
+    if not keep.size:
+        raise CorpusError(f"episode {ep.episode_id or '?'} ({ep.n_steps} steps) is too short "
+                          f"for offsets {offsets.tolist()}")
+    lo, hi = int(keep[0]), int(keep[-1])
+    states = {k: v[lo:(hi + 2 if v.shape[0] > ep.n_steps else hi + 1)]
+              for k, v in ep.states.items()}
+    ts = None if ep.timestamps is None else ep.timestamps[keep]
+    return Episode(states=states, actions=acts, episode_id=ep.episode_id, session=ep.session,
+                   timestamps=ts)

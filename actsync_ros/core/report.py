@@ -47,6 +47,11 @@ class AuditReport:
     expected_shift: int | None = None             # declared offset (frames) decisions are
                                                   # relative to, target data only
     channels: tuple[dict[str, Any], ...] = ()     # per dimension group (arms, hands, ...)
+    shift_subframe: float | None = None           # the repair shift as a real number of frames
+    shift_interval: tuple[float, float] | None = None  # 95 %, resampling whole episodes
+    stability: float | None = None                # share of resamples whose integer pick is shift
+    subframe: dict[str, Any] = field(default_factory=dict)  # how shift_subframe was found
+    segments: tuple[dict[str, Any], ...] = ()     # runs of constant shift, collection order
 
     @property
     def repair_shift(self) -> int:
@@ -92,6 +97,14 @@ class AuditReport:
             "max_shift_s": self.max_shift_s,
             "expected_shift": self.expected_shift,
         }
+        out["shift_subframe"] = num(self.shift_subframe, 3)
+        out["shift_interval"] = (None if self.shift_interval is None
+                                 else [num(self.shift_interval[0], 3),
+                                       num(self.shift_interval[1], 3)])
+        out["stability"] = num(self.stability, 3)
+        if self.subframe:
+            out["subframe"] = dict(self.subframe)
+        out["segments"] = [dict(s) for s in self.segments]
         if self.channels:
             out["channels"] = [dict(c) for c in self.channels]
         out.update(self.extras)

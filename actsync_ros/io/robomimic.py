@@ -19,7 +19,8 @@ from numpy.typing import NDArray
 
 from .. import __version__
 from ..core.corpus import Corpus
-from ..core.repair import check_shift_keeps, relabel_indices
+from ..core.errors import CorpusError
+from ..core.repair import check_shift_keeps, relabel_actions, relabel_indices
 from .atomic import refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
 from .hdf5_read import (DEFAULT_STATE_KEYS, check_tree, demo_names, is_raw_robosuite,
@@ -40,17 +41,22 @@ def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:
 
 
 def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: NDArray[np.int64],
-                  source: NDArray[np.int64], is_demo_root: bool) -> None:
+                  source: NDArray[np.int64] | None, is_demo_root: bool,
+                  actions: NDArray[Any] | None = None) -> None:
     """Copy a demo group, trimming every per-step array (first dim == T) to ``keep``; the
-    ``actions`` dataset takes rows ``source`` instead."""
+    ``actions`` dataset takes rows ``source`` instead (or is ``actions``, when given)."""
     _copy_attrs(src.attrs, dst.attrs)
     for name, item in src.items():
         if isinstance(item, h5py.Group):
             _copy_trimmed(item, dst.create_group(name), T, keep, source, False)
             continue
         if item.shape and item.shape[0] == T:
-            rows = source if (is_demo_root and name == "actions") else keep
-            arr = item[()][rows]
+            root_actions = is_demo_root and name == "actions"
+            if root_actions and actions is not None:
+                arr = np.asarray(actions, dtype=item.dtype)
+            else:
+                rows = source if (root_actions and source is not None) else keep
+                arr = item[()][rows]
             ds = dst.create_dataset(name, data=arr, compression=item.compression,
                                     compression_opts=item.compression_opts)
             _copy_attrs(item.attrs, ds.attrs)
@@ -58,7 +64,8 @@ def _copy_trimmed(src: h5py.Group, dst: h5py.Group, T: int, keep: NDArray[np.int
             src.copy(item, dst, name=name)
 
 
-def _relabel_plan(src: Path, din: h5py.Group, offset: int) -> dict[str, int]:
+def _relabel_plan(src: Path, din: h5py.Group, offset: int | Mapping[str, NDArray[Any]]
+                  ) -> dict[str, int]:
     """Steps of every demo to relabel (name -> T), refusing a shift that would drop all of
     them or more than half."""
     plan: dict[str, int] = {}
@@ -70,26 +77,41 @@ def _relabel_plan(src: Path, din: h5py.Group, offset: int) -> dict[str, int]:
         if not isinstance(acts, h5py.Dataset) or not acts.shape:
             raise ReaderError(f"{src}: {name}/actions is not a per-step dataset")
         plan[name] = int(acts.shape[0])
-    check_shift_keeps(list(plan.values()), offset, what="demos")
+    if isinstance(offset, Mapping):
+        emptied = [n for n, T in plan.items() if n in offset and not _kept_by(T, offset[n])]
+        if len(emptied) * 2 > len(plan):
+            raise CorpusError(f"the repair by parts would drop {len(emptied)} of {len(plan)} "
+                              f"demos (too short for their shifts)")
+    else:
+        check_shift_keeps(list(plan.values()), offset, what="demos")
     return plan
 
 
-def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str, Any]
-                     ) -> dict[str, Any]:
+def _kept_by(T: int, offsets: NDArray[Any]) -> int:
+    o = np.asarray(offsets, dtype=np.float64)
+    return max(0, T - max(0, int(np.ceil(o.max() - 1e-9))) - max(0, int(np.ceil(-o.min() - 1e-9))))
+
+
+def write_relabelled(src: Path, dst: Path, offset: int | Mapping[str, NDArray[Any]],
+                     provenance: Mapping[str, Any]) -> dict[str, Any]:
     """Write a copy of ``src`` whose step t is labelled by a_{t+offset}, trimming invalid steps
     in every per-step array. Demos that become empty are dropped (and removed from masks); a
     shift that drops all demos or more than half of them is refused (``CorpusError``).
+    ``offset`` may also map demo names to one offset per action dimension (a repair by
+    parts, `core.parts`; real offsets interpolate); demos it does not name are copied.
     Atomic; refuses to overwrite the input. Returns the provenance record written."""
     src, dst = Path(src), Path(dst)
     refuse_same_file(src, dst)
-    offset = int(offset)
+    by_demo = offset if isinstance(offset, Mapping) else None
+    offset = 0 if isinstance(offset, Mapping) else int(offset)
     with open_hdf5(src) as fin:
         if not is_robomimic(fin) and not is_raw_robosuite(fin):
             raise ReaderError(f"{src}: not a RoboMimic dataset (no data/demo_N groups)")
         check_tree(fin, str(src))  # everything copied below resolves inside the file
-        plan = _relabel_plan(src, fin["data"], offset)
+        plan = _relabel_plan(src, fin["data"], offset if by_demo is None else by_demo)
         record = {"tool": "actsync_ros", "version": __version__, **provenance,
-                  "offset": offset, "source": str(src), "source_sha256": sha256_of(src),
+                  "offset": offset if by_demo is None else "by parts",
+                  "source": str(src), "source_sha256": sha256_of(src),
                   "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
         dropped: list[str] = []
         with hdf5_output(dst) as fout:
@@ -106,14 +128,20 @@ def write_relabelled(src: Path, dst: Path, offset: int, provenance: Mapping[str,
                     din.copy(din[name], dout, name=name)
                     continue
                 g, T = din[name], plan[name]
-                idx = relabel_indices(T, offset)
-                if len(idx.keep) == 0:
+                new_actions = None
+                if by_demo is not None and name in by_demo and np.any(by_demo[name] != 0):
+                    keep, new_actions = relabel_actions(g["actions"][()], by_demo[name])
+                    source = None
+                else:
+                    idx = relabel_indices(T, offset)
+                    keep, source = idx.keep, idx.source
+                if len(keep) == 0:
                     dropped.append(name)
                     continue
                 out = dout.create_group(name)
-                _copy_trimmed(g, out, T, idx.keep, idx.source, True)
-                out.attrs["num_samples"] = len(idx.keep)
-                total += len(idx.keep)
+                _copy_trimmed(g, out, T, keep, source, True, new_actions)
+                out.attrs["num_samples"] = len(keep)
+                total += len(keep)
             dout.attrs["total"] = total
             record["dropped_demos"] = dropped
             dout.attrs["actsync_provenance"] = json.dumps(record)
