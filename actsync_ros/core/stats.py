@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from .corpus import Corpus
 from .design import ShiftDesign, action_changes, build_design, column_maxima, demo_split
 from .errors import ConfigError, CorpusError
+from .evidence import EpisodeLosses
 from .estimators import _huber_rows_inplace, _huber_sum, _valid_rows, combine_curves
 
 __all__ = ["Moments", "FitSpec", "Standard", "Solution", "ShardFit", "fit_sharded",
@@ -144,6 +145,7 @@ class ShardFit:
     component_baselines_: FloatArray
     baseline_: float | None
     n_pairs: int
+    episode_losses_: EpisodeLosses | None = None   # held-out rows only (no training rows)
 
 
 # --- per-shard passes (pure functions of one shard and small arguments) -----------------
@@ -262,9 +264,11 @@ def gram(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard
 
 
 def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol: Solution,
-          delta: float) -> tuple[FloatArray, FloatArray, IntArray, FloatArray]:
+          delta: float) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]:
     """Per shift: the Huber loss summed over the valid held-out rows (full model, actions-only
-    sub-model) and their count; the baseline's and the mean-only model's summed losses."""
+    sub-model) and their count; the baseline's and the mean-only model's summed losses; and
+    per episode of the shard (3 x E x S: full, sub-model, valid rows) the same held-out sums,
+    for the episode-resampling interval (`evidence.subframe`)."""
     pr = _Prepared(_design(corpus, spec.exponents, spec.motion_sd), spec, train_ep, std)
     shifts, lags = spec.shifts, spec.lags
     pa = pr.a_std.shape[1] * (lags + 1)
@@ -272,12 +276,16 @@ def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol
     S = len(shifts)
     full, sub = np.zeros(S), np.zeros(S)
     nv = np.zeros(S, dtype=np.int64)
+    E = pr.design.n_episodes
+    per = np.zeros((3, E, S))
     if len(pr.va):
         m_va = _valid_rows(pr.design, pr.va, shifts, lags, pr.min_local)
         for j in range(S):
             rows = pr.va[m_va[j]]
             if not sol.ok[j] or len(rows) == 0:
                 continue
+            ep = pr.design.episode[rows]
+            per[2, :, j] = np.bincount(ep, minlength=E)
             Av = pr.actions_at(rows, int(shifts[j]), lags)
             Yv = pr.y_std[rows]
             pred = Av @ sol.W[j, :pa]
@@ -285,13 +293,17 @@ def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol
                 pred += pr.z_std[rows] @ sol.W[j, pa:]
             pred += sol.c0[j]
             pred -= Yv
-            full[j] = float(_huber_rows_inplace(pred, delta).sum())
+            h = _huber_rows_inplace(pred, delta)
+            full[j] = float(h.sum())
+            per[0, :, j] = np.bincount(ep, weights=h, minlength=E)
             nv[j] = len(rows)
             if sol.Wa is not None and sol.c0a is not None:
                 pred_a = Av @ sol.Wa[j]
                 pred_a += sol.c0a[j]
                 pred_a -= Yv
-                sub[j] = float(_huber_rows_inplace(pred_a, delta).sum())
+                h = _huber_rows_inplace(pred_a, delta)
+                sub[j] = float(h.sum())
+                per[1, :, j] = np.bincount(ep, weights=h, minlength=E)
     base = np.zeros(2)
     if len(pr.va0) and sol.ym0 is not None:
         Yv0 = pr.y_std[pr.va0]
@@ -301,7 +313,7 @@ def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol
             pred0 = np.broadcast_to(sol.ym0, Yv0.shape)
         base[0] = float(_huber_sum(Yv0 - pred0, delta).sum())
         base[1] = float(_huber_sum(Yv0 - sol.ym0, delta).sum())
-    return full, sub, nv, base
+    return full, sub, nv, base, per
 
 
 # --- the reduction ----------------------------------------------------------------------
@@ -444,7 +456,8 @@ def _split_masks(n_eps: Sequence[int], train: BoolArray) -> list[BoolArray]:
 
 
 def _score_split(run: RunShards, spec: FitSpec, train_eps: list[BoolArray], alpha: float,
-                 delta: float) -> tuple[list[FloatArray], list[float], int]:
+                 delta: float, evidence: list[EpisodeLosses] | None = None
+                 ) -> tuple[list[FloatArray], list[float], int]:
     S = len(spec.shifts)
     tm = run(train_moments, [(spec, t) for t in train_eps])
     a_mu, a_sd = merge_all([x[0] for x in tm]).scale()
@@ -473,6 +486,11 @@ def _score_split(run: RunShards, spec: FitSpec, train_eps: list[BoolArray], alph
     nv = np.sum([h[2] for h in hub], axis=0)
     bsum = np.sum([h[3] for h in hub], axis=0)
     scored = sol.ok & (nv > 0)
+    if evidence is not None:
+        per = np.concatenate([h[4] for h in hub], axis=1)          # 3 x E x S
+        loss = per[:2] if spec.submodel else per[:1]
+        loss = np.where(scored[None, None, :], loss, np.nan)
+        evidence.append(EpisodeLosses(loss, per[2], ~np.concatenate(train_eps), float(dy)))
     with np.errstate(invalid="ignore", divide="ignore"):
         full = np.where(scored, full_sum / (nv * dy), np.nan)
         sub = np.where(scored, sub_sum / (nv * dy), np.nan)
@@ -527,9 +545,11 @@ def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray, params: 
     comps: list[FloatArray] = []
     bases: list[FloatArray] = []
     n_pairs = 0
+    evidence: list[EpisodeLosses] = []
     for k in range(n_splits):
         train = demo_split(total, train_frac, None if seed is None else int(seed), k)
-        c, b, n_pairs = _score_split(run, spec, _split_masks(n_eps, train), alpha, delta)
+        c, b, n_pairs = _score_split(run, spec, _split_masks(n_eps, train), alpha, delta,
+                                     evidence if k == 0 else None)
         comps.append(np.array(c))
         bases.append(np.array(b))
     components = np.mean(np.stack(comps), axis=0)
@@ -537,4 +557,4 @@ def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray, params: 
     return ShardFit(shifts_=shifts, scores_=combine_curves(components), components_=components,
                     component_baselines_=baselines,
                     baseline_=float(baselines[0]) if len(components) == 1 else None,
-                    n_pairs=n_pairs)
+                    n_pairs=n_pairs, episode_losses_=evidence[0] if evidence else None)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.action_models import action_groups, resolve_max_shift
 from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, report_of
+from ..core.evidence import subframe
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
@@ -265,10 +266,15 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
             e = found[sid]
             sessions.append(SessionEstimate(sid, len(members), None if e is None else e.shift,
                                             None if e is None else e.confidence))
+    # The interval from the held-out episodes' losses (as the in-memory audit). The
+    # change-point search needs every episode's evidence and refits of its parts, which
+    # this engine does not compute: its report has one segment (docs/scale.md).
+    sub = (None if est is None or est.evidence is None
+           else subframe(est.shifts, est.shift, est.evidence, seed=cfg.seed))
     return report_of(est, sessions, corpus, cfg, inputs=summary.inputs,
                      n_episodes=summary.n_episodes,
                      n_samples=sum(sum(s.info.n_steps) for s in shards),
-                     period_s=summary.period_s, meta=meta)
+                     period_s=summary.period_s, meta=meta, subframe=sub)
 
 
 def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:
@@ -292,4 +298,5 @@ def _fit(run: _Runner, config: AuditConfig, model: str) -> Estimate:
     gains = [1.0 - c[j] / b for c, b in zip(est.components_, est.component_baselines_)
              if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
     coupling = float(max(gains)) if gains else None
-    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, est.n_pairs)
+    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, est.n_pairs,
+                    evidence=est.episode_losses_)

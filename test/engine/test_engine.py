@@ -44,6 +44,10 @@ def _same(local, other) -> None:  # type: ignore[no-untyped-def]
     assert (other.shift, other.decision, other.action_model) == \
         (local.shift, local.decision, local.action_model)
     assert other.confidence == pytest.approx(local.confidence, rel=1e-9)
+    # the sub-frame estimate and its episode-resampled interval travel as per-episode sums
+    assert other.shift_subframe == pytest.approx(local.shift_subframe, abs=1e-9)
+    assert other.shift_interval == pytest.approx(local.shift_interval, abs=1e-9)
+    assert other.stability == local.stability
     assert [(s.id, s.n_episodes, s.shift) for s in other.sessions] == \
         [(s.id, s.n_episodes, s.shift) for s in local.sessions]
     da, db = local.to_dict(), other.to_dict()
