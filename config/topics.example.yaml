@@ -32,3 +32,6 @@ bags:
   fixed_blocks: false             # true: cut every run into block_steps blocks, the remainder
                                   # joining the last (the live monitor's window does this)
   session: null                   # session name of this bag (default: the bag's name)
+  subframe_n: 10                  # state at least 2x the command rate: also re-gridded at
+                                  # j/subframe_n of a period (sub-frame latency); 1: off
+  subframe_max_rows: 400000       # no finer grid above this many rows (bounded memory)

@@ -30,8 +30,10 @@ from .msgtypes import (COMMAND_TYPES, JOINT_FIELDS, JOINT_STATE, MSG_TYPES, SCAL
                        STATE_TYPES, Field, feature_name, field_of)
 from .rawdecode import BatchDecoder, RawBatch
 from .errors import ReaderError
-from .grid import (Cleaner, GridPolicy, Sampler, StreamCounts, cut_blocks, grid_rows, hold_last,
-                   nearest, plan_grid, sample_all)
+from .grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, Cleaner, EpisodeSpan, GridPlan, GridPolicy,
+                   Sampler, StreamCounts, Subgrid, cut_blocks, fast_enough, grid_rows,
+                   hold_last, nearest, plan_grid, sample_all, sample_subgrid, span_rows,
+                   subgrid_rows)
 from .resample import median_period
 
 __all__ = ["BagConfig", "Stream", "BACKENDS", "read_bag", "open_bag", "bag_topics",
@@ -101,6 +103,12 @@ class BagConfig:
     fixed_blocks: bool = False          # cut every run into block_steps blocks (the remainder
     #                                     joins the last), as the live monitor's window does
     session: str | None = None          # session name (default: the bag's name)
+    subframe_n: int = SUBFRAME_N        # state re-gridded at j/subframe_n of a period after
+    #                                     each command when the state is at least twice as
+    #                                     fast (Episode.substates); 1: control ticks only
+    subframe_max_rows: int = SUBFRAME_MAX_ROWS  # no finer grid above this many fine rows
+    #                                     (commands x subframe_n x state streams): memory
+    #                                     stays bounded
 
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any] | None, base: BagConfig | None = None
@@ -127,7 +135,7 @@ class BagConfig:
                 ch[k] = str(v)
             elif k in ("gap_s", "block_s", "min_s"):
                 ch[k] = _positive(v, where)
-            elif k in ("block_steps", "min_steps"):
+            elif k in ("block_steps", "min_steps", "subframe_n", "subframe_max_rows"):
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise ConfigError(f"{where}: expected a positive integer, got {v!r}")
                 ch[k] = v
@@ -884,6 +892,10 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
                            f"runs, {stats.get('steps_uncovered', 0)} not covered; check the "
                            f"topics, gap_s and min_steps)")
     record.update(stats)
+    record.setdefault("subframe", {"n_sub": cfg.subframe_n, "state_rate_hz": None,
+                                   "command_rate_hz": None, "rows": 0,
+                                   "max_rows": cfg.subframe_max_rows, "held": 0,
+                                   "skipped": "the commands are not usable"})
     record["n_episodes"] = len(episodes)
     meta: dict[str, Any] = {"bags": [record]}
     if not episodes:
@@ -899,7 +911,19 @@ def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[s
               ) -> tuple[list[Episode], dict[str, Any]]:
     """The episodes on the command grid and their counts; _Unusable when there is too little
     data, ReaderError when the data are malformed. State streams are sampled block by block
-    (their counts land in ``sampled``)."""
+    (their counts land in ``sampled``).
+
+    The finer grid (``Episode.substates``): when every state stream's median sample interval
+    is at most half the command period and ``commands x subframe_n x state streams`` fits in
+    ``subframe_max_rows``, each state stream is sampled at ``j / subframe_n`` of a period
+    after every grid point in the same single pass (the grid points are its column 0, so
+    ``states`` are unchanged, bit for bit). The grid points alone decide which episodes and
+    rows there are, as without it. A fine sample the stream does not cover (in practice an
+    offset of an episode's last row, the state after its final action, that reaches into a
+    silence or past the end of the stream) repeats the last state sample before it, never an
+    interpolation across the silence; such samples are counted in ``subframe.held``. The
+    record's ``subframe`` says the rates, the size, and why there is no finer grid
+    (``skipped``, None when the episodes have one)."""
     act_sink = next(s for s in sinks if s.role == "action")
     cmd = cleaned["action:action"]
     _usable(path, act_sink, cmd.counts, 2, "command")
@@ -929,35 +953,96 @@ def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[s
         raise ReaderError(f"{path}: commands on {act_sink.topic} {err}") from err
     usable = np.ones(len(plan.times), dtype=bool)
     samplers: list[tuple[_Sink, Sampler]] = []
+    n_state = sum(s.role == "state" for s in sinks)
+    fine_rows = len(plan.times) * cfg.subframe_n * n_state
+    fine = cfg.subframe_n > 1 and fine_rows <= cfg.subframe_max_rows
+    subgrids: dict[str, Subgrid] = {}
     for s in sinks:
         if s.role not in _ROLES_SAMPLED:
             continue
-        smp, cl = sample_all(plan.times, s.buf.blocks(), cfg.gap_s)
+        if fine and s.role == "state":  # one pass: the grid points are its column 0
+            smp, cl, subgrids[s.key] = sample_subgrid(plan.times, period, cfg.subframe_n,
+                                                      s.buf.blocks(), cfg.gap_s)
+            covered = subgrids[s.key].covered[:, 0]
+        else:
+            smp, cl = sample_all(plan.times, s.buf.blocks(), cfg.gap_s)
+            covered = smp.covered
         sampled[s.key] = (smp, _counts(s, cl.counts, smp.kept))
         _usable(path, s, sampled[s.key][1], 2,
                 "state" if s.role == "state" else "observation")
-        usable &= smp.covered
+        usable &= covered
         samplers.append((s, smp))
+    subframe = _subframe_record(cfg, period, fine_rows,
+                                [(s, smp) for s, smp in samplers if s.role == "state"])
     if sim is not None:
         _usable(path, sim[0], sim[1].counts, 1, "simulator state")
         sim_idx, dist = nearest(sim[1].t, plan.times)
         usable &= dist <= 0.5 * period + 1e-9
     spans, uncovered, short = cut_blocks(plan, usable, policy)
     episodes: list[Episode] = []
+    held = 0
     for span in spans:
         seg = plan.segments[span.segment]
-        states = {s.key: _finite(path, s, smp, grid_rows(smp, plan, span))
-                  for s, smp in samplers}
+        states, substates = _span_states(path, plan, span, samplers, subgrids)
+        if subframe["skipped"] is None:
+            held += sum(int((~g.covered[span_rows(plan, span)]).sum())
+                        for g in subgrids.values())
+        else:
+            substates = None
         if sim is not None:
             at = seg.offset + span.start
             states[SIM_STATE_KEY] = sim[1].x[sim_idx[at:at + span.stop - span.start + 1]]
         episodes.append(Episode(states=states, actions=seg.actions[span.start:span.stop],
                                 episode_id=f"episode_{len(episodes)}", session=name,
-                                timestamps=seg.grid[span.start:span.stop].copy()))
+                                timestamps=seg.grid[span.start:span.stop].copy(),
+                                substates=substates))
+    if subframe["skipped"] is None:
+        subframe["held"] = held
     return episodes, {"period_s": period, "n_commands": len(cmd.t),
                       "commands_filled": plan.filled, "steps_uncovered": uncovered,
                       "steps_dropped_short": short, "min_steps": policy.min_steps,
-                      "block_steps": policy.block_steps}
+                      "block_steps": policy.block_steps, "subframe": subframe}
+
+
+def _span_states(path: Path, plan: GridPlan, span: EpisodeSpan,
+                 samplers: list[tuple[_Sink, Sampler]], subgrids: Mapping[str, Subgrid]
+                 ) -> tuple[dict[str, FloatArray], dict[str, FloatArray] | None]:
+    """One episode's states at the grid points and, where there is a finer grid, its
+    substates (their column 0 is the states, bit for bit)."""
+    states: dict[str, FloatArray] = {}
+    substates: dict[str, FloatArray] = {}
+    for s, smp in samplers:
+        if s.key in subgrids:
+            rows = _finite(path, s, smp, subgrid_rows(subgrids[s.key], plan, span))
+            substates[s.key] = rows
+            states[s.key] = np.ascontiguousarray(rows[:, 0])
+        else:
+            states[s.key] = _finite(path, s, smp, grid_rows(smp, plan, span))
+    return states, substates or None
+
+
+def _subframe_record(cfg: BagConfig, period: float, fine_rows: int,
+                     samplers: Sequence[tuple[_Sink, Sampler]]) -> dict[str, Any]:
+    """What the bag record says of the finer grid: the slowest state rate, the command rate,
+    and why there is none (``skipped``; None when the episodes have substates)."""
+    periods = {s.topic: smp.median_period for s, smp in samplers}
+    known = [p for p in periods.values() if p]
+    slowest = max(known) if len(known) == len(periods) and known else None
+    rec: dict[str, Any] = {
+        "n_sub": cfg.subframe_n,
+        "state_rate_hz": None if slowest is None else round(1.0 / slowest, 3),
+        "command_rate_hz": round(1.0 / period, 3),
+        "rows": fine_rows, "max_rows": cfg.subframe_max_rows, "held": 0, "skipped": None}
+    slow = [t for t, p in periods.items() if not fast_enough(p, period)]
+    if cfg.subframe_n <= 1:
+        rec["skipped"] = "bags.subframe_n is 1"
+    elif slow:
+        rec["skipped"] = (f"state on {', '.join(slow)} is not sampled at least twice per "
+                          f"command period ({period:g} s)")
+    elif fine_rows > cfg.subframe_max_rows:
+        rec["skipped"] = (f"the finer grid would hold {fine_rows} rows, more than "
+                          f"bags.subframe_max_rows = {cfg.subframe_max_rows}")
+    return rec
 
 
 def _finite(path: Path, sink: _Sink, smp: Sampler, rows: FloatArray) -> FloatArray:

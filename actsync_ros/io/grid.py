@@ -23,7 +23,8 @@ from .errors import ReaderError
 
 __all__ = ["StreamCounts", "Cleaner", "Sampler", "Segment", "GridPlan", "GridPolicy",
            "EpisodeSpan", "plan_grid", "cut_blocks", "nearest", "hold_last", "split_by_gaps",
-           "sample_all", "grid_rows"]
+           "sample_all", "grid_rows", "SUBFRAME_N", "SUBFRAME_MAX_ROWS", "Subgrid",
+           "subgrid_times", "sample_subgrid", "span_rows", "subgrid_rows", "fast_enough"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -72,17 +73,38 @@ class Sampler:
     """One cleaned stream, fed in increasing blocks, sampled at sorted ``times``: the linear
     interpolation and whether each time lies inside the stream without a silence longer
     than ``gap_s`` or exactly on a sample (the same numbers ``np.interp`` over the whole
-    stream gives)."""
+    stream gives).
 
-    def __init__(self, times: FloatArray, gap_s: float) -> None:
+    With ``hold``, a time the stream does not cover takes the last sample at or before it
+    instead (nothing interpolated across a silence; past the end, once :meth:`finish` is
+    called, the last sample). The stream's median sample interval is kept as it passes
+    (:attr:`median_period`: exact for one block, else the count-weighted median of the
+    blocks' medians), so its rate is known after the one pass."""
+
+    def __init__(self, times: FloatArray, gap_s: float, hold: bool = False) -> None:
         self.times = np.asarray(times, dtype=np.float64)
         self.gap_s = gap_s
+        self.hold = hold
         self.values: FloatArray | None = None
         self.covered = np.zeros(len(self.times), dtype=bool)
         self._k = 0                       # times before this index are done
         self._prev: tuple[float, FloatArray] | None = None
         self.kept = 0
         self.max_abs = 0.0
+        self._steps: list[tuple[float, int]] = []   # (median interval, intervals) per block
+
+    @property
+    def median_period(self) -> float | None:
+        """The median interval between the stream's samples (None with fewer than two)."""
+        if not self._steps:
+            return None
+        if len(self._steps) == 1:
+            return self._steps[0][0]
+        med = np.array([m for m, _ in self._steps])
+        n = np.array([c for _, c in self._steps], dtype=np.float64)
+        order = np.argsort(med, kind="stable")
+        cum = np.cumsum(n[order])
+        return float(med[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
 
     def feed(self, t: FloatArray, x: FloatArray) -> None:
         if len(t) == 0:
@@ -99,6 +121,7 @@ class Sampler:
         self._prev = (float(t[-1]), x[-1].copy())
         if len(t) < 2:
             return
+        self._steps.append((float(np.median(np.diff(t))), len(t) - 1))
         k1 = int(np.searchsorted(self.times, t[-1], side="right"))
         g = self.times[self._k:k1]
         if len(g):
@@ -111,7 +134,17 @@ class Sampler:
             with np.errstate(over="ignore", invalid="ignore"):
                 for j in range(x.shape[1]):
                     self.values[self._k:k1, j] = np.interp(g, t, x[:, j])
+            if self.hold:
+                out = np.flatnonzero(~self.covered[self._k:k1])
+                if len(out):
+                    last = np.searchsorted(t, g[out], side="right") - 1
+                    self.values[self._k + out] = x[last]
         self._k = k1
+
+    def finish(self) -> None:
+        """With ``hold``: the times after the stream's last sample take that sample."""
+        if self.hold and self._prev is not None and self.values is not None:
+            self.values[self._k:] = self._prev[1]
 
 
 class Segment(NamedTuple):
@@ -261,11 +294,12 @@ def nearest(ts: FloatArray, g: FloatArray) -> tuple[NDArray[np.int64], FloatArra
 
 
 def sample_all(times: FloatArray, blocks: Iterable[tuple[FloatArray, FloatArray]],
-               gap_s: float) -> tuple[Sampler, Cleaner]:
+               gap_s: float, hold: bool = False) -> tuple[Sampler, Cleaner]:
     """Clean and sample one stream given as blocks of (stamps, rows) in arrival order."""
-    clean, sampler = Cleaner(), Sampler(times, gap_s)
+    clean, sampler = Cleaner(), Sampler(times, gap_s, hold)
     for t, x in blocks:
         sampler.feed(*clean(t, x))
+    sampler.finish()
     return sampler, clean
 
 
@@ -275,3 +309,68 @@ def grid_rows(sampler: Sampler, plan: GridPlan, span: EpisodeSpan) -> FloatArray
     assert sampler.values is not None
     return sampler.values[seg.offset + span.start:seg.offset + span.stop + 1]
 
+
+
+# --- the finer grid where the state is sampled faster than the commands -----------------------
+
+#: sub-steps per control period of the finer state grid (0.1 frame)
+SUBFRAME_N = 10
+#: the most rows of a finer grid (grid points x sub-steps x streams): bounded memory
+SUBFRAME_MAX_ROWS = 400_000
+
+
+class Subgrid(NamedTuple):
+    """One stream at ``j / n_sub`` of a period after each grid point, j = 0..n_sub-1
+    (column 0 is exactly what a :class:`Sampler` at the grid points gives)."""
+
+    n_sub: int
+    values: FloatArray   # (grid points, n_sub, d)
+    covered: BoolArray   # (grid points, n_sub): inside the stream without a silence
+
+
+def subgrid_times(times: FloatArray, period: float, n_sub: int) -> FloatArray:
+    """Every grid point followed by its ``n_sub - 1`` fractional offsets, one flat array."""
+    offsets = np.arange(n_sub) * (period / n_sub)
+    return (np.asarray(times, dtype=np.float64)[:, None] + offsets[None, :]).ravel()
+
+
+def sample_subgrid(times: FloatArray, period: float, n_sub: int,
+                   blocks: Iterable[tuple[FloatArray, FloatArray]], gap_s: float
+                   ) -> tuple[Sampler, Cleaner, Subgrid]:
+    """Clean and sample one stream on the finer grid in one pass.
+
+    Linear interpolation where the stream covers a time (the coverage rule of the grid
+    points); elsewhere the last sample at or before it (``Sampler`` with ``hold``), so an
+    offset that reaches into a silence or past the end repeats the state last seen rather
+    than one interpolated across the silence. The fine times stay sorted when grid points are
+    at least a period apart; jittered command stamps closer than that are sorted first."""
+    fine = subgrid_times(times, period, n_sub)
+    order = None if np.all(np.diff(fine) >= 0) else np.argsort(fine, kind="stable")
+    smp, clean = sample_all(fine if order is None else fine[order], blocks, gap_s, hold=True)
+    width = 0 if smp.values is None else smp.values.shape[1]
+    values = smp.values if smp.values is not None else np.zeros((len(fine), 0))
+    covered = smp.covered
+    if order is not None:
+        v, c = np.empty_like(values), np.empty_like(covered)
+        v[order], c[order] = values, covered
+        values, covered = v, c
+    n = len(times)
+    return smp, clean, Subgrid(n_sub, values.reshape(n, n_sub, width),
+                               covered.reshape(n, n_sub))
+
+
+def span_rows(plan: GridPlan, span: EpisodeSpan) -> slice:
+    """The rows of ``plan.times`` of one block and the point after it."""
+    seg = plan.segments[span.segment]
+    return slice(seg.offset + span.start, seg.offset + span.stop + 1)
+
+
+def subgrid_rows(sub: Subgrid, plan: GridPlan, span: EpisodeSpan) -> FloatArray:
+    """The finer grid of one block and the point after it, shape (rows, n_sub, d)."""
+    return sub.values[span_rows(plan, span)]
+
+
+def fast_enough(state_period: float | None, period: float) -> bool:
+    """Whether a state stream is sampled at least twice per control period (the finer grid
+    then holds real samples between the control ticks, not interpolation alone)."""
+    return state_period is not None and state_period <= 0.5 * period * (1 + 1e-3)

@@ -6,6 +6,12 @@ holding), the state s_j the state stream interpolated at t_j, the next state at 
 point. Silences longer than ``gap_factor`` periods in either stream split the window; each run
 is cut into blocks of ``block_steps`` control steps (the remainder joins the last block) that
 serve as the pseudo-episodes the audit's demo-level held-out split needs.
+
+When the state stream is sampled at least twice per control period (median interval), the
+episodes also carry ``substates``: the state at ``j / n_sub`` of a period after each grid
+point, taken by ``io.grid.sample_subgrid`` in the same pass (column 0 is ``states``), so the
+audit can search the latency below one frame. This happens only when a window is audited,
+never in the subscription callbacks.
 """
 from __future__ import annotations
 
@@ -15,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import Corpus, Episode
-from ..io.grid import GridPolicy, cut_blocks, grid_rows, plan_grid, sample_all
+from ..io.grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, GridPolicy, cut_blocks, fast_enough,
+                       grid_rows, plan_grid, sample_all, sample_subgrid, subgrid_rows)
 from ..io.resample import clean_stream, median_period
 
 __all__ = ["WindowCorpus", "window_corpus", "STATE_KEY"]
@@ -30,6 +37,7 @@ class WindowCorpus(NamedTuple):
     n_steps: int               # control steps in the usable blocks
     n_blocks: int
     reason: str                # why there is no corpus (empty when there is one)
+    n_sub: int = 1             # sub-steps of the episodes' substates (1: none)
 
 
 def _clean(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -46,13 +54,17 @@ def _clean(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
 def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
                   x_cmd: FloatArray, *, period_s: float = 0.0, block_steps: int = 60,
                   min_blocks: int = 4, gap_factor: float = 3.0, session: str = "default",
-                  min_run_steps: int = 0) -> WindowCorpus:
+                  min_run_steps: int = 0, n_sub: int = SUBFRAME_N,
+                  max_sub_rows: int = SUBFRAME_MAX_ROWS) -> WindowCorpus:
     """Resample one session's window onto its command grid and cut it into blocks.
 
     ``period_s`` 0 infers the control period from the median command interval. The remainder
     of a run is merged into its last block; a run shorter than ``block_steps`` (say one
     teleoperation episode between pauses) is a block of its own when it has at least
-    ``min_run_steps`` steps (default: ``block_steps``), else it is dropped.
+    ``min_run_steps`` steps (default: ``block_steps``), else it is dropped. With a state
+    stream at least twice as fast as the commands, the episodes get ``substates`` on
+    ``n_sub`` sub-steps per period (1: none), unless that grid would exceed
+    ``max_sub_rows`` rows.
     """
     if len(t_state) < 2 or len(t_cmd) < 2:
         return WindowCorpus(None, period_s or None, 0, 0, "not enough messages yet")
@@ -65,21 +77,33 @@ def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
     policy = GridPolicy(gap_factor * period, block_steps, min_run_steps or block_steps,
                         fixed_blocks=True)
     plan = plan_grid(t_c, x_c, period, policy)
-    smp, _ = sample_all(plan.times, [(t_s, x_s)], policy.gap_s)
-    spans, _, _ = cut_blocks(plan, smp.covered, policy)
+    fine = (n_sub > 1 and len(plan.times) * n_sub <= max_sub_rows
+            and fast_enough(median_period(t_s), period))
+    if fine:   # one pass: the grid points are the finer grid's column 0
+        _, _, sub = sample_subgrid(plan.times, period, n_sub, [(t_s, x_s)], policy.gap_s)
+        covered = sub.covered[:, 0]
+    else:
+        smp, _ = sample_all(plan.times, [(t_s, x_s)], policy.gap_s)
+        covered = smp.covered
+    spans, _, _ = cut_blocks(plan, covered, policy)
     episodes: list[Episode] = []
     n_steps = 0
     for span in spans:
         seg = plan.segments[span.segment]
+        if fine:
+            rows = subgrid_rows(sub, plan, span)
+            states, substates = np.ascontiguousarray(rows[:, 0]), {STATE_KEY: rows}
+        else:
+            states, substates = grid_rows(smp, plan, span), None
         episodes.append(Episode(
-            states={STATE_KEY: grid_rows(smp, plan, span)},
+            states={STATE_KEY: states},
             actions=np.ascontiguousarray(seg.actions[span.start:span.stop]),
             episode_id=f"{session}/{len(episodes)}", session=session,
-            timestamps=seg.grid[span.start:span.stop].copy()))
+            timestamps=seg.grid[span.start:span.stop].copy(), substates=substates))
         n_steps += span.stop - span.start
     if len(episodes) < min_blocks:
         return WindowCorpus(None, period, n_steps, len(episodes),
                             f"collecting data: {len(episodes)} of {min_blocks} blocks of "
-                            f"{block_steps} steps")
+                            f"{block_steps} steps", n_sub if fine else 1)
     corpus = Corpus(tuple(episodes), (STATE_KEY,), period, (f"live:{session}",))
-    return WindowCorpus(corpus, period, n_steps, len(episodes), "")
+    return WindowCorpus(corpus, period, n_steps, len(episodes), "", n_sub if fine else 1)
