@@ -38,3 +38,5 @@ actsync_monitor:
     # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
     # qos_depth: 1000                # subscription queue depth (1 s of a 1 kHz stream)
     # audit_worker: true             # audit in a worker process (false: in the node's audit thread)
+    # subframe_n: 1                  # 10: state >= 2x the command rate is also searched on a
+                                     # 0.1-frame grid (each audit costs about 10 fits)

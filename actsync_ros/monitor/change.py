@@ -24,6 +24,12 @@ biased by a frame for a while, so the first ``settle_audits`` confident full-win
 window's worth) are pooled: their relative losses are summed per shift, and the shift with the
 lowest sum becomes final (audits too weak to decide are not pooled: their score curves are
 flat or noisy). From then on only the CUSUM confirms a new shift, and that is a change.
+
+A window can also hold the change itself: when its audit splits it into runs of different
+shifts (the report's ``segments``, found from the blocks' own evidence), the latency changed
+inside the window. That is a change to the last run's shift, confirmed at once, unless the
+detector already moved there by a change; such a mixed window is neither CUSUM evidence nor
+pooled, since its whole-window score curve averages two latencies.
 Pure numpy, no rclpy.
 """
 from __future__ import annotations
@@ -42,6 +48,7 @@ class Step(NamedTuple):
     old: int | None          # the confirmed shift before
     new: int | None          # the confirmed shift after
     statistic: float         # the largest CUSUM statistic after this audit
+    segments: tuple[int, ...] = ()  # shifts of the window's runs when it held the change
 
 
 def evidence(shifts: Sequence[int], scores: Sequence[float | None], reference: int
@@ -81,6 +88,7 @@ class ShiftChangeDetector:
         self._stats: dict[int, float] = {}
         self._pool: dict[int, float] = {}     # summed relative losses of full-window audits
         self._pooled = 0
+        self._alarmed: int | None = None      # the shift the last change moved the reference to
 
     @property
     def statistic(self) -> float:
@@ -94,6 +102,7 @@ class ShiftChangeDetector:
         self._stats.clear()
         self._pool.clear()
         self._pooled = 0
+        self._alarmed = None
 
     def _settle(self, shifts: Sequence[int], scores: Sequence[float | None]) -> int | None:
         """Pool one full-window audit; the pooled best shift once ``settle_audits`` are in."""
@@ -109,10 +118,26 @@ class ShiftChangeDetector:
             return None
         return min(self._pool, key=lambda r: (self._pool[r], abs(r)))
 
+    def _within(self, segments: tuple[int, ...]) -> Step:
+        """An audit whose window holds runs of different shifts (``segments``, in order)."""
+        old = self.reference
+        if old == segments[-1] and self._alarmed == old:   # this change was already reported
+            return Step("none", old, old, self.statistic)
+        self.reference = self._alarmed = segments[-1]
+        self._stats.clear()
+        self._pool.clear()
+        self._pooled = 0
+        return Step("changed", old, self.reference, 0.0, segments)
+
     def update(self, shifts: Sequence[int], scores: Sequence[float | None], *,
-               confident: int | None, window_full: bool) -> Step:
-        """One audit: its score curve, the shift it is confident in (None when it is not), and
-        whether its window was full."""
+               confident: int | None, window_full: bool,
+               segments: Sequence[int] = ()) -> Step:
+        """One audit: its score curve, the shift it is confident in (None when it is not),
+        whether its window was full, and the shifts of the runs its audit split the window
+        into (empty or one shift when the latency is constant over the window)."""
+        runs = tuple(int(r) for r in segments)
+        if len(set(runs)) > 1:
+            return self._within(runs)
         if self.reference is None:
             if confident is None:
                 return Step("none", None, None, 0.0)
@@ -137,7 +162,7 @@ class ShiftChangeDetector:
         best = max(self._stats, key=lambda r: (self._stats[r], -abs(r - old)), default=None)
         if best is not None and self._stats[best] > self.threshold:
             top = self._stats[best]
-            self.reference = best
+            self.reference = self._alarmed = best
             self._stats.clear()
             return Step("changed", old, best, top)
         return Step("none", old, old, self.statistic)

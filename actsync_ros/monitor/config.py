@@ -73,6 +73,9 @@ class MonitorConfig:
     qos_depth: int = 1000              # subscription queue depth (1 s of a 1 kHz stream)
     gap_factor: float = 3.0            # a stream silence longer than this many periods splits
     audit_worker: bool = True          # audit in a worker process (False: in the audit thread)
+    subframe_n: int = 1                # >1: a state stream at least twice the command rate is
+                                       # also re-gridded at 1/subframe_n frame (sub-frame
+                                       # latency; each audit costs about subframe_n fits)
 
     @property
     def max_shift(self) -> int:
@@ -176,6 +179,8 @@ def _check_global(c: MonitorConfig) -> None:
                           f"({c.max_shift}), or be 0 for automatic")
     if c.min_blocks < 2:
         raise ConfigError(f"parameter min_blocks must be >= 2, got {c.min_blocks}")
+    if c.subframe_n < 1:
+        raise ConfigError(f"parameter subframe_n must be >= 1, got {c.subframe_n}")
     if c.qos_depth < 1:
         raise ConfigError(f"parameter qos_depth must be >= 1, got {c.qos_depth}")
     from ..core import ESTIMATORS

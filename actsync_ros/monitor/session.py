@@ -24,10 +24,12 @@ from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
 from .buffers import RingBuffer
 from .change import ShiftChangeDetector, Step
 from .config import MonitorConfig, SessionConfig
+from .values import report_values
 from .window import window_corpus
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "SessionMonitor", "SessionResult",
-           "Counters", "AuditJob", "AuditOutcome", "run_audit", "cross_check", "describe"]
+           "Counters", "AuditJob", "AuditOutcome", "run_audit", "cross_check", "describe",
+           "change_message"]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
@@ -72,6 +74,7 @@ class AuditJob(NamedTuple):
     min_blocks: int
     gap_factor: float
     window_full: bool
+    subframe_n: int = 1            # >1: re-grid a fast state stream at 1/subframe_n frame
 
 
 class AuditOutcome(NamedTuple):
@@ -97,7 +100,8 @@ def _grid(job: AuditJob, period: float, block: int) -> tuple[Any, int, int, str]
     """(corpus or None, blocks, steps, reason). A publisher restart (``job.breaks``) starts a
     new episode: each part between breaks is gridded alone, so no block straddles one."""
     kw = dict(period_s=period, block_steps=block, gap_factor=job.gap_factor,
-              session=job.session, min_run_steps=min(block, 3 * job.config.max_shift))
+              session=job.session, min_run_steps=min(block, 3 * job.config.max_shift),
+              n_sub=job.subframe_n)
     if not job.breaks:
         w = window_corpus(job.t_state, job.x_state, job.t_command, job.x_command,
                           min_blocks=job.min_blocks, **kw)  # type: ignore[arg-type]
@@ -163,9 +167,21 @@ class _Verdict:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def change_message(step: Step) -> str:
+    """The alarm for a confirmed change: the window's runs when it held the change itself."""
+    if step.segments:
+        runs = ", ".join(f"{r:+d}" for r in step.segments)
+        return (f"shift changed from {step.segments[0]:+d} to {step.segments[-1]:+d} within "
+                f"the window (segments {runs})")
+    return f"shift changed from {step.old:+d} to {step.new:+d}"
+
+
 def describe(report: AuditReport) -> str:
     """The human line for one audit."""
     r, conf = report.shift, report.confidence
+    if len(report.segments) > 1:
+        runs = " then ".join(f"{int(s['shift']):+d}" for s in report.segments)
+        return f"latency changes within the window: shift {runs} frames: inspect the logs"
     ms = "" if report.shift_s is None else f" ({abs(report.shift_s) * 1000:.0f} ms)"
     frames = f"{abs(r)} frame{'s' if abs(r) != 1 else ''}{ms}"
     reason = report.reasons[0] if report.reasons else ""
@@ -287,7 +303,7 @@ class SessionMonitor:
         return AuditJob(self.session.name, t_s, x_s, t_c, x_c, breaks,
                         self.session.control_period_s, cfg.audit_config_for(self.session),
                         cfg.block_steps, cfg.window_s, cfg.min_blocks, cfg.gap_factor,
-                        self.window_full)
+                        self.window_full, cfg.subframe_n)
 
     def apply(self, outcome: AuditOutcome, wall_time: float, wait_ms: float = 0.0,
               transfer_ms: float = 0.0) -> None:
@@ -306,10 +322,11 @@ class SessionMonitor:
         confident = rep.shift if rep.decision in CONFIDENT else None
         step = self.detector.update([s.shift for s in rep.scores],
                                     [s.score for s in rep.scores], confident=confident,
-                                    window_full=outcome.window_full)
+                                    window_full=outcome.window_full,
+                                    segments=[int(s["shift"]) for s in rep.segments])
         v.step = step
         if step.kind == "changed":
-            v.change = f"shift changed from {step.old:+d} to {step.new:+d}"
+            v.change = change_message(step)
             v.changed_at = wall_time
             v.settled = ""
         elif step.kind == "settled":
@@ -381,6 +398,8 @@ class SessionMonitor:
             "command_topic": self.session.command_topic,
             "buffer_drops": self.state.dropped + self.command.dropped,
         }
+        if rep is not None:
+            out.update(report_values(rep))
         if rep is not None and rep.reasons:
             out["reason"] = rep.reasons[0]
         if v.settled:

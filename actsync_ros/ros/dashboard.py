@@ -9,10 +9,10 @@ unless told otherwise) reads snapshots of it. ``/status.json``:
      "confidence", "decision", "message", "stamp",
      "history": [{"stamp", "shift_frames", "confidence", "level"}, ...]}}}
 
-plus, for the page, ``latency_ms``, ``reason``, ``age_s`` per session, ``shift_s`` per history
-entry and a top-level ``alarms`` list, newest first: each time a session enters an alarm
-(ERROR, STALE, or WARN for a confident shift) and when it is back to OK; a weak estimate or an
-abstention neither raises nor clears one.
+plus, for the page, ``latency_ms``, ``shift_subframe``, ``reason``, ``age_s`` per session,
+``shift_s`` per history entry and a top-level ``alarms`` list, newest first: each time a
+session enters an alarm (ERROR, STALE, or WARN for a confident shift) and when it is back
+to OK; a weak estimate or an abstention neither raises nor clears one.
 A session the monitor stops reporting turns STALE after ``--stale-after`` seconds.
 """
 from __future__ import annotations
@@ -50,6 +50,7 @@ class _Session:
     message: str = ""
     reason: str = ""
     latency_ms: float | None = None
+    shift_subframe: float | None = None    # frames, when the audit has a sub-frame estimate
     stamp: float = 0.0
     received: float = 0.0                  # the store's clock when the last status came
     silent: bool = False                   # already reported as silent (STALE) in the alarms
@@ -106,6 +107,7 @@ class StatusStore:
             s.reason = values.get("reason", "")
             lat = parse_number(values.get("latency_ms"))
             s.latency_ms = lat if lat is not None or s.shift_s is None else s.shift_s * 1000
+            s.shift_subframe = parse_number(values.get("shift_subframe"))
             s.history.append((now, {"stamp": stamp, "shift_frames": s.shift_frames,
                                     "confidence": s.confidence, "level": lv,
                                     "shift_s": s.shift_s}))
@@ -148,7 +150,8 @@ class StatusStore:
                 out[name] = {
                     "level": level, "shift_frames": s.shift_frames, "shift_s": s.shift_s,
                     "confidence": s.confidence, "decision": s.decision, "message": message,
-                    "stamp": s.stamp, "latency_ms": s.latency_ms, "reason": s.reason,
+                    "stamp": s.stamp, "latency_ms": s.latency_ms,
+                    "shift_subframe": s.shift_subframe, "reason": s.reason,
                     "age_s": round(age, 1), "history": [h for _, h in s.history],
                 }
             alarms = list(self._alarms)

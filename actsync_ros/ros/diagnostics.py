@@ -3,7 +3,9 @@
 ``/diagnostics`` carries, per session, one ``DiagnosticStatus`` (name ``actsync: <session>``,
 hardware_id the session) with a one-line message and a short, fixed set of keys
 (:data:`STATUS_KEYS`), each rounded to what it can mean: a frame count, seconds to 0.1 ms,
-milliseconds to 0.1 ms, a confidence to three decimals. Everything else the session knows
+milliseconds to 0.1 ms, a confidence to three decimals; then, when the audit gives them, the
+sub-frame shift, its interval and stability and the per-channel shifts
+(``monitor/values.py``, :data:`OPTIONAL_KEYS`). Everything else the session knows
 (per-stream counters, stamp sources, buffer sizes) goes into the ``details`` of the JSON
 report on ``/actsync/report``, rounded the same way.
 """
@@ -18,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String
 
 from ..monitor.session import SessionResult
+from ..monitor.values import UNKNOWN, fmt as _fmt, latency_ms, optional_values, parse_number
 
 __all__ = ["to_status", "to_array", "status_values", "report_message", "details",
            "parse_number", "STATUS_KEYS", "OPTIONAL_KEYS", "NUMERIC_KEYS", "UNKNOWN"]
@@ -39,34 +42,12 @@ STATUS_KEYS = (
     "resets",                # windows restarted because the stamps jumped back
 )
 #: keys added when the session provides them (sub-frame and per-channel estimates)
-OPTIONAL_KEYS = ("shift_subframe", "shift_interval")
+OPTIONAL_KEYS = ("shift_subframe", "shift_interval", "stability")
+#: per channel: channel.<name>.shift, .shift_subframe, .latency_ms, .confidence, .decision
 OPTIONAL_PREFIXES = ("channel.",)
 #: keys whose value is a number (or :data:`UNKNOWN`), for plots of the values
 NUMERIC_KEYS = ("shift_frames", "shift_s", "latency_ms", "confidence", "window_samples",
                 "window_s", "audit_ms", "state_dropped", "command_dropped", "resets")
-UNKNOWN = "n/a"
-
-
-def parse_number(text: str | None) -> float | None:
-    """A diagnostic value as a finite float, or None (missing, ``n/a``, NaN, text)."""
-    if text is None:
-        return None
-    try:
-        x = float(text)
-    except ValueError:
-        return None
-    return x if math.isfinite(x) else None
-
-
-def _fmt(x: float | None, digits: int) -> str:
-    """``x`` rounded to ``digits`` decimals, without trailing zeros (100.0 -> "100")."""
-    if x is None:
-        return UNKNOWN
-    r = round(x, digits)
-    if r == 0:
-        return "0"
-    text = f"{r:.{digits}f}".rstrip("0").rstrip(".") if digits > 0 else f"{r:.0f}"
-    return text
 
 
 def _dropped(values: Mapping[str, str], role: str) -> str:
@@ -80,14 +61,14 @@ def _dropped(values: Mapping[str, str], role: str) -> str:
 def status_values(values: Mapping[str, str]) -> dict[str, str]:
     """The fixed keys of one status from a session's full values, rounded."""
     shift_s = parse_number(values.get("shift_s"))
-    period = parse_number(values.get("period_s"))
-    sub = parse_number(values.get("shift_subframe"))
-    latency = (sub * period if sub is not None and period else shift_s)
     shift = parse_number(values.get("shift_frames"))
+    latency = latency_ms(values)
+    if latency == UNKNOWN and shift_s is not None:   # a shift in seconds but no period
+        latency = _fmt(shift_s * 1000.0, 1)
     out = {
         "shift_frames": UNKNOWN if shift is None else str(int(shift)),
         "shift_s": _fmt(shift_s, 4),
-        "latency_ms": _fmt(None if latency is None else latency * 1000.0, 1),
+        "latency_ms": latency,
         "confidence": _fmt(parse_number(values.get("confidence")), 3),
         "decision": values.get("decision", "none"),
         "window_samples": values.get("window_samples", "0"),
@@ -99,14 +80,7 @@ def status_values(values: Mapping[str, str]) -> dict[str, str]:
         "command_dropped": _dropped(values, "command"),
         "resets": values.get("resets", "0"),
     }
-    if sub is not None:
-        out["shift_subframe"] = _fmt(sub, 2)
-    if "shift_interval" in values:
-        out["shift_interval"] = values["shift_interval"]
-    for k in sorted(values):
-        if k.startswith(OPTIONAL_PREFIXES):
-            x = parse_number(values[k])
-            out[k] = values[k] if x is None else _fmt(x, 3)
+    out.update(optional_values(values))
     return out
 
 

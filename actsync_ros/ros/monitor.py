@@ -63,6 +63,8 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
                            the CUSUM that confirms a change of shift (ERROR); measured to
                            give no false alarm in 20+ h of replayed 20 Hz teleoperation
   audit_worker (true)      audit in a worker process, off the callbacks' interpreter
+  subframe_n (1)           10: with state at least twice the command rate, search the
+                           latency on a 0.1-frame grid (each audit costs about 10 fits)
 Unknown or malformed parameters stop the node at start with one line (exit 2).
 
 example: actsync monitor --ros-args --params-file config/monitor.yaml

@@ -112,6 +112,40 @@ def test_provisional_again_after_a_reset_keeps_the_last_word() -> None:
     assert step.kind == "settled"               # not a change: the window is growing again
 
 
+def test_a_window_that_holds_the_change_is_a_change_at_once_and_reported_once() -> None:
+    d = settled(ref=0)
+    # the audit split its window: 0 on the older blocks, 3 on the newer; the whole-window
+    # curve still prefers 0 (most of the window is old)
+    step = d.update(SHIFTS, curve(0, 0.5), confident=0, window_full=True, segments=[0, 3])
+    assert (step.kind, step.old, step.new, step.segments) == ("changed", 0, 3, (0, 3))
+    assert d.reference == 3
+    # the same change stays in the window: no second alarm, and its mixed curve is no CUSUM
+    # evidence for going back to 0
+    for _ in range(20):
+        step = d.update(SHIFTS, curve(0, 0.5), confident=0, window_full=True, segments=[0, 3])
+        assert step.kind == "none" and d.statistic == 0.0
+    step = d.update(SHIFTS, curve(3, 0.5), confident=3, window_full=True, segments=[3])
+    assert (step.kind, d.reference) == ("none", 3)       # the old part slid out: one run
+
+
+def test_a_window_change_the_cusum_confirmed_first_is_not_reported_again() -> None:
+    d = settled(ref=2)
+    while d.update(SHIFTS, curve(4, 0.5), confident=4, window_full=True).kind != "changed":
+        pass
+    step = d.update(SHIFTS, curve(4, 0.5), confident=4, window_full=True, segments=[2, 4])
+    assert step.kind == "none"
+    step = d.update(SHIFTS, curve(4, 0.5), confident=4, window_full=True, segments=[4, -1])
+    assert (step.kind, step.old, step.new) == ("changed", 4, -1)   # a new change
+
+
+def test_a_window_that_holds_a_change_before_the_shift_is_final_still_alarms() -> None:
+    d = ShiftChangeDetector(0.2, 5.0, 3)
+    step = d.update(SHIFTS, curve(0, 0.5), confident=0, window_full=False, segments=[0, 3])
+    assert (step.kind, step.old, step.new, d.final) == ("changed", None, 3, False)
+    step = d.update(SHIFTS, curve(0, 0.5), confident=0, window_full=False, segments=[0])
+    assert step.kind == "settled"          # one run again: the growing window decides
+
+
 @pytest.mark.parametrize("args, match", [((-0.1, 1.0), "drift"), ((0.1, 0.0), "threshold"),
                                          ((0.1, 1.0, 0), "settle_audits")])
 def test_invalid_settings_are_refused(args: tuple, match: str) -> None:

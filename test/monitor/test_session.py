@@ -64,6 +64,32 @@ def test_a_confirmed_change_of_shift_is_an_error() -> None:
     assert results[-1][1].level == WARN and results[-1][1].values["shift_frames"] == "-4"
 
 
+def test_a_change_inside_the_window_raises_the_same_alarm_naming_the_segments() -> None:
+    # 16-step blocks: a 30 s window holds 37, enough for the audit to split it into runs
+    mon = session_monitor(window_s=30.0, block_steps=16, max_shift=4)
+    ev = teleop(0, 44.0, lead=[(0.0, 0), (16.0, 3)])
+    results = []
+    for hi in np.arange(2.0, 44.01, 2.0):
+        _feed(mon, [e for e in ev if hi - 2.0 <= e.stamp < hi], wall=hi)
+        results.append((hi, mon.evaluate(hi, 0.0)))
+    assert all(r.level != ERROR for t, r in results if t <= 16.0)
+    errors = [(t, r) for t, r in results if r.level == ERROR]
+    assert errors, "the change inside the window was not reported"
+    t_err, first = errors[0]
+    assert 16.0 < t_err < 16.0 + mon.config.window_s
+    assert first.message.startswith(
+        "shift changed from +0 to -3 within the window (segments +0, -3); now: latency "
+        "changes within the window: shift +0 then -3 frames")
+    assert first.values["segment_shifts"] == "+0 -3" and first.report is not None
+    assert len(first.report["segments"]) == 2
+    # one alarm, held (not raised again while the change stays in the window)
+    assert {r.message.split(";")[0] for _, r in errors} == {
+        "shift changed from +0 to -3 within the window (segments +0, -3)"}
+    assert all(r.level == ERROR for t, r in results if t >= t_err)
+    assert results[-1][1].values["last_confident_shift"] == "-3"
+    assert results[-1][1].values["segments"] == "1"      # the old latency slid out
+
+
 def test_bad_messages_are_counted_and_skipped() -> None:
     mon = session_monitor()
     assert mon.ingest("state", 1.0, np.array([1.0, 2.0, 3.0]), 0.0, 0.0)

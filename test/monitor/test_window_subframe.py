@@ -69,7 +69,7 @@ def test_a_grid_over_the_row_cap_has_no_substates() -> None:
 # --- end to end: needs the core's sub-frame search (report["shift_subframe"]) --------------
 
 def test_live_audit_reports_a_sub_frame_shift() -> None:
-    mon = session_monitor(window_s=30.0)
+    mon = session_monitor(window_s=30.0, subframe_n=10)   # the fine grid is opt-in live
     ts, xs, tc, xc = streams(3, 30.0, 1.6)
     events = sorted([(t, "state", x) for t, x in zip(ts, xs)]
                     + [(t, "command", x) for t, x in zip(tc, xc)], key=lambda e: e[0])

@@ -74,6 +74,20 @@ def test_store_keeps_the_contract_fields_and_an_hour_of_history() -> None:
         53.0, 54.0, 55.0]
 
 
+def test_store_carries_the_sub_frame_shift_and_the_latency_from_it() -> None:
+    from actsync_ros.ros.diagnostics import status_values
+
+    store = StatusStore(clock=Clock())
+    res = result("arm", 1, -2, 0.5, "inspect", "")
+    store.add_status("arm", 1, "", status_values(dict(res.values, shift_subframe="-1.7341")), 1.0)
+    store.add_status("hand", 1, "", _values(-2, 0.5, "inspect"), 1.0)
+    doc = store.snapshot()
+    check_status_schema(doc)
+    arm, hand = doc["sessions"]["arm"], doc["sessions"]["hand"]
+    assert (arm["shift_subframe"], arm["latency_ms"]) == (-1.73, -86.7)
+    assert (hand["shift_subframe"], hand["latency_ms"]) == (None, -100.0)
+
+
 def test_store_marks_a_silent_session_stale_once_and_recovers() -> None:
     clock = Clock()
     store = StatusStore(stale_after_s=10.0, clock=clock)

@@ -123,4 +123,6 @@ def test_foxglove_layout_panels_read_what_the_node_publishes(published: Any) -> 
             plotted.append(key[1])
     assert sorted(plotted) == ["confidence", "latency_ms"]
     vals = {kv.key: kv.value for kv in status.values}
-    assert float(vals["latency_ms"]) == pytest.approx(-100.0)
+    # the latency plotted is the sub-frame shift's (shift -2 at 50 ms: within 0.6 frame of -100)
+    assert float(vals["latency_ms"]) == pytest.approx(float(vals["shift_subframe"]) * 50, abs=0.5)
+    assert abs(float(vals["latency_ms"]) + 100.0) < 30.0

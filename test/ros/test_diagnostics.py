@@ -7,8 +7,8 @@ import re
 
 import pytest
 
-from actsync_ros.ros.diagnostics import (STATUS_KEYS, details, report_message, status_values,
-                                         to_array, to_status)
+from actsync_ros.ros.diagnostics import (OPTIONAL_KEYS, STATUS_KEYS, details, report_message,
+                                         status_values, to_array, to_status)
 from actsync_ros.monitor.session import WARN, SessionMonitor, SessionResult
 
 from ..monitor.streams import session_monitor, teleop
@@ -29,15 +29,19 @@ def test_a_status_has_the_fixed_keys_in_order_and_one_line() -> None:
     _, res = _audited()
     st = to_status(res)
     keys = [kv.key for kv in st.values]
-    assert keys == list(STATUS_KEYS)
+    assert keys == list(STATUS_KEYS) + list(OPTIONAL_KEYS)   # no channels in this session
     assert set(CONTRACT) <= set(keys)
-    assert len(keys) <= 15 < len(res.values)            # the rest is detail, not status
+    assert len(keys) <= 16 < len(res.values)            # the rest is detail, not status
     assert "\n" not in st.message
     assert (st.name, st.hardware_id, st.level) == ("actsync: arm", "arm", bytes([WARN]))
     vals = {kv.key: kv.value for kv in st.values}
     assert st.message.startswith("commands lead the state by 2 frames (100 ms), confidence ")
-    assert (vals["shift_frames"], vals["shift_s"], vals["latency_ms"], vals["decision"]) == (
-        "-2", "-0.1", "-100", "inspect")
+    assert (vals["shift_frames"], vals["shift_s"], vals["decision"]) == ("-2", "-0.1", "inspect")
+    # the latency is the sub-frame shift's: within 0.6 frame of the integer one
+    assert re.fullmatch(r"-?\d+(\.\d{1,2})?", vals["shift_subframe"])
+    assert abs(float(vals["shift_subframe"]) + 2) < 0.6
+    assert re.fullmatch(r"-?\d+(\.\d)?", vals["latency_ms"])
+    assert float(vals["latency_ms"]) == pytest.approx(float(vals["shift_subframe"]) * 50, abs=0.5)
     assert re.fullmatch(r"0\.\d{1,3}", vals["confidence"])
     assert re.fullmatch(r"\d+(\.\d)?", vals["window_s"]) and re.fullmatch(
         r"\d+(\.\d)?", vals["audit_ms"])
@@ -68,6 +72,21 @@ def test_a_sub_frame_estimate_sets_the_latency_and_is_shown() -> None:
     vals = status_values({"shift_frames": "-2", "shift_s": "-0.1", "period_s": "0.05",
                           "shift_subframe": "-1.73219", "confidence": "0.4"})
     assert (vals["shift_subframe"], vals["latency_ms"]) == ("-1.73", "-86.6")
+
+
+def test_channel_values_follow_the_fixed_keys_rounded_in_report_order() -> None:
+    vals = status_values({"shift_frames": "0", "shift_s": "0", "period_s": "0.05",
+                          "shift_subframe": "0.0213", "channel.arm.shift": "0",
+                          "channel.gripper.shift": "-3",
+                          "channel.gripper.shift_subframe": "-2.634",
+                          "channel.gripper.confidence": "0.51234",
+                          "channel.gripper.decision": "inspect"})
+    assert list(vals.items())[len(STATUS_KEYS):] == [
+        ("shift_subframe", "0.02"), ("channel.arm.shift", "0"),
+        ("channel.arm.latency_ms", "0"), ("channel.gripper.shift", "-3"),
+        ("channel.gripper.shift_subframe", "-2.63"), ("channel.gripper.latency_ms", "-131.7"),
+        ("channel.gripper.confidence", "0.512"), ("channel.gripper.decision", "inspect")]
+    assert vals["latency_ms"] == "1.1"
 
 
 def test_details_go_to_the_report_typed_and_rounded() -> None:

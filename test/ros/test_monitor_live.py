@@ -6,6 +6,7 @@ clock). Window 8 s, audits every 0.5 s.
 from __future__ import annotations
 
 import json
+import re
 import time
 from typing import Any
 
@@ -94,6 +95,14 @@ def test_known_shift_is_found_with_warn_level(run: Collector) -> None:
     assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "inspect")
     assert "commands lead the state by 3 frames (150 ms)" in message
     assert float(values["shift_s"]) == pytest.approx(-0.15)
+    # the state (40 Hz) is faster than the commands (20 Hz): a sub-frame estimate, and the
+    # latency from it, both rounded to what they can mean
+    sub, ms = values["shift_subframe"], values["latency_ms"]
+    assert re.fullmatch(r"-?\d+(\.\d{1,2})?", sub) and abs(float(sub) + 3) < 0.6
+    assert re.fullmatch(r"-?\d+(\.\d)?", ms)
+    assert float(ms) == pytest.approx(float(sub) * PERIOD * 1000, abs=0.5)
+    lo, hi = map(float, values["shift_interval"].split(".."))
+    assert lo <= hi and 0 <= float(values["stability"]) <= 1
     audited = [h for h in run.history("lead3") if h[2]["decision"] != "none"]
     assert all(h[2]["shift_frames"] == "-3" for h in audited[2:])  # found within a few audits
 
