@@ -441,12 +441,21 @@ def _fine_fits(corpus: Corpus, cfg: AuditConfig, est: Estimate
     widths = {int(np.asarray(s[k]).shape[1]) for s in subs if s is not None for k in keys}
     if len(widths) != 1 or (n_sub := widths.pop()) < 2:
         return None
-    out: list[tuple[float, EpisodeLosses]] = [(0.0, est.evidence)]
-    for j in range(1, n_sub):
+    # The previous state change as a covariate (the delta model's default) leans the fine
+    # grid: re-gridded between commands, it already carries part of the next command's
+    # effect, so the delta model is fit here on the shifted actions alone (measured on
+    # 200 Hz bags: +0.09 frame of bias with it, none without). Target data need it.
+    fine_cfg = (dataclasses.replace(cfg, velocity_covariate=False)
+                if est.action_model == "delta" and cfg.velocity_covariate else cfg)
+    out: list[tuple[float, EpisodeLosses]] = []
+    for j in range(n_sub):
+        if j == 0 and fine_cfg is cfg:
+            out.append((0.0, est.evidence))
+            continue
         eps = [Episode(states={k: np.asarray(s[k])[:, j] for k in keys}, actions=e.actions,
                        episode_id=e.episode_id, session=e.session)
                for e, s in zip(corpus.episodes, subs) if s is not None]
-        f = _fit(build_design(corpus.with_episodes(eps)), cfg, est.action_model)
+        f = _fit(build_design(corpus.with_episodes(eps)), fine_cfg, est.action_model)
         if f.evidence is None:
             return None
         out.append((j / n_sub, f.evidence))
