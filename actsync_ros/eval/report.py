@@ -25,6 +25,8 @@ PAPER: dict[str, Any] = {
     "sessions": "18/18 homogeneous exact, 36/36 mixed conflicting",
     "noise": "30/30 exact", "fractional": "72/72 within 1, median 0.5, nearest 49/72",
     "jitter": "108/108 within 1, exact 42/108",
+    "fractional_subframe": "integer estimates only: median 0.5 frame; no interval",
+    "jitter_subframe": "integer estimates only (exact 42/108); no interval, no change points",
     "split_seeds": "1050/1050 within 1, exactness 0.941",
     "sweep": "189/189 exact", "motion_filter": "63/63 exact",
     "chunking": "horizon 8 corrupted MSE 0.082 (26,873 chunks); predictor Lift 0.0407 / Can "
@@ -83,9 +85,80 @@ def _fmt_rate(x: Any) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
 
+def _subframe_rows(f: dict[str, Any], j: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """REPORT rows for the audit's `shift_subframe` and `shift_interval` on the fractional and
+    jittered probes (absent in results written before the audit had them)."""
+    out = []
+    fs, js = f.get("subframe"), j.get("subframe")
+    if fs:
+        n = f["cases"]
+        clean = ", ".join(f"{t} {v['shift_subframe']:+.2f}" for t, v in f["clean"].items()
+                          if v["shift_subframe"] is not None)
+        out.append(("fractional delay, `shift_subframe` (audit)",
+                    f"median \\|shift_subframe + d\\| {fs['median_abs_error']} frame "
+                    f"({fs['within_0.25']}/{n} within 0.25); 95 % interval covers -d in "
+                    f"{fs['covers']}/{n} (median width {fs['median_interval_width']}); relative "
+                    f"to the clean data's own estimate ({clean}): median "
+                    f"{fs['median_relative_error']}, covered {fs['covers_relative']}/{n}"
+                    + _by_sign(f), PAPER["fractional_subframe"]))
+    if js:
+        n = j["cases"]
+        dec = ", ".join(f"{d} {k}" for d, k in js["decisions"].items())
+        multi = [r for r in j["rows"] if r.get("segments", 0) > 1]
+        named = "; ".join(
+            f"{r['task']} {r['kind']} {r['mean']:+g} ± {r['amplitude']:g} seed {r['seed']}: "
+            + ", ".join(f"episodes {a}-{b} {sh:+d}" for a, b, sh in r.get("segment_runs", []))
+            for r in multi) if 0 < len(multi) <= 5 else ""
+        out.append(("jittered delay, `shift_subframe` (audit)",
+                    f"median \\|shift_subframe + mean\\| {js['median_abs_error']} frame "
+                    f"(relative to clean {js['median_relative_error']}); interval covers -mean "
+                    f"in {js['covers']}/{n} (relative {js['covers_relative']}/{n}); more "
+                    f"than one segment in {j['multi_segment']}/{n}"
+                    + (f" ({named})" if named else "") + f"; decisions: {dec}",
+                    PAPER["jitter_subframe"]))
+    return out
+
+
+def _by_sign(f: dict[str, Any]) -> str:
+    bs = f.get("subframe_by_sign", {})
+    if len(bs) < 2:
+        return ""
+    return (f"; relative median {bs['positive']['median_relative_error']} for d > 0, "
+            f"{bs['negative']['median_relative_error']} for d < 0")
+
+
+def _subframe_shortfall(f: dict[str, Any]) -> list[str]:
+    fs = f.get("subframe")
+    if not fs or fs["median_abs_error"] is None:
+        return []
+    n = f["cases"]
+    if fs["covers"] >= 0.95 * n and fs["median_abs_error"] <= f["median_abs_error"]:
+        return []
+    clean = ", ".join(f"{t} {v['shift_subframe']:+.2f}" for t, v in f["clean"].items()
+                      if v["shift_subframe"] is not None)
+    return [f"fractional-delay probe, `shift_subframe`: median absolute error "
+            f"{fs['median_abs_error']} frame against {f['median_abs_error']} for the integer "
+            f"estimate, 95 % interval covering -d in {fs['covers']}/{n}. The unshifted datasets' "
+            f"own sub-frame estimates are {clean} (robosuite's response to a command is not "
+            f"aligned to a whole frame), so relative to them the median error is "
+            f"{fs['median_relative_error']} and coverage {fs['covers_relative']}/{n}"
+            + _by_sign(f) + ". These are control-rate data: the sub-frame estimate is the vertex "
+            "of a parabola through the integer scores, and interpolated actions are not a "
+            "delayed signal, so the interval adds a fixed resolution term "
+            "(`core.evidence.RESOLUTION['control']`) rather than claiming finer resolution."]
+
+
 def _shortfalls(res: dict[str, Any]) -> list[str]:
     out = []
     rb = res.get("robustness", {})
+    if "fractional" in rb:
+        out += _subframe_shortfall(rb["fractional"])
+    multi = rb.get("jitter", {}).get("multi_segment", 0)
+    if multi:
+        out.append(f"jittered-delay probe: the change-point search splits {multi} of "
+                   f"{rb['jitter']['cases']} corpora into segments although the mean delay "
+                   "never changes between episodes (the delay varies within each episode); "
+                   "a corpus with segments is never `repair` as a whole (see the row above).")
     for key, label in (("sweep", "loss/regularisation sweep"),
                        ("motion_filter", "motion-filter sweep")):
         sec = rb.get(key)
@@ -188,6 +261,7 @@ def write_report(res: dict[str, Any], out_dir: Path) -> Path:
                   PAPER["fractional"]),
                  ("jittered delay", f"{j['within1']}/{j['cases']} within 1, exact "
                   f"{j['exact']}/{j['cases']}", PAPER["jitter"]),
+                 *_subframe_rows(f, j),
                  ("split seeds", f"{rb['split_seeds']['within1']}/{rb['split_seeds']['cases']} "
                   f"within 1, exactness {rb['split_seeds']['exactness']}", PAPER["split_seeds"]),
                  ("loss/regularisation sweep", f"{rb['sweep']['exact']}/{rb['sweep']['cases']} "

@@ -51,6 +51,8 @@ def run_eval(sections: Sequence[str], corpora: Mapping[str, Corpus], out_dir: Pa
     path = out_dir / "audit_eval.json"
     results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
     results.setdefault("meta", {})
+    # per section too: a rerun of one section may see regenerated datasets
+    sizes = {t: {"episodes": c.n_episodes, "steps": c.n_samples} for t, c in corpora.items()}
     for name in sections:
         t0 = time.perf_counter()
         _log(f"section {name} ...")
@@ -60,14 +62,14 @@ def run_eval(sections: Sequence[str], corpora: Mapping[str, Corpus], out_dir: Pa
         results.update(part)
         results["meta"].setdefault("sections", {})[name] = {
             "seconds": round(took, 1), "toy": toy, "command": command,
-            "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
+            "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "datasets": sizes}
         _log(f"section {name} done in {took:.1f} s")
         with atomic_output(path) as tmp:  # grow the file as sections finish
             tmp.write_text(json.dumps(results, indent=1, default=_jsonable) + "\n")
     results["meta"].update({
         "inputs": dict(inputs), "seed": seed, "python": platform.python_version(),
-        "datasets": {t: {"episodes": c.n_episodes, "steps": c.n_samples}
-                     for t, c in corpora.items()}})
+        "datasets": sizes})
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps(results, indent=1, default=_jsonable) + "\n")
     from .report import write_report

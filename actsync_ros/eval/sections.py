@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..core import (AuditConfig, Corpus, action_noise, audit, build_design, circular_shift,
-                    fractional_delay, jittered_delay, label_shift, make_estimator, make_rng,
-                    mix_sessions, repair, reverse_actions, select_shift)
+from ..core import (AuditConfig, AuditReport, Corpus, action_noise, audit, build_design,
+                    circular_shift, fractional_delay, jittered_delay, label_shift, make_estimator,
+                    make_rng, mix_sessions, repair, reverse_actions, select_shift)
 
 __all__ = ["SECTIONS", "GRID_OFFSETS", "eef_only", "with_gripper"]
 
@@ -265,6 +265,49 @@ FRACTIONAL = tuple(s * d for d in (0.25, 0.5, 0.75, 1.25, 1.5, 1.75, 2.25, 2.5, 
                                    3.25, 3.5, 3.75) for s in (-1, 1))
 
 
+def _round(x: float | None, nd: int = 4) -> float | None:
+    return None if x is None else round(float(x), nd)
+
+
+def _subframe_row(rep: AuditReport, truth: float, clean: float | None) -> dict[str, Any]:
+    """The audit's sub-frame answer on a probe whose ideal repair shift is ``truth``: its error,
+    whether its interval covers the truth, and both again relative to the clean corpus's own
+    sub-frame estimate ``clean`` (robosuite's response offset makes that estimate non-zero)."""
+    sf, iv = rep.shift_subframe, rep.shift_interval
+    c = 0.0 if clean is None else clean
+    return {
+        "audit_shift": rep.shift, "decision": rep.decision, "shift_subframe": _round(sf),
+        "interval": None if iv is None else [_round(iv[0]), _round(iv[1])],
+        "stability": _round(rep.stability), "segments": len(rep.segments),
+        "segment_runs": [[*sg["episodes"], sg["shift"]] for sg in rep.segments]
+        if len(rep.segments) > 1 else [],
+        "subframe_error": None if sf is None else _round(abs(sf - truth)),
+        "covers": iv is not None and iv[0] <= truth <= iv[1],
+        "relative_subframe_error": None if sf is None else _round(abs(sf - c - truth)),
+        "covers_relative": iv is not None and iv[0] - c <= truth <= iv[1] - c,
+    }
+
+
+def _median(xs: Iterable[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None]
+    return round(float(np.median(vals)), 4) if vals else None
+
+
+def _subframe_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Medians of the sub-frame errors, interval coverage and width over probe rows."""
+    widths = [r["interval"][1] - r["interval"][0] for r in rows if r["interval"] is not None]
+    return {"median_abs_error": _median(r["subframe_error"] for r in rows),
+            "median_relative_error": _median(r["relative_subframe_error"] for r in rows),
+            "within_0.25": sum(r["subframe_error"] is not None and r["subframe_error"] <= 0.25
+                               for r in rows),
+            "covers": sum(r["covers"] for r in rows),
+            "covers_relative": sum(r["covers_relative"] for r in rows),
+            "median_interval_width": _median(widths),
+            "no_estimate": sum(r["shift_subframe"] is None for r in rows),
+            "decisions": {d: sum(r["decision"] == d for r in rows)
+                          for d in sorted({r["decision"] for r in rows})}}
+
+
 def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
                noise_levels: Sequence[float] = (0.02, 0.05, 0.1, 0.15, 0.2), noise_seeds: int = 2,
                fractional: Sequence[float] = FRACTIONAL,
@@ -283,20 +326,38 @@ def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
                 rows.append({"task": task, "noise": lvl, "seed": s, "shift": r, "exact": r == -4})
     out["noise"] = {"cases": len(rows), "exact": sum(r["exact"] for r in rows), "rows": rows}
     progress("robustness: noise")
-    # fractional delays
+    # fractional delays: the integer estimate (the paper's probe) and the audit's sub-frame
+    # estimate with its interval; the ideal repair shift of a delay d is -d
+    clean = {}
+    for task, c in eef.items():
+        rep = audit(c, seed=seed)
+        clean[task] = {"shift": rep.shift, "shift_subframe": _round(rep.shift_subframe),
+                       "interval": None if rep.shift_interval is None
+                       else [_round(x) for x in rep.shift_interval],
+                       "decision": rep.decision}
+    offset = {t: v["shift_subframe"] for t, v in clean.items()}
     rows = []
     for task, c in eef.items():
         for d in fractional:
-            r, _, _ = _estimate(fractional_delay(c, d))
+            delayed = fractional_delay(c, d)
+            r, _, _ = _estimate(delayed)
             err = abs(r + d)
             rows.append({"task": task, "delay": d, "shift": r, "abs_error": err,
                          "nearest": r in (-int(np.floor(d)), -int(np.ceil(d)))
-                         if abs(d - round(d)) == 0.5 else r == -int(round(d))})
+                         if abs(d - round(d)) == 0.5 else r == -int(round(d)),
+                         **_subframe_row(audit(delayed, seed=seed), -d, offset[task])})
     out["fractional"] = {"cases": len(rows), "within1": sum(r["abs_error"] <= 1 for r in rows),
                          "median_abs_error": float(np.median([r["abs_error"] for r in rows])),
-                         "nearest_integer": sum(r["nearest"] for r in rows), "rows": rows}
+                         "nearest_integer": sum(r["nearest"] for r in rows),
+                         "subframe": _subframe_summary(rows),
+                         "subframe_by_sign": {
+                             sign: _subframe_summary([r for r in rows if (r["delay"] > 0) == pos])
+                             for sign, pos in (("positive", True), ("negative", False))
+                             if any((r["delay"] > 0) == pos for r in rows)},
+                         "clean": clean, "rows": rows}
     progress("robustness: fractional delays")
-    # jittered delays
+    # jittered delays: the same, against the mean delay; the change-point search should see
+    # one run (the delay varies within episodes, its mean does not change between them)
     rows = []
     for task, c in eef.items():
         for kind in ("sine", "random"):
@@ -304,12 +365,17 @@ def robustness(corpora: Mapping[str, Corpus], seed: int = 0,
                 for amp in jitter_amplitudes:
                     for s in range(jitter_seeds):
                         rng = make_rng(seed, 43, s, int(amp * 10), int(mean), len(task), len(kind))
-                        r, _, _ = _estimate(jittered_delay(c, mean, amp, rng, kind=kind))
+                        jittered = jittered_delay(c, mean, amp, rng, kind=kind)
+                        r, _, _ = _estimate(jittered)
                         rows.append({"task": task, "kind": kind, "mean": mean, "amplitude": amp,
                                      "seed": s, "shift": r, "exact": r == -int(mean),
-                                     "within1": abs(r + mean) <= 1})
+                                     "within1": abs(r + mean) <= 1,
+                                     **_subframe_row(audit(jittered, seed=seed), -mean,
+                                                     offset[task])})
     out["jitter"] = {"cases": len(rows), "within1": sum(r["within1"] for r in rows),
-                     "exact": sum(r["exact"] for r in rows), "rows": rows}
+                     "exact": sum(r["exact"] for r in rows),
+                     "subframe": _subframe_summary(rows),
+                     "multi_segment": sum(r["segments"] > 1 for r in rows), "rows": rows}
     progress("robustness: jittered delays")
     # split seeds over the grid
     shifted = {(t, k): label_shift(c, k) for t, c in eef.items() for k in offsets}

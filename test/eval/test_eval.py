@@ -23,8 +23,17 @@ def test_every_section_runs_at_toy_size_through_the_cli(tmp_path):
     assert {"homogeneous", "homogeneous_exact", "mixed", "mixed_abstain"} <= set(res["sessions"])
     assert {"full_dataset_s", "ten_demo_s", "reference_full_dataset_s"} <= set(res["runtime"])
     assert set(res["meta"]["sections"]) == set(SECTIONS)
+    frac, jit = res["robustness"]["fractional"], res["robustness"]["jitter"]
+    for probe in (frac, jit):
+        assert {"median_abs_error", "median_relative_error", "covers", "covers_relative",
+                "median_interval_width"} <= set(probe["subframe"])
+        row = probe["rows"][0]
+        assert {"shift_subframe", "interval", "subframe_error", "covers", "segments"} <= set(row)
+    assert set(frac["clean"]) == {"lift", "can"} and "multi_segment" in jit
     report = (tmp_path / "REPORT.md").read_text()
     assert "Shift grid" in report and "paper" in report
+    assert "fractional delay, `shift_subframe` (audit)" in report
+    assert "jittered delay, `shift_subframe` (audit)" in report
     assert (out / "eval_estimated_vs_expected.png").stat().st_size > 0
 
 
@@ -55,3 +64,23 @@ def test_negative_controls_and_chunking_at_toy_size():
     ch = chunking(c, horizons=(4,))["chunking"]
     assert ch["horizons"]["4"]["repaired_equals_oracle"]
     assert ch["horizons"]["4"]["corrupted_mse"] > 0
+
+
+def test_subframe_row_scores_error_and_coverage_absolute_and_relative_to_clean():
+    from types import SimpleNamespace
+
+    from actsync_ros.eval.sections import _subframe_row, _subframe_summary
+
+    rep = SimpleNamespace(shift=-2, decision="repair", shift_subframe=-1.7,
+                          shift_interval=(-2.0, -1.6), stability=0.9, segments=({},))
+    row = _subframe_row(rep, truth=-1.5, clean=-0.2)    # delay +1.5, clean estimate -0.2
+    assert row["subframe_error"] == 0.2 and not row["covers"]
+    assert row["relative_subframe_error"] == 0.0 and row["covers_relative"]
+    none = _subframe_row(SimpleNamespace(shift=0, decision="abstain", shift_subframe=None,
+                                         shift_interval=None, stability=None, segments=()),
+                         truth=-1.5, clean=None)
+    assert none["subframe_error"] is None and not none["covers"]
+    summary = _subframe_summary([row, none])
+    assert summary["covers"] == 0 and summary["covers_relative"] == 1
+    assert summary["no_estimate"] == 1 and summary["median_abs_error"] == 0.2
+    assert summary["within_0.25"] == 1 and summary["decisions"] == {"abstain": 1, "repair": 1}
