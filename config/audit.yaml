@@ -24,3 +24,7 @@ audit:
   max_shift_s: 0.5          # search range in seconds when the period is known (max_shift overrides)
   expected_shift: null      # target data: declared offset in frames (decisions relative to it)
   expected_shift_s: null    # ... or in seconds
+  channels: null            # "arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos": groups of
+                            # action dims audited apart (null: the reader's, or from dim names)
+  gripper_alpha: 0.01       # gripper channels' state-conditioned model: ridge penalty per step
+  gripper_huber_delta: 0.3  # ... and its Huber delta

@@ -53,6 +53,12 @@ def add_audit_options(p: argparse.ArgumentParser) -> None:
                    help="what the actions are: delta commands, absolute position targets, or "
                         "auto (default: target when state and action name the same "
                         "dimensions and it fits better)")
+    p.add_argument("--channels", metavar="SPEC",
+                   help="groups of action dimensions audited apart, each with the state it "
+                        "drives: NAME=DIMS[:STATE_KEYS];... e.g. "
+                        "\"arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos\" (default: "
+                        "the input's own, e.g. arm and gripper for 7-D RoboMimic actions); "
+                        "the first is the top level")
     p.add_argument("--max-shift-s", type=float, metavar="S",
                    help="search range in seconds when the period is known (default 0.5; "
                         "--max-shift K overrides)")
@@ -110,7 +116,7 @@ def reader_settings(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
     its session map (None when not given)."""
     from ..io.load import load_session_map
 
-    keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
+    keys = _state_keys(args)
     doc = read_config_file(getattr(args, "config", None))
     reader = {"state_keys": keys, "state_topic": args.state_topic,
               "action_topic": args.action_topic, "bag_config": doc.get("bags"),
@@ -157,7 +163,8 @@ def audit_config(args: argparse.Namespace) -> AuditConfig:
                               ("estimator", getattr(args, "estimator", None)),
                               ("tau", getattr(args, "tau", None)),
                               ("seed", getattr(args, "seed", None))) if v is not None}
-    for key in ("action_model", "max_shift_s", "expected_shift", "expected_shift_s"):
+    for key in ("action_model", "max_shift_s", "expected_shift", "expected_shift_s",
+                "channels"):
         v = getattr(args, key, None)
         if v is not None and not (key == "max_shift_s" and "max_shift" in over):
             over[key] = v
@@ -170,12 +177,34 @@ def audit_config(args: argparse.Namespace) -> AuditConfig:
 def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
     from .. import load  # with the simulator's raw robosuite reader plugged in
 
-    keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
+    keys = _state_keys(args)
     doc = read_config_file(getattr(args, "config", None))
     return load(*inputs, state_keys=keys, state_topic=args.state_topic,
                 action_topic=args.action_topic, sessions=args.sessions,
                 bag_config=doc.get("bags"), action_key=getattr(args, "action_key", None),
                 progress=not getattr(args, "quiet", False))
+
+
+def _state_keys(args: argparse.Namespace) -> list[str] | None:
+    """The state features to read: ``--state-keys`` and those the channels name
+    (``--channels``, else ``channels`` in the ``--config`` file). Without ``--state-keys``,
+    a channel that names no state feature means the reader's default, so then nothing is
+    added (the reader reads its default, and RoboMimic its gripper state)."""
+    keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
+    spec = getattr(args, "channels", None)
+    if spec is None:
+        spec = read_config_file(getattr(args, "config", None)).get("audit", {}).get("channels")
+    if not isinstance(spec, str) or not spec:
+        return keys
+    from ..core.channels import parse_channels
+
+    groups = parse_channels(spec)
+    if keys is None and any(not g.state_keys for g in groups):
+        return None  # a channel on the default state features: read those
+    out = list(keys or [])
+    for g in groups:
+        out.extend(k for k in g.state_keys if k not in out)
+    return out
 
 
 def refusal(command: str, report: Any) -> str:

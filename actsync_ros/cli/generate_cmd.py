@@ -17,7 +17,8 @@ def run(args: argparse.Namespace) -> int:
     check_paths(args, [], writes=[args.output, args.report])
     report = generate_dataset(args.task, args.demos, Path(args.output), seed=args.seed,
                               workers=args.workers, progress=not args.quiet,
-                              compression="gzip" if args.compress else None)
+                              compression="gzip" if args.compress else None,
+                              regrasps=args.regrasps)
     if args.report is not None:
         text = json.dumps(report, indent=2) + "\n"
         if str(args.report) == "-":
@@ -49,6 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--report", metavar="PATH|-",
                    help="also write the generation report as JSON (- for stdout)")
     p.add_argument("--compress", action="store_true", help="gzip-compress the datasets")
+    p.add_argument("--regrasps", type=int, default=0, metavar="N",
+                   help="Lift: re-grasp the cube N times before lifting it (set it down, "
+                        "open, grasp again), so the gripper opens and closes several times "
+                        "per episode (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_overwrite_option(p, "OUTPUT and the --report file")
     p.set_defaults(func=run)

@@ -11,23 +11,29 @@
   dimensions (a position target per joint); then both models are fitted and the one with the
   higher held-out coupling wins. Otherwise ``delta``.
 
-Groups: when names are known, the dimensions are split by what they drive (``arms``,
-``hands``, ``gripper``) because each answers its targets with its own delay (the G1's hands
-about 9 frames after its arms). Each group is audited on its own; the first is the top level.
+Groups (channels, ``core/channels.py``): given as text (the ``channels`` setting,
+``--channels``), or by a reader that knows its layout (``corpus.meta["channels"]``: RoboMimic
+7-D actions with a gripper state, bags with a gripper topic), or, when names are known, split
+by what they drive (``arms``, ``hands``, ``gripper``), because each answers its commands with
+its own delay (the G1's hands about 9 frames after its arms). Each group is audited on its
+own; the first is the top level.
 """
 from __future__ import annotations
 
 import re
-from typing import NamedTuple
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
+from .channels import ActionGroup, parse_channels
 from .config import AuditConfig
 from .corpus import Corpus, Episode
-from .errors import ConfigError
+from .errors import ConfigError, CorpusError
 
 __all__ = ["ACTION_MODELS", "ActionGroup", "action_groups", "dim_names", "expected_frames",
-           "group_corpus", "group_of", "resolve_max_shift", "target_compatible"]
+           "group_corpus", "group_of", "group_state_keys", "resolve_max_shift",
+           "target_compatible"]
 
 ACTION_MODELS = ("auto", "delta", "target")
 
@@ -37,12 +43,6 @@ _GROUP_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("gripper", re.compile(r"grip|claw|jaw", re.IGNORECASE)),
 )
 _GROUP_ORDER = ("arms", "hands", "gripper")
-
-
-class ActionGroup(NamedTuple):
-    name: str
-    action_dims: tuple[int, ...]
-    state_dims: tuple[int, ...]
 
 
 def dim_names(corpus: Corpus, which: str) -> tuple[str, ...] | None:
@@ -61,9 +61,51 @@ def group_of(name: str) -> str:
     return "arms"
 
 
-def action_groups(corpus: Corpus) -> list[ActionGroup]:
+def action_groups(corpus: Corpus, channels: str | None = None) -> list[ActionGroup]:
+    """The channels a corpus is audited in: ``channels`` (text, see ``core/channels.py``)
+    when given, else the reader's ``meta["channels"]``, else groups of paired action/state
+    dimensions by name. Empty when none applies (then the corpus is audited whole), and
+    always for a corpus that is itself one channel (``meta["group"]``). `ConfigError` when a
+    channel names an action dimension the corpus does not have."""
+    if corpus.meta.get("group") is not None:
+        return []
+    hint = corpus.meta.get("channels")
+    text = channels if channels is not None else hint if isinstance(hint, str) else None
+    if text is not None:
+        return _checked(corpus, parse_channels(text), "channels" if channels is not None
+                        else "the reader's channels")
+    return _named_groups(corpus)
+
+
+def _checked(corpus: Corpus, groups: tuple[ActionGroup, ...], what: str) -> list[ActionGroup]:
+    """Channels checked against the actions' width; a channel that names no state feature
+    is paired with the same-named state dimensions when the names pair up (LeRobot), else
+    with the corpus's state features whole."""
+    if not corpus.episodes:
+        return []
+    width = int(corpus.episodes[0].actions.shape[1])
+    for g in groups:
+        bad = [d for d in g.action_dims if d >= width]
+        if bad:
+            raise ConfigError(f"{what}: channel {g.name} names action dimension(s) "
+                              f"{', '.join(map(str, bad))}, but the actions have {width} "
+                              f"(0-{width - 1})")
+    a_names, s_names = dim_names(corpus, "action"), dim_names(corpus, "state")
+    if (a_names is None or s_names is None or len(corpus.state_keys) != 1
+            or len(a_names) != width):
+        return list(groups)
+    where = {n: i for i, n in enumerate(s_names)}
+    out = []
+    for g in groups:
+        if not g.state_keys and all(a_names[d] in where for d in g.action_dims):
+            g = g._replace(state_dims=tuple(where[a_names[d]] for d in g.action_dims))
+        out.append(g)
+    return out
+
+
+def _named_groups(corpus: Corpus) -> list[ActionGroup]:
     """Groups of paired action/state dimensions by name; empty when names are unknown, do not
-    pair up, or all fall in one group (then the corpus is audited whole)."""
+    pair up, or all fall in one group."""
     a_names, s_names = dim_names(corpus, "action"), dim_names(corpus, "state")
     if a_names is None or s_names is None or len(set(a_names)) != len(a_names):
         return []
@@ -79,24 +121,53 @@ def action_groups(corpus: Corpus) -> list[ActionGroup]:
             for g in _GROUP_ORDER if g in dims]
 
 
+def group_state_keys(corpus: Corpus, group: ActionGroup) -> tuple[str, ...]:
+    """The state features a group is paired with: its own, else the corpus's."""
+    return group.state_keys or tuple(corpus.state_keys)
+
+
 def group_corpus(corpus: Corpus, group: ActionGroup) -> Corpus:
-    """The corpus restricted to one group: its action dims, and its state dims of the (single)
-    state feature."""
-    if len(corpus.state_keys) != 1:
-        raise ConfigError("dimension groups need exactly one state feature")
-    key = corpus.state_keys[0]
-    a_idx, s_idx = list(group.action_dims), list(group.state_dims)
-    eps = tuple(Episode(states={key: np.asarray(e.states[key])[:, s_idx]},
+    """The corpus restricted to one group: its action dims, and its state features
+    (``state_keys``, whole) or its state dims of the (single) state feature (``state_dims``).
+    `CorpusError` when an episode lacks one of the state features."""
+    a_idx = list(group.action_dims)
+    meta = {k: v for k, v in corpus.meta.items() if k != "channels"}
+    cols: list[int] | None = None  # columns of the single state feature, or whole features
+    if group.state_dims and not group.state_keys:
+        if len(corpus.state_keys) != 1:
+            raise ConfigError("dimension groups need exactly one state feature")
+        keys = tuple(corpus.state_keys)
+        cols = list(group.state_dims)
+        a_names, s_names = dim_names(corpus, "action"), dim_names(corpus, "state")
+        if a_names is not None and s_names is not None:
+            meta["action_names"] = [a_names[i] for i in a_idx]
+            meta["state_names"] = [s_names[i] for i in cols]
+    else:
+        keys = group_state_keys(corpus, group)
+        for e in corpus.episodes:
+            missing = [k for k in keys if k not in e.states]
+            if missing:
+                raise CorpusError(
+                    f"episode {e.episode_id or '?'} has no state feature "
+                    f"{', '.join(missing)} for channel {group.name} (available: "
+                    f"{', '.join(sorted(e.states))}); read it with --state-keys")
+        meta.pop("action_names", None)
+        meta.pop("state_names", None)
+    eps = tuple(Episode(states=_pick(e.states, keys, cols),
                         actions=np.asarray(e.actions)[:, a_idx], episode_id=e.episode_id,
-                        session=e.session, timestamps=e.timestamps)
+                        session=e.session, timestamps=e.timestamps,
+                        substates=(None if e.substates is None
+                                   or any(k not in e.substates for k in keys)
+                                   else _pick(e.substates, keys, cols)))
                 for e in corpus.episodes)
-    meta = dict(corpus.meta)
-    a_names, s_names = dim_names(corpus, "action"), dim_names(corpus, "state")
-    if a_names is not None and s_names is not None:
-        meta["action_names"] = [a_names[i] for i in a_idx]
-        meta["state_names"] = [s_names[i] for i in s_idx]
     meta["group"] = group.name
-    return Corpus(eps, corpus.state_keys, corpus.period_s, corpus.inputs, meta)
+    return Corpus(eps, keys, corpus.period_s, corpus.inputs, meta)
+
+
+def _pick(arrays: Mapping[str, Any], keys: tuple[str, ...], cols: list[int] | None
+          ) -> dict[str, Any]:
+    """The named features, whole or (``cols``) their last-axis columns."""
+    return {k: arrays[k] if cols is None else np.asarray(arrays[k])[..., cols] for k in keys}
 
 
 def target_compatible(corpus: Corpus) -> tuple[bool, str]:

@@ -9,8 +9,11 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from .action_models import (ActionGroup, action_groups, expected_frames, group_corpus,
-                            resolve_max_shift, target_compatible)
+from .action_models import (ACTION_MODELS, ActionGroup, action_groups, expected_frames,
+                            group_corpus, group_state_keys, resolve_max_shift,
+                            target_compatible)
+from .channels import GRIPPER
+from .conditioned import ConditionedEstimator
 from .config import AuditConfig
 from .corpus import Corpus, Episode
 from .design import build_design
@@ -224,19 +227,36 @@ def _relative_decision(est: Estimate, corpus: Corpus, config: AuditConfig
 
 def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
                   ) -> AuditReport:
-    """Audit each dimension group on its own; the first group (the arms) is the top level,
-    every group is a channel of the report."""
+    """Audit each channel on its own; the first (the arm) is the top level, every one is a
+    channel of the report. A gripper channel (an absolute open/close target) is audited with
+    the state-conditioned model when the estimator is ridge. A channel whose own data cannot
+    be audited (a state feature missing or not finite, episodes too short) is reported as
+    abstaining with the reason, and the others are still audited."""
+    corpus.validate(cfg.max_shift)
+    base = dataclasses.replace(cfg, channels=None)
     reports: list[AuditReport] = []
     for i, g in enumerate(groups):
         # one kind of action per dataset: the other channels use the top level's model
-        gcfg = cfg if i == 0 else dataclasses.replace(
-            cfg, expected_shift=None, expected_shift_s=None,
-            action_model=reports[0].action_model)
-        reports.append(audit(group_corpus(corpus, g), config=gcfg))
+        top_model = reports[0].action_model if reports else cfg.action_model
+        gcfg = base if i == 0 else dataclasses.replace(
+            base, expected_shift=None, expected_shift_s=None,
+            action_model=top_model if top_model in ACTION_MODELS else cfg.action_model)
+        try:
+            sub = group_corpus(corpus, g)
+            if g.kind == GRIPPER and cfg.estimator == "ridge":
+                reports.append(_audit_conditioned(sub, gcfg))
+            else:
+                reports.append(audit(sub, config=gcfg))
+        except CorpusError as err:
+            reports.append(_abstained(corpus, gcfg, f"channel {g.name}: {err}"))
     channels = tuple({"name": g.name, "action_dims": list(g.action_dims),
-                      "state_keys": list(corpus.state_keys), "state_dims": list(g.state_dims),
-                      "shift": r.shift, "shift_s": r.shift_s,
+                      "state_keys": list(group_state_keys(corpus, g)),
+                      "state_dims": list(g.state_dims),
+                      "shift": r.shift, "shift_subframe": (None if r.shift_subframe is None
+                                                           else round(r.shift_subframe, 3)),
+                      "shift_s": r.shift_s,
                       "confidence": round(float(r.confidence), 6), "decision": r.decision,
+                      "coupling": None if r.coupling is None else round(float(r.coupling), 6),
                       "action_model": r.action_model, "reasons": list(r.reasons)}
                      for g, r in zip(groups, reports))
     top = reports[0]
@@ -244,6 +264,64 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
     if corpus.meta:
         extras["input_meta"] = dict(corpus.meta)
     return dataclasses.replace(top, channels=channels, extras=extras)
+
+
+def _abstained(corpus: Corpus, cfg: AuditConfig, why: str) -> AuditReport:
+    """The report of a channel that could not be audited: abstain, with the reason."""
+    rep = report_of(None, [], corpus, cfg, inputs=corpus.inputs,
+                    n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
+                    period_s=corpus.period_s, meta=corpus.meta)
+    return dataclasses.replace(rep, decision="abstain", reasons=(why,))
+
+
+def _conditioned_estimate(corpus: Corpus, cfg: AuditConfig) -> Estimate | None:
+    """The state-conditioned model's estimate for a gripper channel (``core/conditioned.py``);
+    None when there are too few episodes to split."""
+    if corpus.n_episodes < cfg.min_episodes:
+        return None
+    est = ConditionedEstimator(alpha=cfg.gripper_alpha, delta=cfg.gripper_huber_delta,
+                               train_frac=cfg.train_frac, seed=cfg.seed,
+                               n_splits=cfg.n_splits)
+    with threadpool_limits(limits=1, user_api="blas"):
+        est.fit(build_design(corpus), cfg.max_shift)
+    why = ("gripper channel: state-conditioned model (the command interacting with the "
+           "gripper state and its previous change)")
+    sel = select_shift(est.shifts_, est.scores_)
+    if sel is None:
+        return Estimate(est.shifts_, est.scores_, 0, 0.0, None, est.n_informative_,
+                        action_model="conditioned", model_reason=why)
+    base = est.baseline_
+    coupling = (float(1.0 - sel.best / base) if base is not None and base > 0 else None)
+    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling,
+                    est.n_informative_, action_model="conditioned", model_reason=why)
+
+
+def _audit_conditioned(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
+    """A gripper channel audited with the state-conditioned model, per corpus and per
+    session, then decided by the same ladder (the steps that count are those within the
+    search range of a command change)."""
+    corpus.validate(cfg.max_shift)
+    est = _conditioned_estimate(corpus, cfg)
+    parts = corpus.by_session()
+    sessions: list[SessionEstimate] = []
+    for sid, sub in parts.items():
+        e = est
+        if len(parts) > 1:
+            try:
+                e = _conditioned_estimate(sub, cfg)
+            except CorpusError:
+                e = None
+        sessions.append(SessionEstimate(sid, sub.n_episodes, None if e is None else e.shift,
+                                        None if e is None else e.confidence))
+    rep = report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
+                    n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
+                    period_s=corpus.period_s, meta=corpus.meta)
+    if est is not None and est.n_pairs < cfg.min_pairs:
+        rep = dataclasses.replace(rep, reasons=(
+            f"too little usable data: {est.n_pairs} steps lie within {cfg.max_shift} of a "
+            f"change of the gripper command, need at least {cfg.min_pairs} (a command that "
+            f"never changes cannot be dated)",))
+    return rep
 
 
 def _may_group_by_lag(corpus: Corpus, cfg: AuditConfig) -> bool:
@@ -356,7 +434,7 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
-    groups = action_groups(corpus)
+    groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
     if _may_group_by_lag(corpus, cfg):

@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .channels import parse_channels
 from .errors import ConfigError
 
 __all__ = ["AuditConfig", "Rule", "check_number", "check_bool", "check_text"]
@@ -117,6 +118,12 @@ class AuditConfig:
                                         # an explicit max_shift (frames) overrides it
     expected_shift: int | None = None   # target data: the declared offset (frames) ...
     expected_shift_s: float | None = None  # ... or in seconds; decisions become relative to it
+    # channels: groups of action dims audited apart (core/channels.py)
+    channels: str | None = None         # "NAME=DIMS[:STATE_KEYS];..." (None: the reader's
+                                        # channels, or groups from dimension names)
+    gripper_alpha: float = 0.01         # gripper channels' state-conditioned model: ridge
+                                        # penalty per step (core/conditioned.py)
+    gripper_huber_delta: float = 0.3    # ... and its Huber delta on standardised changes
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -126,6 +133,8 @@ class AuditConfig:
         if self.expected_shift is not None and self.expected_shift_s is not None:
             raise ConfigError("give expected_shift (frames) or expected_shift_s (seconds), "
                               "not both")
+        if self.channels is not None:
+            parse_channels(self.channels)  # a malformed text is an error here, not later
         if self.abstain_confidence > self.tau:
             raise ConfigError(f"abstain_confidence ({self.abstain_confidence}) must not exceed "
                               f"tau ({self.tau})")
@@ -189,4 +198,7 @@ _RULES: dict[str, Rule] = {
     "max_shift_s": Rule("float", 0, 3600, lo_open=True, optional=True),
     "expected_shift": Rule("int", -100_000, 100_000, optional=True),
     "expected_shift_s": Rule("float", -3600, 3600, optional=True),
+    "channels": Rule("str", optional=True),
+    "gripper_alpha": Rule("float", 0),
+    "gripper_huber_delta": Rule("float", 0, lo_open=True),
 }

@@ -179,9 +179,15 @@ def subframe(shifts: IntArray, shift: int, el: EpisodeLosses,
         res = 0.5 / n_sub
         method = f"fine grid of 1/{n_sub} frame (state re-gridded between commands)"
     else:
+        # The vertex is taken on the first component alone: with the previous state change
+        # as a covariate (the arm's momentum), that model absorbs the robot's own response
+        # lag, and its curve is centred on the logging delay; the actions-only model of the
+        # ensemble leans by up to a frame toward the response lag (measured on the scripted
+        # robosuite datasets: median error 0.18/0.03/0.07 frame on Lift/Can/Square against
+        # 0.35/0.30/0.26 for the combined curve, docs in README "Sub-frame resolution").
         values = shifts.astype(np.float64)
-        curves_full = combine(held_out_curves(el, full))[0]
-        curves_b = ints
+        curves_full = held_out_curves(el, full)[0, 0]
+        curves_b = base[:, 0]
         res = RESOLUTION["control"]
         method = "parabola through the control-rate scores"
     point = vertex(values, curves_full)

@@ -184,7 +184,7 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
     summary = _Summary(used, keys, period, inputs, meta) if used else None
     n_total = sum(s.info.n_episodes for s in used)
     gather = (summary is None or cfg.estimator != "ridge" or n_total < max(cfg.min_episodes, 2)
-              or bool(action_groups(cast(Corpus, summary)))
+              or bool(action_groups(cast(Corpus, summary), cfg.channels))
               or _may_group_by_lag(cast(Corpus, summary), cfg))
     if gather:
         report = _gathered(engine, shards, keys, period, inputs, meta, config)

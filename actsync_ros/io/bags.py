@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.channels import channel_kind, format_dims
 from ..core.corpus import Corpus, Episode
 from ..core.errors import ConfigError
 from .bags_mcap import MCAP_MAGIC, check_mcap
@@ -903,7 +904,31 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     if env_args is not None:
         meta["env_args"] = env_args
     keys = tuple(s.key for s in state_sinks)
+    hint = _channels_hint(sinks, small, episodes, keys)
+    if hint is not None:
+        meta["channels"] = hint
     return Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta)
+
+
+def _channels_hint(sinks: list[_Sink], small: Mapping[str, _Cleaned],
+                   episodes: Sequence[Episode], keys: tuple[str, ...]) -> str | None:
+    """With a gripper topic, one channel per command topic (``core/channels.py``): the
+    command's dims against the state features, the gripper's against the observed features
+    whose name says gripper (else the state features too)."""
+    grip = next((s for s in sinks if s.role == "gripper"), None)
+    if grip is None or not episodes:
+        return None
+    act = next(s for s in sinks if s.role == "action")
+    total = int(episodes[0].actions.shape[1])
+    gx = np.asarray(small["gripper:gripper"].x)
+    g_width = int(gx.shape[1]) if gx.ndim == 2 else 1
+    if not 0 < g_width < total:
+        return None
+    g_keys = [s.key for s in sinks if s.role in _ROLES_SAMPLED and channel_kind(s.key)]
+    g_name = grip.topic if channel_kind(grip.topic) else f"gripper {grip.topic}"
+    cmd = total - g_width
+    return (f"{act.topic}={format_dims(range(cmd))}:{','.join(keys)};"
+            f"{g_name}={format_dims(range(cmd, total))}:{','.join(g_keys or keys)}")
 
 
 def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], cleaned: Mapping[str, _Cleaned],

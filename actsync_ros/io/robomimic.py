@@ -6,6 +6,7 @@ Layout: ``data/demo_N/{obs/*, next_obs/*, actions, states, rewards, dones}`` wit
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import re
@@ -24,15 +25,43 @@ from ..core.repair import check_shift_keeps, relabel_actions, relabel_indices
 from .atomic import refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
 from .hdf5_read import (DEFAULT_STATE_KEYS, check_tree, demo_names, is_raw_robosuite,
-                        is_robomimic, open_hdf5, period_from_env_args, read_robomimic)
+                        is_robomimic, open_hdf5, period_from_env_args)
+from .hdf5_read import read_robomimic as _read_file
 from .h5write import hdf5_output
 from .interrupt import raise_if_interrupted
 
 __all__ = ["DemoRecord", "demos_from_corpus", "write_demos", "open_hdf5", "demo_names",
            "is_robomimic", "is_raw_robosuite", "read_robomimic",
-           "write_relabelled", "period_from_env_args", "DEFAULT_STATE_KEYS"]
+           "write_relabelled", "period_from_env_args", "DEFAULT_STATE_KEYS", "GRIPPER_STATE_KEY"]
 
 _DEMO = re.compile(r"^demo_(\d+)$")
+#: the gripper's state in RoboMimic observations: with 7-D actions it makes a channel
+GRIPPER_STATE_KEY = "robot0_gripper_qpos"
+
+
+def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
+                   session: str | None = None) -> Corpus:
+    """Read a RoboMimic HDF5 file (see ``hdf5_read.read_robomimic`` for what is checked).
+
+    With 7-D actions (OSC_POSE: six arm deltas and the gripper command) and a
+    ``robot0_gripper_qpos`` observation that is not one of the state features, the gripper
+    state is read as well and ``meta["channels"]`` names the default channels: ``arm``
+    (dims 0-5, the state features) and ``gripper`` (dim 6, the gripper state), audited apart
+    (``core/channels.py``). A file whose demos do not all hold the gripper state is read
+    without them."""
+    corpus = _read_file(path, state_keys=state_keys, session=session)
+    if (not corpus.episodes or int(corpus.episodes[0].actions.shape[1]) != 7
+            or GRIPPER_STATE_KEY in corpus.state_keys):
+        return corpus
+    try:
+        grip = _read_file(path, state_keys=[GRIPPER_STATE_KEY], session=session)
+    except ReaderError:  # no gripper state (or not in every demo): one channel
+        return corpus
+    eps = tuple(dataclasses.replace(e, states={**e.states, **g.states})
+                for e, g in zip(corpus.episodes, grip.episodes))
+    keys = ",".join(corpus.state_keys)
+    meta = {**corpus.meta, "channels": f"arm=0-5:{keys};gripper=6:{GRIPPER_STATE_KEY}"}
+    return Corpus(eps, corpus.state_keys, corpus.period_s, corpus.inputs, meta)
 
 
 def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:

@@ -227,9 +227,29 @@ class ScriptedExpert:
 
 
 class LiftExpert(ScriptedExpert):
-    """Grasp the cube from above, aligned with a face, and lift it."""
+    """Grasp the cube from above, aligned with a face, and lift it.
+
+    ``regrasps`` > 0 makes the operator re-grasp that many times before the final lift: raise
+    the cube a little (below the success height), set it down, open, back off to the hover
+    height and grasp again. The gripper then opens and closes several times per episode
+    while the arm moves in between, which is what a per-channel audit of the gripper needs.
+    The re-grasp moves draw from the expert's generator only when they happen, so
+    ``regrasps=0`` runs exactly as before."""
 
     yaw_period = np.pi / 2
+    #: the re-grasp raise (m) stays well below Lift's success height (the cube 4 cm above
+    #: the table, 2 cm above where it rests)
+    regrasp_raise = (0.005, 0.010)
+
+    def __init__(self, rng: np.random.Generator, style: Style | None = None,
+                 regrasps: int = 0) -> None:
+        super().__init__(rng, style)
+        if regrasps < 0:
+            raise SimError(f"regrasps must be >= 0, got {regrasps}")
+        self.regrasps_left = int(regrasps)
+        self.grasps = 0
+        self._grasp_z = 0.0
+        self._raise = 0.0
 
     def act(self, obs: Obs) -> np.ndarray:
         cube = np.asarray(obs["cube_pos"], dtype=np.float64)
@@ -238,11 +258,51 @@ class LiftExpert(ScriptedExpert):
             a = self.pick(obs, cube, _yaw_of(obs["cube_quat"]))
             if a is not None:
                 return a
+            self.grasps += 1
+            if self.regrasps_left > 0:
+                self._grasp_z = float(self.eef(obs)[2])
+                self._raise = float(self.rng.uniform(*self.regrasp_raise))
+                self.set_phase("raise")
+        if self.phase in ("raise", "set_down", "release", "back_off"):
+            a = self._regrasp(obs, cube)
+            if a is not None:
+                return a
         if not self.check_holding(obs):
             return self.move(obs, self.eef(obs), None, -1.0, keep_speed=False)
         top = cube + np.r_[0.0, 0.0, self.style.lift_height]
         top[:2] = self.eef(obs)[:2]
         return self.move(obs, top, self._grasp_yaw, 1.0, keep_speed=False)
+
+    def _regrasp(self, obs: Obs, cube: np.ndarray) -> np.ndarray | None:
+        """One re-grasp cycle; None when it hands back to the pick sequence."""
+        eef = self.eef(obs)
+        if self.phase == "raise":
+            if not self.check_holding(obs):
+                return self.move(obs, eef, None, -1.0, keep_speed=False)
+            if eef[2] > self._grasp_z + self._raise - 0.002:
+                self.set_phase("set_down")
+            else:
+                up = np.r_[eef[:2], self._grasp_z + self._raise]
+                return self.move(obs, up, self._grasp_yaw, 1.0, keep_speed=False)
+        if self.phase == "set_down":
+            if eef[2] < self._grasp_z + 0.003:
+                self.set_phase("release")
+            else:
+                down = np.r_[eef[:2], self._grasp_z]
+                return self.move(obs, down, self._grasp_yaw, 1.0, keep_speed=False)
+        if self.phase == "release":
+            if self.width(obs) > _OPEN_WIDTH * 0.8:
+                self.set_phase("back_off")
+            else:
+                self._mag = 0.0
+                return self.move(obs, eef, None, -1.0, keep_speed=False)
+        hover = cube + self.style.grasp_offset + np.r_[0.0, 0.0, self.style.approach_height]
+        if np.linalg.norm(hover - eef) < self.style.hover_radius:
+            self.regrasps_left -= 1
+            self.set_phase("descend")  # the pick sequence grasps again from the hover point
+            a = self.pick(obs, cube, _yaw_of(obs["cube_quat"]))
+            return a if a is not None else self.move(obs, eef, None, -1.0, keep_speed=False)
+        return self.move(obs, hover, self._grasp_yaw, -1.0, keep_speed=True)
 
 
 class _PlaceExpert(ScriptedExpert):
@@ -401,13 +461,18 @@ EXPERTS: dict[str, type[ScriptedExpert]] = {
     "Lift": LiftExpert, "PickPlaceCan": CanExpert, "NutAssemblySquare": SquareExpert}
 
 
-def make_expert(task: str, rng: np.random.Generator, env: object | None = None
-                ) -> ScriptedExpert:
+def make_expert(task: str, rng: np.random.Generator, env: object | None = None,
+                regrasps: int = 0) -> ScriptedExpert:
     """The scripted expert for ``task``; with ``env`` the fixed scene geometry (target bin,
-    peg) is read from it instead of the defaults."""
+    peg) is read from it instead of the defaults. ``regrasps`` (Lift only): re-grasp the
+    cube that many times before the final lift."""
     name = task_env_name(task)
     if name not in EXPERTS:
         raise SimError(f"no scripted expert for {task!r}")
+    if regrasps and name != "Lift":
+        raise SimError(f"regrasps is available for the Lift task only, not {task}")
+    if name == "Lift":
+        return LiftExpert(rng, regrasps=regrasps)
     if env is not None and name == "PickPlaceCan":
         center = np.asarray(env.target_bin_placements[env.object_to_id["can"]])  # type: ignore[attr-defined]
         quarter = np.r_[np.asarray(env.bin_size[:2]) / 4.0, 0.0]  # type: ignore[attr-defined]

@@ -51,10 +51,11 @@ def episode_seed(seed: int, index: int) -> int:
 
 
 def iter_expert_episode(task: str, seed: int, max_steps: int = HORIZON,
-                        env: Any | None = None) -> Iterator[Step]:
+                        env: Any | None = None, regrasps: int = 0) -> Iterator[Step]:
     """Run the scripted expert for one episode, yielding one ``Step`` per control step. Stops
     ``POST_SUCCESS_STEPS`` steps after the first success, or after ``max_steps`` steps. Pass an
-    ``env`` from ``make_env(task)`` to reuse it (it is re-seeded with ``seed``)."""
+    ``env`` from ``make_env(task)`` to reuse it (it is re-seeded with ``seed``). ``regrasps``
+    (Lift only): the expert re-grasps the cube that many times before lifting it."""
     own = env is None
     if env is None:
         env = make_env(task, seed=seed)
@@ -63,7 +64,8 @@ def iter_expert_episode(task: str, seed: int, max_steps: int = HORIZON,
     env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
     try:
         raw = env.reset()
-        expert = make_expert(task, np.random.default_rng([seed, 1]), env=env)
+        expert = make_expert(task, np.random.default_rng([seed, 1]), env=env,
+                             regrasps=regrasps)
         period = 1.0 / CONTROL_FREQ
         left: int | None = None
         for t in range(max_steps):
@@ -103,9 +105,10 @@ class EpisodeResult:
     first_success: int  # step index of the first success, -1 if none
 
 
-def run_episode(task: str, index: int, seed: int, env: Any | None = None) -> EpisodeResult:
+def run_episode(task: str, index: int, seed: int, env: Any | None = None,
+                regrasps: int = 0) -> EpisodeResult:
     """One attempt, collected into arrays."""
-    steps = list(iter_expert_episode(task, seed, env=env))
+    steps = list(iter_expert_episode(task, seed, env=env, regrasps=regrasps))
     succ = [s["success"] for s in steps]
     first = succ.index(True) if any(succ) else -1
     keys = steps[0]["obs"].keys()
@@ -123,14 +126,16 @@ def run_episode(task: str, index: int, seed: int, env: Any | None = None) -> Epi
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(task: str) -> None:
+def _worker_init(task: str, regrasps: int = 0) -> None:
     _WORKER["task"] = task
+    _WORKER["regrasps"] = regrasps
     _WORKER["env"] = make_env(task)
 
 
 def _worker_run(job: tuple[int, int]) -> EpisodeResult:
     index, seed = job
-    return run_episode(_WORKER["task"], index, seed, env=_WORKER["env"])
+    return run_episode(_WORKER["task"], index, seed, env=_WORKER["env"],
+                       regrasps=_WORKER["regrasps"])
 
 
 def _summary(lengths: Sequence[int]) -> dict[str, float]:
@@ -144,13 +149,15 @@ def _summary(lengths: Sequence[int]) -> dict[str, float]:
 
 def generate_dataset(task: str, n_demos: int, out_path: str | Path, seed: int = 0,
                      workers: int = 1, progress: bool = True, max_attempts: int | None = None,
-                     compression: str | None = None) -> dict[str, Any]:
+                     compression: str | None = None, regrasps: int = 0) -> dict[str, Any]:
     """Generate ``n_demos`` successful scripted demos of ``task`` into a RoboMimic HDF5 file.
 
     Attempts are seeded ``episode_seed(seed, i)`` and kept in attempt order, so a run is
     reproducible whatever ``workers`` is. Gives up after ``max_attempts`` (default
-    ``2 * n_demos + 10``) attempts. Returns the generation report (success rate, demos per
-    minute, episode length distribution).
+    ``2 * n_demos + 10``) attempts. ``regrasps`` (Lift only) > 0: the expert re-grasps the
+    cube that many times before lifting it, so the gripper opens and closes several times per
+    episode (data for a per-channel audit). Returns the generation report (success rate, demos
+    per minute, episode length distribution).
     """
     from ..io import DemoRecord, write_demos
     from .env import SimError
@@ -160,6 +167,10 @@ def generate_dataset(task: str, n_demos: int, out_path: str | Path, seed: int = 
         raise SimError(f"--demos must be at least 1, got {n_demos}")
     if workers < 1:
         raise SimError(f"--workers must be at least 1, got {workers}")
+    if regrasps < 0:
+        raise SimError(f"--regrasps must be at least 0, got {regrasps}")
+    if regrasps and env_name != "Lift":
+        raise SimError(f"--regrasps is available for the Lift task only, not {task}")
     max_attempts = max_attempts or 2 * n_demos + 10
     t0 = time.monotonic()
     kept: list[EpisodeResult] = []
@@ -181,7 +192,7 @@ def generate_dataset(task: str, n_demos: int, out_path: str | Path, seed: int = 
 
     try:
         if workers == 1:
-            _worker_init(task)
+            _worker_init(task, regrasps)
             try:
                 for job in jobs():
                     if take(_worker_run(job)):
@@ -190,7 +201,8 @@ def generate_dataset(task: str, n_demos: int, out_path: str | Path, seed: int = 
                 _WORKER.pop("env").close()
         else:
             ctx = mp.get_context("forkserver" if sys.platform.startswith("linux") else "spawn")
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(task,)) as pool:
+            with ctx.Pool(workers, initializer=_worker_init,
+                          initargs=(task, regrasps)) as pool:
                 for res in pool.imap(_worker_run, jobs(), chunksize=1):
                     if take(res):
                         pool.terminate()
@@ -214,11 +226,13 @@ def generate_dataset(task: str, n_demos: int, out_path: str | Path, seed: int = 
         "episode_length": _summary(lengths),
         "first_success_step": _summary([r.first_success for r in kept]),
         "post_success_steps": POST_SUCCESS_STEPS, "n_samples": int(sum(lengths)),
+        "regrasps": regrasps,
         "output": str(out_path),
     }
     write_demos(Path(out_path), demos, env_args(task),
                 provenance={"operation": "generate", "task": task, "seed": seed,
-                            "n_demos": n_demos, "attempts": attempts},
+                            "n_demos": n_demos, "attempts": attempts,
+                            **({"regrasps": regrasps} if regrasps else {})},
                 seed=seed)
     if compression:
         _recompress(Path(out_path), compression)

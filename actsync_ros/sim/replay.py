@@ -148,6 +148,9 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
     """Read a raw robosuite ``demo.hdf5`` into a corpus, rebuilding ``robot0_eef_pos``,
     ``robot0_eef_quat`` and ``robot0_gripper_qpos`` by forward kinematics.
 
+    With 7-D actions (OSC_POSE deltas and the gripper), ``meta["channels"]`` names the arm
+    (dims 0-5, the end effector) and the gripper (dim 6, the finger joints) as channels.
+
     Demos longer than ``chunk`` steps are cut into contiguous pseudo-episodes of ``chunk`` steps
     (the remainder joins the last one), so even a file with one long demo can be split into
     training and held-out episodes; ``chunk=None`` keeps whole demos. A pseudo-episode that is
@@ -178,8 +181,10 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
                             "robot0_gripper_qpos": grip[a:end]},
                     actions=actions[a:b], episode_id=eid,
                     session=session or path.stem, timestamps=times[a:b].copy()))
-    return Corpus(tuple(episodes), ("robot0_eef_pos",), freq, (str(path),),
-                  {"format": "robosuite-raw", "env_name": env_name, "chunk": chunk})
+    meta: dict[str, Any] = {"format": "robosuite-raw", "env_name": env_name, "chunk": chunk}
+    if episodes and episodes[0].actions.shape[1] == 7:  # OSC_POSE arm deltas and the gripper
+        meta["channels"] = "arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos"
+    return Corpus(tuple(episodes), ("robot0_eef_pos",), freq, (str(path),), meta)
 
 
 def reset_to_state(env: Any, state: NDArray[Any]) -> None:

@@ -1,0 +1,180 @@
+"""The state-conditioned shift model of gripper channels.
+
+A gripper command is an absolute open/close target, not a change: what the fingers do at a
+step depends on the command *and* on where they are (a finger already open does not move on
+"open"; one closed on the object does not move on "close") and on how fast they already move
+(the finger servo accelerates for a few steps). The delta model of the arm (the change from
+the command alone) therefore fits a gripper badly, and its motion filter keeps the fast steps
+of a closing and drops the still steps around it, which are the ones that date the command.
+
+This model regresses the state change s_{t+1} - s_t on the shifted command a_{t+r} and on the
+current state s_t and previous change s_t - s_{t-1}, with the command interacting with them:
+the features are [1, a_{t+r}] x (a polynomial of degree 2 in [s_t, s_t - s_{t-1}]), a
+different servo law for each command, smooth in the state. Every step with an observed
+previous change is used (no motion filter): a step before a command change is as telling as
+one after it. As in the ridge estimator, the fit is made on a demo-level training split and
+each shift is scored by the held-out Huber loss (lower is better); ``baseline_`` is the same
+model without the command, so the coupling says how much the command explains.
+
+On the bundled Lift sample (25 demos, one closing each) the arm's delta ridge puts the clean
+gripper at -7 (confidence 0.07), and with a state covariate at -2; this model gives 0
+(confidence 0.14) and recovers injected gripper label shifts of -6..6 exactly (confidence
+0.13-0.17; ``benchmarks/channels.py`` records the cases).
+It dates the first frame at which a command reaches the state, which is the latency at the
+control rate; with a latency that is not a whole number of frames it can round up.
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .design import ShiftDesign, demo_split, shift_grid
+from .errors import ConfigError
+from .estimators import huber
+
+__all__ = ["ConditionedEstimator", "command_changes"]
+
+FloatArray = NDArray[np.float64]
+#: above this many features the state polynomial drops to degree 1 (a wide state would make
+#: the quadratic terms outnumber the steps)
+MAX_FEATURES = 600
+
+
+def _standardise(x: FloatArray, rows: NDArray[np.bool_]) -> FloatArray:
+    if not rows.any():
+        return np.zeros_like(x)
+    mu = x[rows].mean(axis=0)
+    sd = x[rows].std(axis=0)
+    out: FloatArray = (x - mu) / np.where(sd > 1e-12, sd, 1.0)
+    return out
+
+
+def _poly(z: FloatArray, degree: int) -> FloatArray:
+    """[1, z, the products z_i z_j (i <= j)] for degree 2; [1, z] for degree 1."""
+    cols = [np.ones((len(z), 1)), z]
+    if degree >= 2:
+        i, j = np.triu_indices(z.shape[1])
+        cols.append(z[:, i] * z[:, j])
+    return np.concatenate(cols, axis=1)
+
+
+def command_changes(design: ShiftDesign) -> NDArray[np.bool_]:
+    """Rows whose command differs from the previous step's (within an episode)."""
+    a = design.actions
+    out = np.zeros(design.n_rows, dtype=bool)
+    if design.n_rows > 1:
+        out[1:] = np.any(a[1:] != a[:-1], axis=1)
+    out &= design.local_t >= 1
+    return out
+
+
+def _near(events: NDArray[np.bool_], design: ShiftDesign, reach: int) -> NDArray[np.bool_]:
+    """Rows within ``reach`` steps of an event of the same episode."""
+    idx = np.flatnonzero(events)
+    if idx.size == 0:
+        return np.zeros(design.n_rows, dtype=bool)
+    start = idx - design.local_t[idx]
+    lo = np.maximum(idx - reach, start)
+    hi = np.minimum(idx + reach + 1, start + design.ep_len[idx])
+    cover = np.zeros(design.n_rows + 1, dtype=np.int64)
+    np.add.at(cover, lo, 1)
+    np.add.at(cover, hi, -1)
+    out: NDArray[np.bool_] = np.cumsum(cover[:-1]) > 0
+    return out
+
+
+class ConditionedEstimator:
+    """Held-out score of the state-conditioned model for every shift (see the module text).
+
+    ``alpha`` is the ridge penalty per training row on standardised features, ``delta`` the
+    Huber delta on standardised state changes, ``degree`` (1 or 2) that of the state
+    polynomial; ``train_frac``, ``seed`` and ``n_splits`` make the demo-level splits as the
+    ridge estimator does. Learned: ``shifts_``, ``scores_``, ``baseline_`` (the model without
+    the command, at shift 0), ``degree_`` (the degree used) and ``n_informative_`` (steps
+    within ``max_shift`` of a command change: the ones that can date it).
+    """
+
+    name: ClassVar[str] = "conditioned"
+
+    def __init__(self, alpha: float = 0.01, delta: float = 0.3, degree: int = 2,
+                 train_frac: float = 0.7, seed: int | None = 0, n_splits: int = 1) -> None:
+        self.alpha = alpha
+        self.delta = delta
+        self.degree = degree
+        self.train_frac = train_frac
+        self.seed = seed
+        self.n_splits = n_splits
+
+    def _validate(self) -> None:
+        if not self.alpha >= 0:
+            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
+        if not self.delta > 0:
+            raise ConfigError(f"delta must be > 0, got {self.delta}")
+        if self.degree not in (1, 2):
+            raise ConfigError(f"degree must be 1 or 2, got {self.degree}")
+        if int(self.n_splits) < 1:
+            raise ConfigError(f"n_splits must be >= 1, got {self.n_splits}")
+
+    def fit(self, design: ShiftDesign, max_shift: int) -> ConditionedEstimator:
+        self._validate()
+        shifts = shift_grid(max_shift)
+        if design.n_rows == 0:
+            raise ConfigError("the design has no rows")
+        da, ds = design.actions.shape[1], design.states.shape[1]
+        degree = int(self.degree)
+        n_z = 2 * ds
+        if degree == 2 and (1 + da) * (1 + n_z + n_z * (n_z + 1) // 2) > MAX_FEATURES:
+            degree = 1
+        usable = design.has_delta & (design.local_t >= 1)
+        curves, bases = [], []
+        for k in range(int(self.n_splits)):
+            train = demo_split(design.n_episodes, self.train_frac, self.seed, k)[design.episode]
+            c, b = self._score_split(design, shifts, usable, train, degree)
+            curves.append(c)
+            bases.append(b)
+        self.shifts_ = shifts
+        self.scores_ = np.mean(np.stack(curves), axis=0)
+        base = float(np.mean(bases))
+        self.baseline_ = base if np.isfinite(base) else None
+        self.degree_ = degree
+        self.n_informative_ = int((_near(command_changes(design), design, int(max_shift))
+                                   & usable).sum())
+        return self
+
+    def _score_split(self, design: ShiftDesign, shifts: NDArray[np.int64],
+                     usable: NDArray[np.bool_], train: NDArray[np.bool_], degree: int
+                     ) -> tuple[FloatArray, float]:
+        fit_rows = usable & train
+        y = _standardise(design.deltas, fit_rows)
+        v = np.zeros_like(y)
+        v[1:] = y[:-1]                              # the previous change (usable rows only)
+        s = _standardise(design.states, fit_rows)
+        a = _standardise(design.actions, train)
+        Z = _poly(np.concatenate([s, v], axis=1), degree)
+        scores = np.full(len(shifts), np.nan)
+        for j, r in enumerate(shifts):
+            ok = usable & (design.local_t + r >= 0) & (design.local_t + r < design.ep_len)
+            rows = np.flatnonzero(ok)
+            A = np.concatenate([np.ones((len(rows), 1)), a[rows + int(r)]], axis=1)
+            X = (A[:, :, None] * Z[rows][:, None, :]).reshape(len(rows), -1)
+            scores[j] = self._held_out(X, y[rows], train[rows])
+        rows0 = np.flatnonzero(usable)
+        base = self._held_out(Z[rows0], y[rows0], train[rows0])
+        return scores, base
+
+    def _held_out(self, X: FloatArray, Y: FloatArray, train: NDArray[np.bool_]) -> float:
+        """Ridge on the training rows, mean Huber loss on the others (NaN if either side is
+        too small)."""
+        Xt, Yt = X[train], Y[train]
+        if len(Xt) < 3 or not (~train).any():
+            return float("nan")
+        xm, ym = Xt.mean(axis=0), Yt.mean(axis=0)
+        Xc = Xt - xm
+        # (the constant feature is a zero column once centred: a tiny floor keeps G regular)
+        lam = max(float(self.alpha), 1e-9) * len(Xt)
+        G = Xc.T @ Xc + lam * np.eye(X.shape[1])
+        W = np.linalg.solve(G, Xc.T @ (Yt - ym))
+        pred = (X[~train] - xm) @ W + ym
+        return huber(Y[~train] - pred, float(self.delta))
