@@ -12,6 +12,15 @@ from .common import add_overwrite_option, info
 
 __all__ = ["register"]
 
+#: the timing faults (``learn.conditions.KINDS``, kept here so --help imports no numpy)
+KINDS = {"label_shift": "every action dimension shifted by K frames",
+         "gripper_lag": "only the gripper (action dimension 6) shifted by K, the arm aligned; "
+                        "adds the per_channel repair",
+         "fractional": "labels delayed by a real K frames (interpolated); adds the subframe "
+                       "repair",
+         "drift": "the first 60%% of the demos aligned, the rest shifted by K; adds the "
+                  "per_segment repair"}
+
 #: what validate writes into its output folder; a folder holding only these is resumed
 _OWN = ("cache", "validation.json", "validation.csv", "validation.md", "validation.png")
 
@@ -43,10 +52,12 @@ def _check_output_folder(args: argparse.Namespace, out: Path, cache: Path,
             prev = {}
         prev = prev if isinstance(prev, dict) else {}
     same = (prev.get("dataset") == str(args.dataset) and prev.get("shift") == args.shift
+            and prev.get("kind", "label_shift") == args.kind
             if prev else "validation.json" not in names)
     if names <= set(_OWN) and same:
         return  # the same validation, resumed from its cache
-    what = (f"holds a validation of {prev.get('dataset')} at shift {prev.get('shift')}"
+    what = (f"holds a validation of {prev.get('dataset')} at shift {prev.get('shift')} "
+            f"({prev.get('kind', 'label_shift')})"
             if prev else "already exists and is not empty")
     raise WriterError(f"output folder {out} {what}; {OVERWRITE_HINT}")
 
@@ -96,12 +107,12 @@ def run(args: argparse.Namespace) -> int:
         horizon=args.horizon, workers=args.workers, budget=budget, optional=optional,
         **({} if args.max_shift is None else {"max_shift": args.max_shift}),
         audit_state_keys=tuple(k for k in (args.state_keys or "").split(",") if k),
-        command="actsync " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+        command="actsync " + " ".join(shlex.quote(a) for a in sys.argv[1:]), kind=args.kind)
     out = Path(args.output)
     results = None if args.results is None else Path(args.results)
     cache = out / "cache" if args.cache is None else Path(args.cache)
     _check_output_folder(args, out, cache, results)
-    info(f"actsync validate: {args.dataset}, label shift {cfg.shift:+d}, seeds "
+    info(f"actsync validate: {args.dataset}, {_what(cfg.kind)} {cfg.shift_value:+g}, seeds "
          f"{cfg.seeds[0]}..{cfg.seeds[-1]}, {cfg.rollouts} rollouts x {cfg.horizon} steps, "
          f"MLP {budget.layers}x{budget.hidden}, {budget.steps} steps")
     created = [_first_missing(p) for p in (out, cache) if not p.exists()]
@@ -120,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_summary(s: dict[str, Any]) -> None:
     st = s["stats"]
-    print(f"actsync validate: {s['task']}, label shift {s['shift']:+d}: audit estimate "
+    print(f"actsync validate: {s['task']}, {_what(s['kind'])} {s['shift']:+g}: audit estimate "
           f"{s['actsync_shift']:+d} ({s['actsync_decision']}), {st['complete_seeds']} seeds x "
           f"{s['rollouts_per_seed']} rollouts")
     if st.get("totals"):
@@ -131,20 +142,39 @@ def _print_summary(s: dict[str, Any]) -> None:
         print(f"  recovery {'n/a' if rec is None else f'{rec:.3f}'}; ActSync > corrupt in "
               f"{a['n_pos']}/{st['complete_seeds']} seeds, sign test p = {a['sign_test_p']:.4f}"
               f"; clean gate: {st['clean_gate']}")
+        f = s.get("finer")
+        if f:
+            d = st[f"{f}_vs_actsync"]
+            plan = s.get("finer_plan") or {}
+            print(f"  {f} ({'repaired' if plan.get('repaired') else 'nothing repaired'}): "
+                  f"{f} - actsync {100 * d['mean_delta']:+.1f} pp, > actsync in "
+                  f"{d['n_pos']}/{st['complete_seeds']} seeds, sign test p = "
+                  f"{d['sign_test_p']:.4f}")
+
+
+def _what(kind: str) -> str:
+    return {"label_shift": "label shift", "gripper_lag": "gripper lag",
+            "fractional": "fractional delay", "drift": "drift"}.get(kind, kind)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "validate", help="behaviour-cloning validation of a label shift and its repair",
-        description="Train BC policies on four matched conditions built from one clean "
-        "RoboMimic dataset (clean-trim, corrupted by a label shift K, repaired by the audit's "
-        "own estimate, repaired by the true -K), roll them out in the robosuite environment "
-        "of the file's env_args and report successes per seed, recovery, a sign test and a 95% "
-        "interval. Resumes from DIR/cache.")
+        description="Train BC policies on matched conditions built from one clean "
+        "RoboMimic dataset (clean-trim, corrupted by a timing fault of size K, repaired by the "
+        "audit's own whole-corpus estimate, for --kind gripper_lag, fractional or drift also "
+        "repaired per channel, sub-frame or per segment as actsync repair --force would, and "
+        "repaired by the true inverse of the fault), roll them out in the robosuite "
+        "environment of the file's env_args and report successes per seed, recovery, sign "
+        "tests and 95% intervals. Resumes from DIR/cache.")
     p.add_argument("--dataset", required=True, metavar="CLEAN.hdf5",
                    help="clean RoboMimic low-dim dataset with env_args")
-    p.add_argument("--shift", type=int, required=True, metavar="K",
-                   help="label shift to inject (a_t <- a_(t+K))")
+    p.add_argument("--shift", type=float, required=True, metavar="K",
+                   help="size of the fault in frames (label_shift: a_t <- a_(t+K)); a whole "
+                        "number except for --kind fractional")
+    p.add_argument("--kind", choices=tuple(KINDS), default="label_shift",
+                   help="the timing fault: " + "; ".join(f"{k}: {v}" for k, v in KINDS.items())
+                   + " (default label_shift)")
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="output folder (validation.json/.csv/.md/.png and cache/)")
     p.add_argument("--profile", choices=("quick", "paper"), default="paper",

@@ -1,6 +1,8 @@
 """Tables and plots of ``actsync.bc/1`` results: CSV, markdown and a bar plot with the
 per-seed points. Everything is computed from the per-seed success counts alone, so the files
-next to ``bc_validation.json`` can always be regenerated from it."""
+next to ``bc_validation.json`` can always be regenerated from it. Label-shift runs (no
+``"kind"``) fill the main table; runs of the other kinds (``gripper_lag``, ``fractional``,
+``drift``) fill a second one that sets their finer repair against the whole-corpus one."""
 from __future__ import annotations
 
 import csv
@@ -15,18 +17,42 @@ __all__ = ["run_stats", "markdown", "write_table_files", "plot_runs", "CONDITION
 
 CONDITIONS = ("clean", "corrupt", "actsync", "oracle")
 LABELS = {"clean": "clean-trim", "corrupt": "corrupted", "actsync": "ActSync-repaired",
-          "oracle": "oracle-repaired"}
+          "oracle": "oracle-repaired", "per_channel": "per-channel", "subframe": "sub-frame",
+          "per_segment": "per-segment"}
+COLORS = {"clean": "#4c72b0", "corrupt": "#c44e52", "actsync": "#55a868", "oracle": "#8172b2",
+          "per_channel": "#dd8452", "subframe": "#dd8452", "per_segment": "#dd8452"}
+
+
+def _conditions(run: Mapping[str, Any]) -> tuple[str, ...]:
+    from .results import run_conditions
+
+    return run_conditions(run)
+
+
+def _finer(run: Mapping[str, Any]) -> str | None:
+    extra = [c for c in _conditions(run) if c not in CONDITIONS]
+    return extra[0] if extra else None
 
 
 def run_stats(run: Mapping[str, Any]) -> dict[str, Any]:
-    """Totals, rates, recovery, sign test and 95% interval over the seeds with all four cells."""
+    """Totals, rates, recovery, sign test and 95% interval over the seeds with all cells (and,
+    for a kind with a finer repair, the finer repair against the whole-corpus one)."""
     n = int(run["rollouts_per_seed"])
-    rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in CONDITIONS)]
+    conds = _conditions(run)
+    rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in conds)]
     out: dict[str, Any] = {"seeds": len(rows), "rollouts": n}
     if not rows:
         return out
-    tot = {c: sum(int(r[c]) for r in rows) for c in CONDITIONS}
-    rate = {c: tot[c] / (n * len(rows)) for c in CONDITIONS}
+    tot = {c: sum(int(r[c]) for r in rows) for c in conds}
+    rate = {c: tot[c] / (n * len(rows)) for c in conds}
+    finer = _finer(run)
+    if finer is not None:
+        fd = [(int(r[finer]) - int(r["actsync"])) / n for r in rows]
+        fst, fci = sign_test(fd), paired_interval(fd)
+        out.update(finer=finer, finer_sign_p=fst.p_value, finer_n_pos=fst.n_pos,
+                   finer_n_neg=fst.n_neg, finer_mean_delta=fci.mean,
+                   finer_ci=(fci.low, fci.high),
+                   finer_recovery=recovery(rate["clean"], rate["corrupt"], rate[finer]))
     d = [(int(r["actsync"]) - int(r["corrupt"])) / n for r in rows]
     st, ci = sign_test(d), paired_interval(d)
     dmg = paired_interval([(int(r["clean"]) - int(r["corrupt"])) / n for r in rows])
@@ -61,9 +87,32 @@ def markdown(doc: Mapping[str, Any]) -> str:
              "| ActSync > corrupted | ActSync - corrupted [95% CI], sign p | clean gate |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     per_seed = []
+    kinds = ["", "Other timing faults: the finer repair against the whole-corpus one "
+             "(ActSync).", "",
+             "| task | kind | K | seeds x rollouts | clean-trim | corrupted "
+             "| ActSync (r, decision) | finer repair | oracle | damage [95% CI] "
+             "| finer - ActSync [95% CI], sign p "
+             "| finer > ActSync | finer recovery |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    n_kinds = 0
     for run in doc["runs"]:
         s = run_stats(run)
-        if s.get("totals"):
+        conds = _conditions(run)
+        if s.get("totals") and "finer" in s:
+            n_kinds += 1
+            tot, rate, m = s["totals"], s["rates"], s["seeds"] * s["rollouts"]
+            cell = {c: f"{tot[c]}/{m} ({_pct(rate[c])})" for c in conds}
+            f = s["finer"]
+            kinds.append(
+                f"| {run['task']} | {run.get('kind')} | {float(run['shift']):+g} "
+                f"| {s['seeds']} x {s['rollouts']} | {cell['clean']} | {cell['corrupt']} "
+                f"| {cell['actsync']} (r={int(run['actsync_shift']):+d}, "
+                f"{run['actsync_decision']}) | {f}: {cell[f]} | {cell['oracle']} "
+                f"| {_delta(s['damage'], s['damage_ci'])} "
+                f"| {_delta(s['finer_mean_delta'], s['finer_ci'])}, p={s['finer_sign_p']:.4f} "
+                f"| {s['finer_n_pos']}/{s['seeds']} seeds (worse in {s['finer_n_neg']}) "
+                f"| {_fmt(s['finer_recovery'])} |")
+        elif s.get("totals"):
             tot, rate, m = s["totals"], s["rates"], s["seeds"] * s["rollouts"]
             cell = {c: f"{tot[c]}/{m} ({_pct(rate[c])})" for c in CONDITIONS}
             lines.append(
@@ -74,32 +123,35 @@ def markdown(doc: Mapping[str, Any]) -> str:
                 f"p={s['damage_p']:.4f} | {_fmt(s['recovery'])} "
                 f"| {s['n_pos']}/{s['seeds']} seeds | {_delta(s['mean_delta'], s['ci'])}, "
                 f"p={s['sign_p']:.4f} | {s['gate']} |")
-        if not any(r.get(c) is not None for r in run["seeds"] for c in CONDITIONS):
+        if not any(r.get(c) is not None for r in run["seeds"] for c in conds):
             continue
-        per_seed.append(f"\n{run['task']}, shift {int(run['shift']):+d}, successes out of "
-                        f"{int(run['rollouts_per_seed'])} rollouts per seed:\n")
-        per_seed.append("| seed | " + " | ".join(LABELS[c] for c in CONDITIONS) + " |")
-        per_seed.append("|---|" + "---|" * len(CONDITIONS))
+        what = "" if "kind" not in run else f" ({run['kind']})"
+        per_seed.append(f"\n{run['task']}, shift {float(run['shift']):+g}{what}, successes "
+                        f"out of {int(run['rollouts_per_seed'])} rollouts per seed:\n")
+        per_seed.append("| seed | " + " | ".join(LABELS[c] for c in conds) + " |")
+        per_seed.append("|---|" + "---|" * len(conds))
         for r in run["seeds"]:
-            vals = ["-" if r.get(c) is None else str(r[c]) for c in CONDITIONS]
+            vals = ["-" if r.get(c) is None else str(r[c]) for c in conds]
             per_seed.append(f"| {r['seed']} | " + " | ".join(vals) + " |")
-    return "\n".join(lines + per_seed) + "\n"
+    if n_kinds and len(lines) == 2:  # no label-shift run: no empty main table
+        lines, kinds = [], kinds[1:]
+    return "\n".join(lines + (kinds if n_kinds else []) + per_seed) + "\n"
 
 
 def _csv(doc: Mapping[str, Any]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "shift", "horizon", "rollouts", "seed", "condition", "successes",
-                "success_rate", "actsync_shift", "actsync_decision"])
+                "success_rate", "actsync_shift", "actsync_decision", "kind"])
     for run in doc["runs"]:
         n = int(run["rollouts_per_seed"])
         for r in run["seeds"]:
-            for c in CONDITIONS:
+            for c in _conditions(run):
                 if r.get(c) is None:
                     continue
                 w.writerow([run["task"], run["shift"], run["horizon"], n, r["seed"], c, r[c],
                             f"{int(r[c]) / n:.4f}", run["actsync_shift"],
-                            run["actsync_decision"]])
+                            run["actsync_decision"], run.get("kind", "label_shift")])
     return buf.getvalue()
 
 
@@ -116,24 +168,26 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
         return
     fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs) + 0.6, 3.4), squeeze=False,
                              sharey=True)
-    colors = {"clean": "#4c72b0", "corrupt": "#c44e52", "actsync": "#55a868",
-              "oracle": "#8172b2"}
     rng = np.random.default_rng(0)
     for ax, run in zip(axes[0], runs):
         s = run_stats(run)
         n = s["rollouts"]
-        rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in CONDITIONS)]
-        for i, c in enumerate(CONDITIONS):
-            ax.bar(i, s["rates"][c], color=colors[c], alpha=0.55, width=0.7)
+        conds = _conditions(run)
+        rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in conds)]
+        for i, c in enumerate(conds):
+            ax.bar(i, s["rates"][c], color=COLORS[c], alpha=0.55, width=0.7)
             pts = np.array([int(r[c]) / n for r in rows])
-            ax.scatter(i + rng.uniform(-0.18, 0.18, pts.size), pts, color=colors[c],
+            ax.scatter(i + rng.uniform(-0.18, 0.18, pts.size), pts, color=COLORS[c],
                        edgecolor="black", linewidth=0.5, s=18, zorder=3)
         act = "ActSync\n(abstained)" if run["actsync_decision"] == "abstain" else \
             f"ActSync\n(r={int(run['actsync_shift']):+d})"
-        ax.set_xticks(range(len(CONDITIONS)),
-                      ["clean", f"{int(run['shift']):+d}", act, "oracle"])
+        ticks = {"clean": "clean", "corrupt": f"{float(run['shift']):+g}", "actsync": act,
+                 "oracle": "oracle", "per_channel": "per\nchannel", "subframe": "sub-\nframe",
+                 "per_segment": "per\nsegment"}
+        ax.set_xticks(range(len(conds)), [ticks[c] for c in conds])
         rec = s["recovery"]
-        ax.set_title(f"{run['task']}, label shift {int(run['shift']):+d}\n"
+        what = str(run.get("kind", "label shift")).replace("_", " ")
+        ax.set_title(f"{run['task']}, {what} {float(run['shift']):+g}\n"
                      f"{s['seeds']} seeds x {n} rollouts, recovery {_fmt(rec, 2)}", fontsize=9)
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)

@@ -3,12 +3,13 @@
 
 Every rollout is seeded: the environment's generator (robot initialisation noise, object
 placement and size) is replaced by ``numpy.random.default_rng(env_seed)`` before a hard reset,
-so two policies rolled out on the same env seed start from the same scene.
+so two policies rolled out on the same env seed start from the same scene. The environment
+comes from the project's one robosuite wrapper, ``sim.env.make_robosuite_env``, with the
+dataset's ``env_kwargs`` over its defaults (every key a robomimic file stores wins).
 """
 from __future__ import annotations
 
 import copy
-import logging
 import multiprocessing as mp
 import queue
 from collections.abc import Iterator, Mapping, Sequence
@@ -19,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .bc import OBS_KEYS, Policy
-from .errors import LearnError, require
+from .errors import LearnError
 
 __all__ = ["RolloutResult", "Roller", "RolloutPool", "make_env", "reseed", "env_features",
            "rollout", "quiet_robosuite"]
@@ -35,22 +36,18 @@ class RolloutResult(NamedTuple):
     steps: int
 
 
-class _ErrorsOnly(logging.Filter):
-    def filter(self, record: logging.LogRecord) -> bool:
-        return record.levelno >= logging.ERROR
-
-
 def quiet_robosuite() -> None:
     """Keep only robosuite's errors (it logs set-up advice on import and on every make)."""
-    logger = logging.getLogger("robosuite_logs")
-    if not any(isinstance(f, _ErrorsOnly) for f in logger.filters):
-        logger.addFilter(_ErrorsOnly())
+    from ..sim.env import import_robosuite
+
+    import_robosuite()
 
 
 def make_env(env_args: Mapping[str, Any]) -> Any:
-    """``robosuite.make(env_name, **env_kwargs)`` without renderers or cameras."""
-    quiet_robosuite()
-    suite: Any = require("robosuite", "rollouts")
+    """The environment of ``env_args`` (``sim.env.make_robosuite_env``: the dataset's
+    ``env_kwargs`` over the project's Panda settings) without renderers or cameras."""
+    from ..sim.env import SimError, make_robosuite_env
+
     if env_args.get("type", 1) != 1:
         raise LearnError(f"env_args type {env_args.get('type')!r} is not a robosuite "
                          f"environment (type 1)")
@@ -59,10 +56,11 @@ def make_env(env_args: Mapping[str, Any]) -> Any:
     kwargs.pop("seed", None)
     kwargs.update(_OVERRIDES)
     try:
-        return suite.make(name, **kwargs)
-    except Exception as err:  # robosuite raises many kinds on a bad config; name it once
+        return make_robosuite_env(str(name), overrides=kwargs)
+    except SimError as err:  # robosuite raises many kinds on a bad config; name it once
+        inner = err.__cause__ if err.__cause__ is not None else err
         raise LearnError(f"robosuite could not build {name!r} from the dataset's env_args "
-                         f"({err.__class__.__name__}: {err})") from err
+                         f"({inner.__class__.__name__}: {inner})") from err
 
 
 def _samplers(sampler: Any) -> Iterator[Any]:
