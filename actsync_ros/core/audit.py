@@ -22,7 +22,7 @@ from .estimators import make_estimator
 from .evidence import EpisodeLosses, Subframe, episode_costs, subframe, vertex
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import select_shift
-from .segments import Run, find_runs
+from .segments import MIN_RUN, Run, best_split, find_runs
 
 __all__ = ["audit", "estimate", "Estimate", "decide"]
 
@@ -495,7 +495,14 @@ def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
         fits[(a, b)] = e
         return None if e is None else (e.shift, e.confidence)
 
-    runs = find_runs(episode_costs(est.evidence), est.shifts, whole, audit_run, cfg.tau)
+    # The held-out episodes screen for a change; every episode's evidence (the training
+    # rows scored too) only when they suggest one.
+    screen = best_split(episode_costs(est.evidence), est.shifts, 0, corpus.n_episodes,
+                        MIN_RUN)
+    if screen is None or screen[1] == screen[2]:
+        return sub, []
+    runs = find_runs(episode_costs(est.evidence.complete()), est.shifts, whole, audit_run,
+                     cfg.tau)
     if len(runs) == 1:
         return sub, []
     parts = []

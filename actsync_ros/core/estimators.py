@@ -9,6 +9,7 @@ in ``fit``, which returns ``self``; learned attributes end in ``_``:
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -97,8 +98,9 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
 
     ``per_episode``, when given, is filled with the same losses summed per episode (E x S
     arrays ``loss`` and, with the submodel, ``loss_sub``; ``rows``, the valid rows) over the
-    held-out rows and also the training rows, each scored by the fit of the training rows:
-    the evidence the episode-resampling intervals and the change-point search use."""
+    held-out rows, and ``training``, a function giving the same sums over the training rows
+    under the training fit (computed only when asked: the change-point search needs every
+    episode's evidence only when the held-out episodes already suggest a change)."""
     S = len(shifts)
     if len(tr) == 0 or len(va) == 0:  # nothing to fit or to score on: no shift is scored
         return np.full(S, np.nan), (np.full(S, np.nan) if with_submodel else None)
@@ -172,12 +174,24 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
         Wa = np.linalg.solve(G[:, :pa, :pa], B[:, :pa])
         c0a = ym - np.einsum("sp,spy->sy", xm[:, :pa], Wa)
     if per_episode is not None:
-        _episode_losses(per_episode, design, a_pad, zero, z_std, y_std, tr, m_tr,
-                        shifts, lags, delta, ok, W, c0, Wa, c0a)
-        ep_va = design.episode[va]
         E = design.n_episodes
+        ep_va = design.episode[va]
+        blank = np.where(ok[None, :], 0.0, np.nan) * np.ones((E, 1))
+        per_episode["loss"] = blank.copy()
+        if Wa is not None:
+            per_episode["loss_sub"] = blank.copy()
+        per_episode["rows"] = np.zeros((E, S))
+        per_episode["dy"] = np.array(float(dy))
         for j in range(S):
             per_episode["rows"][:, j] += np.bincount(ep_va, weights=m_va[j], minlength=E)
+
+        def training_rows() -> dict[str, FloatArray]:
+            out: dict[str, FloatArray] = {}
+            _episode_losses(out, design, a_pad, zero, z_std, y_std, tr, m_tr, shifts, lags,
+                            delta, ok, W, c0, Wa, c0a)
+            return out
+
+        per_episode["training"] = training_rows  # type: ignore[assignment]
     full = np.full(S, np.nan)
     sub = np.full(S, np.nan) if Wa is not None else None
     # Held-out rows: [Av | Zv], Av gathered per shift (zero rows where invalid); the loss of
@@ -268,6 +282,21 @@ def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: Floa
         out["loss_sub"] = loss_sub
     out["rows"] = counts
     out["dy"] = np.array(float(y_std.shape[1]))
+
+
+def _adder(held: EpisodeLosses, training: Callable[[], dict[str, FloatArray]],
+           names: list[str]) -> Callable[[], EpisodeLosses]:
+    """The held-out evidence completed with the training rows' (computed once, on call)."""
+    done: list[EpisodeLosses] = []
+
+    def complete() -> EpisodeLosses:
+        if not done:
+            t = training()
+            loss = held.loss + np.stack([t[n] for n in names])
+            done.append(EpisodeLosses(loss, held.rows + t["rows"], held.held_out, held.dy))
+        return done[0]
+
+    return complete
 
 
 def _valid_rows(design: ShiftDesign, rows: NDArray[np.int64], shifts: NDArray[np.int64],
@@ -364,9 +393,11 @@ class RidgeHuberEstimator(_Base):
             comps.append(np.array(c))
             bases.append(np.array(b))
             if per:
-                loss = [per["loss"]] + ([per["loss_sub"]] if len(c) > 1 else [])
-                self.episode_losses_ = EpisodeLosses(np.stack(loss), per["rows"], ~train_ep,
-                                                     float(per["dy"]))
+                names = ["loss"] + (["loss_sub"] if len(c) > 1 else [])
+                held = EpisodeLosses(np.stack([per[n] for n in names]), per["rows"],
+                                     ~train_ep, float(per["dy"]))
+                self.episode_losses_ = held._replace(
+                    training=_adder(held, per["training"], names))  # type: ignore[arg-type]
         # Average over splits (a shift not finite in every split is not finite).
         self.components_ = np.mean(np.stack(comps), axis=0)            # C x S
         self.component_baselines_ = np.mean(np.stack(bases), axis=0)   # C

@@ -17,6 +17,7 @@ and ``RESOLUTION`` widens the interval by what the grid itself cannot resolve.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -41,12 +42,19 @@ RESOLUTION = {"control": 0.3}
 class EpisodeLosses(NamedTuple):
     """``loss``: C x E x S summed Huber loss (C model components, E episodes, S shifts; NaN
     for a shift that could not be fit); ``rows``: E x S valid rows; ``held_out``: E, the
-    episodes the score is taken on; ``dy``: target width (the loss is per element)."""
+    episodes the score is taken on; ``dy``: target width (the loss is per element). The
+    sums cover the held-out rows; ``training``, when known, gives the evidence of every
+    episode (the training rows added, scored by the same fit)."""
 
     loss: FloatArray
     rows: FloatArray
     held_out: NDArray[np.bool_]
     dy: float
+    training: Callable[[], EpisodeLosses] | None = None
+
+    def complete(self) -> EpisodeLosses:
+        """Every episode's evidence (the held-out episodes' alone when unknown)."""
+        return self if self.training is None else self.training()
 
 
 class Subframe(NamedTuple):

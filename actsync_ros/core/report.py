@@ -120,6 +120,15 @@ class AuditReport:
             f"estimated repair shift {self.shift:+d} frames{sec}, "
             f"confidence {self.confidence:.3f}",
         ]
+        if self.shift_subframe is not None:
+            iv = ("" if self.shift_interval is None else
+                  f" (95% {self.shift_interval[0]:+.2f}..{self.shift_interval[1]:+.2f})")
+            st = "" if self.stability is None else f", stability {self.stability:.2f}"
+            lines.append(f"sub-frame shift {self.shift_subframe:+.2f} frames{iv}{st}")
+        if len(self.segments) > 1:
+            lines.append("latency changes: " + ", ".join(
+                f"episodes {s['episodes'][0]}-{s['episodes'][1]} {s['shift']:+d}"
+                for s in self.segments))
         if len(self.sessions) > 1:
             parts = [f"{s.id}: {'?' if s.shift is None else f'{s.shift:+d}'}"
                      for s in self.sessions]
