@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .estimators import huber
+from .estimators import check_fit_params, huber
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 
@@ -108,14 +108,9 @@ class ConditionedEstimator:
         self.n_splits = n_splits
 
     def _validate(self) -> None:
-        if not self.alpha >= 0:
-            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
-        if not self.delta > 0:
-            raise ConfigError(f"delta must be > 0, got {self.delta}")
+        check_fit_params(self.alpha, self.delta, self.n_splits)
         if self.degree not in (1, 2):
             raise ConfigError(f"degree must be 1 or 2, got {self.degree}")
-        if int(self.n_splits) < 1:
-            raise ConfigError(f"n_splits must be >= 1, got {self.n_splits}")
 
     def fit(self, design: ShiftDesign, max_shift: int) -> ConditionedEstimator:
         self._validate()

@@ -310,6 +310,17 @@ def _valid_rows(design: ShiftDesign, rows: NDArray[np.int64], shifts: NDArray[np
     return out
 
 
+def check_fit_params(alpha: float, delta: float, n_splits: int) -> None:
+    """The parameters every split-and-score estimator shares: ridge ``alpha`` >= 0, Huber
+    ``delta`` > 0, at least one split."""
+    if not alpha >= 0:
+        raise ConfigError(f"alpha must be >= 0, got {alpha}")
+    if not delta > 0:
+        raise ConfigError(f"delta must be > 0, got {delta}")
+    if int(n_splits) < 1:
+        raise ConfigError(f"n_splits must be >= 1, got {n_splits}")
+
+
 class _Base:
     name: ClassVar[str] = ""
 
@@ -367,12 +378,7 @@ class RidgeHuberEstimator(_Base):
         self.per_episode = per_episode
 
     def _validate(self) -> None:
-        if not self.alpha >= 0:
-            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
-        if not self.delta > 0:
-            raise ConfigError(f"delta must be > 0, got {self.delta}")
-        if int(self.n_splits) < 1:
-            raise ConfigError(f"n_splits must be >= 1, got {self.n_splits}")
+        check_fit_params(self.alpha, self.delta, self.n_splits)
         if int(self.action_lags) < 0:
             raise ConfigError(f"action_lags must be >= 0, got {self.action_lags}")
         if self.action_model not in ("delta", "target"):
