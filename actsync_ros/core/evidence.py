@@ -132,10 +132,12 @@ def _picks(values: FloatArray, curves: FloatArray) -> IntArray:
     return out
 
 
-def _vertices(values: FloatArray, curves: FloatArray) -> FloatArray:
-    """`vertex` of every row of ``curves`` (B x S); NaN where a row has no finite value."""
+def _vertices(values: FloatArray, curves: FloatArray, picks: IntArray | None = None
+              ) -> FloatArray:
+    """`vertex` of every row of ``curves`` (B x S), around ``picks`` (default: each row's
+    own best point); NaN where a row has no finite value."""
     B, S = curves.shape
-    j = _picks(values, curves)
+    j = _picks(values, curves) if picks is None else picks
     out = np.full(B, np.nan)
     has = j >= 0
     out[has] = values[j[has]]
@@ -193,15 +195,29 @@ def subframe(shifts: IntArray, shift: int, el: EpisodeLosses,
         # ensemble leans by up to a frame toward the response lag (measured on the scripted
         # robosuite datasets: median error 0.18/0.03/0.07 frame on Lift/Can/Square against
         # 0.35/0.30/0.26 for the combined curve, docs in README "Sub-frame resolution").
+        # The parabola is centred on the integer pick (of the combined curve, resample by
+        # resample), so the sub-frame shift stays within half a frame of `shift`.
         values = shifts.astype(np.float64)
         curves_full = held_out_curves(el, full)[0, 0]
         curves_b = base[:, 0]
         res = RESOLUTION["control"]
         method = "parabola through the control-rate scores"
+        at = np.flatnonzero(shifts == shift)
+        point = vertex(values, curves_full, int(at[0])) if at.size else None
+        if point is None:
+            return Subframe(None, None, stability, method, res)
+        return _interval(point, _vertices(values, curves_b, picks), stability, method, res)
     point = vertex(values, curves_full)
     if point is None:
         return Subframe(None, None, stability, method, res)
     vs = _vertices(values, curves_b)
+    return _interval(point, vs, stability, method, res)
+
+
+def _interval(point: float, vs: FloatArray, stability: float | None, method: str,
+              res: float) -> Subframe:
+    """The 95 % percentile interval of the resampled estimates ``vs``, holding ``point``,
+    widened by ``res`` on each side."""
     vs = vs[np.isfinite(vs)]
     if vs.size == 0:
         return Subframe(point, None, stability, method, res)
