@@ -158,8 +158,9 @@ def test_a_kind_run_merges_into_the_committed_results_without_touching_them(
     assert st["per_channel_vs_actsync"]["n_pos"] == 2 and st["per_channel_recovery"] is not None
     doc = merge_results(path, summary)
     runs = doc["runs"]
-    assert [r for r in runs if "kind" not in r] == before  # the label-shift runs, as they were
-    new = [r for r in runs if r.get("kind") == "gripper_lag"]
+    # every committed run (label shifts and earlier kinds) as it was, and the new one beside
+    assert [r for r in runs if r in before] == before and len(runs) == len(before) + 1
+    new = [r for r in runs if r.get("kind") == "gripper_lag" and r not in before]
     assert len(new) == 1 and run_conditions(new[0]) == names
     assert new[0]["seeds"][1] == {"seed": 1, "clean": 9, "corrupt": 3, "actsync": 3,
                                   "per_channel": 9, "oracle": 9}
