@@ -302,17 +302,7 @@ def _audit_conditioned(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     search range of a command change)."""
     corpus.validate(cfg.max_shift)
     est = _conditioned_estimate(corpus, cfg)
-    parts = corpus.by_session()
-    sessions: list[SessionEstimate] = []
-    for sid, sub in parts.items():
-        e = est
-        if len(parts) > 1:
-            try:
-                e = _conditioned_estimate(sub, cfg)
-            except CorpusError:
-                e = None
-        sessions.append(SessionEstimate(sid, sub.n_episodes, None if e is None else e.shift,
-                                        None if e is None else e.confidence))
+    sessions = _session_estimates(corpus, est, lambda sub: _conditioned_estimate(sub, cfg))
     rep = report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
                     n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
                     period_s=corpus.period_s, meta=corpus.meta)
@@ -444,26 +434,30 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     if est is not None:  # sessions are audited with the model chosen for the whole corpus
         cfg = dataclasses.replace(cfg, action_model=est.action_model)
 
-    parts = corpus.by_session()
-    sessions: list[SessionEstimate] = []
-    if len(parts) == 1:
-        sid = next(iter(parts))
-        sessions.append(SessionEstimate(sid, corpus.n_episodes,
-                                        None if est is None else est.shift,
-                                        None if est is None else est.confidence))
-    else:
-        for sid, sub in parts.items():
-            try:
-                e = estimate(sub, cfg)
-            except CorpusError:
-                e = None
-            sessions.append(SessionEstimate(sid, sub.n_episodes,
-                                            None if e is None else e.shift,
-                                            None if e is None else e.confidence))
+    sessions = _session_estimates(corpus, est, lambda sub: estimate(sub, cfg))
     detail, runs = _latency(corpus, cfg, est)
     return report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
                      n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
                      period_s=corpus.period_s, meta=corpus.meta, subframe=detail, runs=runs)
+
+
+def _session_estimates(corpus: Corpus, est: Estimate | None,
+                       estimate_of: Callable[[Corpus], Estimate | None]
+                       ) -> list[SessionEstimate]:
+    """Each session's estimate: the corpus's own when there is one session, else
+    ``estimate_of`` on each (None where a session is too small or unusable)."""
+    parts = corpus.by_session()
+    out: list[SessionEstimate] = []
+    for sid, sub in parts.items():
+        e = est
+        if len(parts) > 1:
+            try:
+                e = estimate_of(sub)
+            except CorpusError:
+                e = None
+        out.append(SessionEstimate(sid, sub.n_episodes, None if e is None else e.shift,
+                                   None if e is None else e.confidence))
+    return out
 
 
 class _Part(NamedTuple):

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, action_changes, demo_split, make_rng, shift_grid
 from .errors import ConfigError
-from .evidence import EpisodeLosses
+from .evidence import EpisodeLosses, combine
 
 __all__ = ["ShiftEstimator", "RidgeHuberEstimator", "InSampleLagEstimator",
            "CorrelationEstimator", "VoteEstimator", "RandomEstimator", "ESTIMATORS",
@@ -334,12 +334,8 @@ class _Base:
 def combine_curves(curves: FloatArray) -> FloatArray:
     """One score curve from several models' curves: each divided by its lowest finite value
     (so each counts as relative excess loss), then averaged. A single curve is returned as is."""
-    if len(curves) == 1:
-        return np.asarray(curves[0], dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mins = np.array([np.nanmin(c) if np.isfinite(c).any() else np.nan for c in curves])
-        out = np.mean(curves / mins[:, None], axis=0)
-    return np.asarray(out, dtype=np.float64)
+    out: FloatArray = combine(np.asarray(curves, dtype=np.float64)[None])[0]
+    return out
 
 
 class RidgeHuberEstimator(_Base):

@@ -86,40 +86,11 @@ def combine(curves: FloatArray, mins: FloatArray | None = None) -> FloatArray:
         if mins is None:
             m = np.nanmin(np.where(np.isfinite(curves), curves, np.inf), axis=-1,
                           keepdims=True)
-            m = np.where(np.isfinite(m) & (m > 0), m, np.nan)
+            m = np.where(np.isfinite(m), m, np.nan)
         else:
             m = mins[..., :, None]
         out = np.mean(curves / m, axis=-2)
     return np.asarray(out, dtype=np.float64)
-
-
-def _pick(values: FloatArray, curve: FloatArray) -> int | None:
-    """Index of the lowest finite value, ties toward the smaller |value| (then negative)."""
-    ok = np.flatnonzero(np.isfinite(curve))
-    if ok.size == 0:
-        return None
-    best = float(curve[ok].min())
-    tied = ok[curve[ok] == best]
-    return int(min(tied, key=lambda j: (abs(float(values[j])), float(values[j]))))
-
-
-def vertex(values: FloatArray, curve: FloatArray, j: int | None = None) -> float | None:
-    """The minimum of the parabola through the best point of an evenly spaced curve and its
-    two neighbours, kept within half a step of that point (the best point itself at an edge
-    or next to a missing value)."""
-    j = _pick(values, curve) if j is None else j
-    if j is None:
-        return None
-    x0 = float(values[j])
-    if j == 0 or j == len(curve) - 1 or not np.isfinite(curve[[j - 1, j + 1]]).all():
-        return x0
-    step = float(values[j + 1] - values[j])
-    lo, mid, hi = float(curve[j - 1]), float(curve[j]), float(curve[j + 1])
-    den = lo - 2.0 * mid + hi
-    if not den > 0:
-        return x0
-    off = 0.5 * (lo - hi) / den
-    return x0 + step * float(np.clip(off, -0.5, 0.5))
 
 
 def _picks(values: FloatArray, curves: FloatArray) -> IntArray:
@@ -152,6 +123,15 @@ def _vertices(values: FloatArray, curves: FloatArray, picks: IntArray | None = N
             off = np.clip(0.5 * (lo - hi) / den, -0.5, 0.5)
         out[b[good]] += step * off[good]
     return out
+
+
+def vertex(values: FloatArray, curve: FloatArray, j: int | None = None) -> float | None:
+    """The minimum of the parabola through the best point of an evenly spaced curve (or
+    point ``j``) and its two neighbours, kept within half a step of that point (the point
+    itself at an edge or next to a missing value); None when no value is finite."""
+    picks = None if j is None else np.array([j], dtype=np.int64)
+    v = float(_vertices(values, np.asarray(curve, dtype=np.float64)[None, :], picks)[0])
+    return None if np.isnan(v) else v
 
 
 def _resample_weights(held_out: NDArray[np.bool_], n: int, seed: int | None) -> FloatArray:

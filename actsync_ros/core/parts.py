@@ -21,10 +21,9 @@ from .audit import audit
 from .config import AuditConfig
 from .corpus import Corpus, Episode
 from .errors import ConfigError, CorpusError
-from .repair import relabel_actions, relabel_episode_parts
 from .report import AuditReport
 
-__all__ = ["PartsPlan", "plan_parts", "relabel_actions", "relabel_episode_parts", "PART_KINDS"]
+__all__ = ["PartsPlan", "plan_parts", "PART_KINDS"]
 
 FloatArray = NDArray[np.float64]
 PART_KINDS = ("segment", "session")

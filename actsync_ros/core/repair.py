@@ -12,7 +12,7 @@ from .corpus import Corpus, Episode
 from .errors import CorpusError
 
 __all__ = ["Relabel", "relabel_indices", "relabel_episode", "repair", "label_shift",
-           "kept_steps", "check_shift_keeps", "relabel_actions", "relabel_episode_parts"]
+           "kept_steps", "check_shift_keeps", "relabel_actions", "kept_range"]
 
 
 class Relabel(NamedTuple):
@@ -80,6 +80,15 @@ def label_shift(corpus: Corpus, k: int) -> Corpus:
     return repair(corpus, k)
 
 
+def kept_range(n_steps: int, offsets: NDArray[np.float64]) -> tuple[int, int]:
+    """[lo, hi): the steps t whose every source t + offsets[j] (rounded outward for a real
+    offset) lies inside an episode of ``n_steps`` steps (lo == hi when none does)."""
+    o = np.asarray(offsets, dtype=np.float64)
+    lo = max(0, int(np.ceil(-o.min() - 1e-9)))
+    hi = n_steps - max(0, int(np.ceil(o.max() - 1e-9)))
+    return lo, max(lo, hi)
+
+
 def relabel_actions(actions: NDArray[np.float64], offsets: NDArray[np.float64]
                     ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Steps kept and their new actions: column j of step t takes a_{t + offsets[j]} (linear
@@ -88,9 +97,8 @@ def relabel_actions(actions: NDArray[np.float64], offsets: NDArray[np.float64]
     a = np.asarray(actions)
     T = int(a.shape[0])
     o = np.asarray(offsets, dtype=np.float64)
-    lo = max(0, int(np.ceil(-o.min() - 1e-9)))
-    hi = T - max(0, int(np.ceil(o.max() - 1e-9)))
-    keep = np.arange(lo, max(lo, hi), dtype=np.int64)
+    lo, hi = kept_range(T, o)
+    keep = np.arange(lo, hi, dtype=np.int64)
     if not keep.size:
         return keep, a[:0].copy()
     if np.all(o == np.round(o)) and np.all(o == o[0]):
@@ -103,17 +111,3 @@ def relabel_actions(actions: NDArray[np.float64], offsets: NDArray[np.float64]
         i1 = np.minimum(i0 + 1, T - 1)
         out[:, j] = (1.0 - f) * a[i0, j] + f * a[i1, j]
     return keep, out.astype(a.dtype) if a.dtype.kind == "f" else out
-
-
-def relabel_episode_parts(ep: Episode, offsets: NDArray[np.float64]) -> Episode:
-    """An episode relabelled by per-dimension offsets (states trimmed to the kept steps)."""
-    keep, acts = relabel_actions(ep.actions, offsets)
-    if not keep.size:
-        raise CorpusError(f"episode {ep.episode_id or '?'} ({ep.n_steps} steps) is too short "
-                          f"for offsets {offsets.tolist()}")
-    lo, hi = int(keep[0]), int(keep[-1])
-    states = {k: v[lo:(hi + 2 if v.shape[0] > ep.n_steps else hi + 1)]
-              for k, v in ep.states.items()}
-    ts = None if ep.timestamps is None else ep.timestamps[keep]
-    return Episode(states=states, actions=acts, episode_id=ep.episode_id, session=ep.session,
-                   timestamps=ts)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from .. import __version__
 from ..core.corpus import Corpus
 from ..core.errors import CorpusError
-from ..core.repair import check_shift_keeps, relabel_actions, relabel_indices
+from ..core.repair import check_shift_keeps, kept_range, relabel_actions, relabel_indices
 from .atomic import refuse_same_file, sha256_of
 from .errors import ReaderError, WriterError
 from .hdf5_read import (DEFAULT_STATE_KEYS, check_tree, demo_names, is_raw_robosuite,
@@ -107,7 +107,11 @@ def _relabel_plan(src: Path, din: h5py.Group, offset: int | Mapping[str, NDArray
             raise ReaderError(f"{src}: {name}/actions is not a per-step dataset")
         plan[name] = int(acts.shape[0])
     if isinstance(offset, Mapping):
-        emptied = [n for n, T in plan.items() if n in offset and not _kept_by(T, offset[n])]
+        emptied = []
+        for n, T in plan.items():
+            lo, hi = kept_range(T, offset[n]) if n in offset else (0, T)
+            if lo == hi:
+                emptied.append(n)
         if len(emptied) * 2 > len(plan):
             raise CorpusError(f"the repair by parts would drop {len(emptied)} of {len(plan)} "
                               f"demos (too short for their shifts)")
@@ -115,10 +119,6 @@ def _relabel_plan(src: Path, din: h5py.Group, offset: int | Mapping[str, NDArray
         check_shift_keeps(list(plan.values()), offset, what="demos")
     return plan
 
-
-def _kept_by(T: int, offsets: NDArray[Any]) -> int:
-    o = np.asarray(offsets, dtype=np.float64)
-    return max(0, T - max(0, int(np.ceil(o.max() - 1e-9))) - max(0, int(np.ceil(-o.min() - 1e-9))))
 
 
 def write_relabelled(src: Path, dst: Path, offset: int | Mapping[str, NDArray[Any]],
