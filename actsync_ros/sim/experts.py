@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -59,24 +60,42 @@ class Style:
     release_height: float = 0.05  # above the place point where the object is let go (m)
 
     @classmethod
-    def draw(cls, rng: np.random.Generator) -> Style:
+    def draw(cls, rng: np.random.Generator,
+             ranges: Mapping[str, tuple[float, float]] | None = None) -> Style:
+        """One style; ``ranges`` replaces the default (low, high) of named fields. The fields
+        are drawn in the same order whatever the ranges, so the draws before a changed field
+        are the default ones (a one-value ``dwell`` range draws nothing, which moves the draws
+        after it)."""
+        r = {**_STYLE_RANGES, **(ranges or {})}
+        unknown = set(r) - set(_STYLE_RANGES)
+        if unknown:
+            raise SimError(f"unknown style field(s) {', '.join(sorted(unknown))}")
+
+        def u(name: str, size: int | None = None) -> Any:
+            return rng.uniform(*r[name], size)
+
         return cls(
-            cruise=rng.uniform(0.7, 1.0),
-            min_speed=rng.uniform(0.4, 0.65),
-            gain=rng.uniform(8.0, 14.0),
-            accel=rng.uniform(0.08, 0.2),
-            rot_gain=rng.uniform(0.4, 0.7),
-            noise_sigma=rng.uniform(0.04, 0.12),
-            noise_rho=rng.uniform(0.75, 0.93),
-            approach_height=rng.uniform(0.04, 0.10),
-            hover_radius=rng.uniform(0.015, 0.03),
-            close_dist=rng.uniform(0.006, 0.014),
-            grasp_offset=np.r_[rng.uniform(-0.004, 0.004, 2), rng.uniform(-0.004, 0.004)],
-            dwell=int(rng.integers(1, 4)),
-            lift_height=rng.uniform(0.10, 0.18),
-            place_jitter=rng.uniform(-0.015, 0.015, 2),
-            release_height=rng.uniform(0.02, 0.05),
+            cruise=u("cruise"), min_speed=u("min_speed"), gain=u("gain"), accel=u("accel"),
+            rot_gain=u("rot_gain"), noise_sigma=u("noise_sigma"), noise_rho=u("noise_rho"),
+            approach_height=u("approach_height"), hover_radius=u("hover_radius"),
+            close_dist=u("close_dist"),
+            grasp_offset=np.r_[u("grasp_offset_xy", 2), u("grasp_offset_z")],
+            dwell=int(rng.integers(int(r["dwell"][0]), int(r["dwell"][1]))),
+            lift_height=u("lift_height"), place_jitter=u("place_jitter", 2),
+            release_height=u("release_height"),
         )
+
+
+#: (low, high) of every drawn style field (``dwell``: integers, high excluded)
+_STYLE_RANGES: dict[str, tuple[float, float]] = {
+    "cruise": (0.7, 1.0), "min_speed": (0.4, 0.65), "gain": (8.0, 14.0),
+    "accel": (0.08, 0.2), "rot_gain": (0.4, 0.7), "noise_sigma": (0.04, 0.12),
+    "noise_rho": (0.75, 0.93), "approach_height": (0.04, 0.10),
+    "hover_radius": (0.015, 0.03), "close_dist": (0.006, 0.014),
+    "grasp_offset_xy": (-0.004, 0.004), "grasp_offset_z": (-0.004, 0.004), "dwell": (1, 4),
+    "lift_height": (0.10, 0.18), "place_jitter": (-0.015, 0.015),
+    "release_height": (0.02, 0.05),
+}
 
 
 def _yaw_matrix(yaw: float) -> np.ndarray:
@@ -105,10 +124,12 @@ class ScriptedExpert:
 
     #: the grasp yaw repeats every ``yaw_period`` radians (symmetry of the grasped part)
     yaw_period = np.pi
+    #: the task's own (low, high) for style fields (``Style.draw``)
+    style_ranges: Mapping[str, tuple[float, float]] = {}
 
     def __init__(self, rng: np.random.Generator, style: Style | None = None) -> None:
         self.rng = rng
-        self.style = style or Style.draw(rng)
+        self.style = style or Style.draw(rng, self.style_ranges)
         self.phase = "reach"
         self._mag = 0.0
         self._noise = np.zeros(6)
@@ -383,6 +404,13 @@ class CanExpert(_PlaceExpert):
     #: place point's offset from it (the far side of the quadrant is out of the arm's reach)
     near_corner = np.array([0.1, 0.28, 0.8])
     corner_offset = np.array([0.06, 0.07])
+    #: an operator who comes down onto the can at speed and lifts as soon as the fingers
+    #: have closed. With the default ranges the approach slowed to ~4 mm per step, so four
+    #: steps before the close the fingers were already at the can's rim and a policy that
+    #: closes four steps early still held the can (docs/validation.md, "Why Can was barely
+    #: hurt")
+    style_ranges = {"min_speed": (0.75, 0.95), "gain": (14.0, 20.0), "accel": (0.15, 0.3),
+                    "dwell": (1, 2)}
 
     def __init__(self, rng: np.random.Generator, style: Style | None = None,
                  near_corner: np.ndarray | None = None) -> None:
