@@ -155,6 +155,10 @@ def _csv(doc: Mapping[str, Any]) -> str:
     return buf.getvalue()
 
 
+#: panels per row of the validation plot
+PLOT_COLUMNS = 4
+
+
 def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
     """Success rate per condition (bars: mean over seeds) with each seed as a point."""
     import matplotlib
@@ -166,10 +170,14 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
     runs = [r for r in doc["runs"] if run_stats(r).get("totals")]
     if not runs:
         return
-    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs) + 0.6, 3.4), squeeze=False,
-                             sharey=True)
+    cols = min(len(runs), PLOT_COLUMNS)
+    rows_n = -(-len(runs) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(3.6 * cols + 0.6, 3.4 * rows_n),
+                             squeeze=False, sharey=True)
+    for ax in axes.flat[len(runs):]:
+        ax.set_visible(False)
     rng = np.random.default_rng(0)
-    for ax, run in zip(axes[0], runs):
+    for ax, run in zip(axes.flat, runs):
         s = run_stats(run)
         n = s["rollouts"]
         conds = _conditions(run)
@@ -191,7 +199,8 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
                      f"{s['seeds']} seeds x {n} rollouts, recovery {_fmt(rec, 2)}", fontsize=9)
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("success rate")
+    for row in axes:
+        row[0].set_ylabel("success rate")
     fig.tight_layout()
     from ..io.atomic import atomic_output
 
