@@ -37,9 +37,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from actsync_ros.learn.bc import BCBudget, Policy, load_bc_dataset, train_bc  # noqa: E402
+from actsync_ros.learn.bc import BCBudget, load_bc_dataset, train_bc  # noqa: E402
 from actsync_ros.learn.conditions import build_conditions  # noqa: E402
-from actsync_ros.learn.rollout import env_features, make_env, reseed  # noqa: E402
+from actsync_ros.learn.rollout import Roller  # noqa: E402
+from actsync_ros.learn.validate import env_seeds  # noqa: E402
 
 #: where the object's world position sits in the dataset's ``object`` observation
 OBJECT_POS = {"Lift": slice(0, 3), "PickPlaceCan": slice(7, 10)}
@@ -81,40 +82,47 @@ def demo_geometry(path: Path, k: int) -> dict[str, Any]:
                for i, n in enumerate(names)}}
 
 
-def _rollout(args: tuple[dict[str, Any], str, int, int]) -> dict[str, Any]:
-    env_args, policy_path, env_seed, horizon = args
-    env = _rollout.env if hasattr(_rollout, "env") else None  # type: ignore[attr-defined]
-    if env is None:
-        env = _rollout.env = make_env(env_args)  # type: ignore[attr-defined]
-    policy = Policy.load(Path(policy_path))
-    key = OBJECT_KEY[env_args["env_name"]]
-    reseed(env, env_seed)
-    obs = env.reset()
-    z0 = float(obs[key][2])
-    peak, close_at, close_h = 0.0, None, None
-    outcome = None
-    for t in range(horizon):
-        act = policy.act(env_features(obs))
+_ROLLER: Roller | None = None
+
+
+def _start(env_args: dict[str, Any], horizon: int) -> None:
+    global _ROLLER
+    _ROLLER = Roller(env_args, horizon)
+
+
+def _rollout(args: tuple[str, str, int]) -> dict[str, Any]:
+    """One instrumented rollout in this worker's environment (``_start``)."""
+    env_name, policy_path, env_seed = args
+    assert _ROLLER is not None
+    key = OBJECT_KEY[env_name]
+    seen: dict[str, Any] = {"z0": None, "peak": 0.0, "h": 0.0, "close_at": None,
+                            "close_h": None, "t": 0}
+
+    def watch(obs: Any, act: np.ndarray, nxt: Any) -> None:
+        if seen["z0"] is None:
+            seen["z0"] = float(obs[key][2])
         near = np.linalg.norm(obs["robot0_eef_pos"][:2] - obs[key][:2]) < 0.03
-        if close_at is None and act[6] > 0 and near:
-            close_at = t
-            close_h = float(obs["robot0_eef_pos"][2] - obs[key][2])
-        obs, _, _, _ = env.step(act)
-        h = float(obs[key][2]) - z0
-        peak = max(peak, h)
-        if env._check_success():
-            outcome = "success"
-            break
-    if outcome is None:
-        if peak < LIFTED:
-            outcome = "no_grasp"
-        elif h < LIFTED:
-            outcome = "dropped"
-        else:
-            outcome = "held"
-    return {"env_seed": env_seed, "outcome": outcome, "steps": t + 1, "first_close": close_at,
+        if seen["close_at"] is None and act[6] > 0 and near:
+            seen["close_at"] = seen["t"]
+            seen["close_h"] = float(obs["robot0_eef_pos"][2] - obs[key][2])
+        seen["h"] = float(nxt[key][2]) - seen["z0"]
+        seen["peak"] = max(seen["peak"], seen["h"])
+        seen["t"] += 1
+
+    res = _ROLLER.run(policy_path, env_seed, on_step=watch)
+    if res.success:
+        outcome = "success"
+    elif seen["peak"] < LIFTED:
+        outcome = "no_grasp"
+    elif seen["h"] < LIFTED:
+        outcome = "dropped"
+    else:
+        outcome = "held"
+    close_h = seen["close_h"]
+    return {"env_seed": env_seed, "outcome": outcome, "steps": res.steps,
+            "first_close": seen["close_at"],
             "eef_above_object_at_close": None if close_h is None else round(close_h, 4),
-            "peak_lift": round(peak, 4)}
+            "peak_lift": round(seen["peak"], 4)}
 
 
 def main() -> int:
@@ -148,11 +156,11 @@ def main() -> int:
                 train_bc(data.x, data.y, budget, a.seed, progress=name).save(p)
             paths[name] = p
         print(f"trained in {time.time() - t0:.0f} s", flush=True)
-        seeds = [a.seed * 10000 + i for i in range(a.rollouts)]
+        seeds = env_seeds(a.seed, a.rollouts)
         result["rollouts"] = {}
-        with ctx.Pool(a.workers) as pool:
+        with ctx.Pool(a.workers, initializer=_start, initargs=(ds.env_args, a.horizon)) as pool:
             for name, p in paths.items():
-                rows = pool.map(_rollout, [(ds.env_args, str(p), s, a.horizon) for s in seeds])
+                rows = pool.map(_rollout, [(ds.task, str(p), s) for s in seeds])
                 counts: dict[str, int] = {}
                 for r in rows:
                     counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1

@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import multiprocessing as mp
 import queue
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -22,8 +22,8 @@ from numpy.typing import NDArray
 from .bc import OBS_KEYS, Policy
 from .errors import LearnError
 
-__all__ = ["RolloutResult", "Roller", "RolloutPool", "make_env", "reseed", "env_features",
-           "rollout", "quiet_robosuite"]
+__all__ = ["RolloutResult", "StepHook", "Roller", "RolloutPool", "make_env", "reseed",
+           "env_features", "rollout", "quiet_robosuite"]
 
 _ENV_OBS = {"object": "object-state"}  # dataset obs key -> robosuite observation key
 _OVERRIDES = {"has_renderer": False, "has_offscreen_renderer": False, "use_camera_obs": False,
@@ -91,13 +91,23 @@ def env_features(obs: Mapping[str, Any], keys: Sequence[str] = OBS_KEYS) -> NDAr
     return np.concatenate(parts)
 
 
+#: called after every rollout step with the observation before it, the action, and the
+#: observation after it
+StepHook = Callable[[Mapping[str, Any], NDArray[np.float64], Mapping[str, Any]], None]
+
+
 def rollout(env: Any, policy: Policy, env_seed: int, horizon: int,
-            keys: Sequence[str] = OBS_KEYS) -> RolloutResult:
-    """Run ``policy`` from the scene of ``env_seed`` until success or ``horizon`` steps."""
+            keys: Sequence[str] = OBS_KEYS, on_step: StepHook | None = None) -> RolloutResult:
+    """Run ``policy`` from the scene of ``env_seed`` until success or ``horizon`` steps;
+    ``on_step`` sees every step (diagnostics such as ``benchmarks/can_damage.py``)."""
     reseed(env, env_seed)
     obs = env.reset()
     for t in range(horizon):
-        obs, _, _, _ = env.step(policy.act(env_features(obs, keys)))
+        act = policy.act(env_features(obs, keys))
+        nxt, _, _, _ = env.step(act)
+        if on_step is not None:
+            on_step(obs, act, nxt)
+        obs = nxt
         if env._check_success():
             return RolloutResult(int(env_seed), True, t + 1)
     return RolloutResult(int(env_seed), False, horizon)
@@ -114,11 +124,12 @@ class Roller:
         self._path: str | None = None
         self._policy: Policy | None = None
 
-    def run(self, policy_path: str, env_seed: int) -> RolloutResult:
+    def run(self, policy_path: str, env_seed: int,
+            on_step: StepHook | None = None) -> RolloutResult:
         if policy_path != self._path:
             self._policy, self._path = Policy.load(Path(policy_path)), policy_path
         assert self._policy is not None
-        return rollout(self.env, self._policy, env_seed, self.horizon, self.keys)
+        return rollout(self.env, self._policy, env_seed, self.horizon, self.keys, on_step)
 
     def close(self) -> None:
         self.env.close()

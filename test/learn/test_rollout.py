@@ -49,6 +49,15 @@ def test_a_failing_policy_runs_the_whole_horizon(env) -> None:  # type: ignore[n
     assert (r.env_seed, r.success, r.steps) == (3, False, 15)
 
 
+def test_the_step_hook_sees_every_step_in_order(env) -> None:  # type: ignore[no-untyped-def]
+    seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    r = rollout(env, _still_policy(19), env_seed=3, horizon=6,
+                on_step=lambda o, a, n: seen.append((env_features(o), a, env_features(n))))
+    assert r.steps == len(seen) == 6 and all(a[6] == -1.0 for _, a, _ in seen)
+    for (_, _, after), (before, _, _) in zip(seen, seen[1:]):
+        np.testing.assert_array_equal(after, before)  # each step starts where the last ended
+
+
 def test_parallel_rollouts_equal_serial_ones(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     pol = Policy((rng.normal(size=(7, 19)).astype(np.float32) * 0.3,),
