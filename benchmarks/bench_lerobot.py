@@ -116,16 +116,15 @@ def measure(root: Path, repeat: int) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=2000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     results: dict[str, Any] = {
         "benchmark": "bench_lerobot",
-        "command": ("python benchmarks/bench_lerobot.py "
-                    "--out benchmarks/results/bench_lerobot.json"),
+        "command": " ".join(["python", "benchmarks/bench_lerobot.py", *sys.argv[1:]]),
         "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                     "cpus": os.cpu_count(),
-                    "note": "2 cores shared with other jobs while measured"},
+                    "load_average_1m_at_start": round(os.getloadavg()[0], 2)},
         "datasets": [],
     }
     if (G1 / "meta" / "info.json").is_file():

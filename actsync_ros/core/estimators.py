@@ -70,7 +70,7 @@ def _huber_rows_inplace(e: FloatArray, delta: float) -> FloatArray:
     e -= q
     q *= 2.0
     e *= q
-    out: FloatArray = e.sum(axis=-1)
+    out: FloatArray = _row_sums(e)
     return out
 
 
@@ -80,8 +80,24 @@ def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
     q = np.minimum(a, delta)
     a -= 0.5 * q
     a *= q
-    out: FloatArray = a.sum(axis=-1)
+    out: FloatArray = _row_sums(a)
     return out
+
+
+def _row_sums(x: FloatArray) -> FloatArray:
+    """Sums over the last axis: einsum's loop, several times faster than ``sum(axis=-1)`` on
+    the narrow rows here (a dozen columns)."""
+    out: FloatArray = np.einsum("...j->...", x)
+    return out
+
+
+def _with_covariates(n: int, pa: int, z: FloatArray) -> FloatArray:
+    """An n x (pa + q) scratch design: pa columns for the shifted actions (written per
+    shift), then the covariates ``z`` (the same for every shift), so each shift's prediction
+    is one product."""
+    X = np.empty((n, pa + z.shape[1]))
+    X[:, pa:] = z
+    return X
 
 
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
@@ -196,9 +212,9 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
     sub = np.full(S, np.nan) if Wa is not None else None
     # Held-out rows: [Av | Zv], Av gathered per shift (zero rows where invalid); the loss of
     # the invalid rows is dropped by the mask.
-    Av = np.empty((len(va), pa))
-    Avl = Av if lags == 0 else np.empty((len(va), a_std.shape[1]))
-    Zv = z_std[va]
+    Xv = _with_covariates(len(va), pa, z_std[va])
+    Av = Xv[:, :pa]
+    Avl = np.empty((len(va), da))
     Yv = y_std[va]
     nv = m_va.sum(axis=1)
     for j in range(S):
@@ -208,11 +224,8 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
         for lag in range(lags + 1):
             idx = np.where(mj, va + (int(shifts[j]) - int(lag_off[lag])), zero)
             np.take(a_pad, idx, axis=0, out=Avl, mode="clip")
-            if lags:
-                Av[:, lag * da:(lag + 1) * da] = Avl
-        pred = Av @ W[j, :pa]
-        if q:
-            pred += Zv @ W[j, pa:]
+            Av[:, lag * da:(lag + 1) * da] = Avl
+        pred = Xv @ W[j]
         pred += c0[j]
         pred -= Yv
         w = mj.astype(np.float64)
@@ -247,9 +260,10 @@ def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: Floa
     loss = np.full((E, S), np.nan)
     loss_sub = np.full((E, S), np.nan) if Wa is not None else None
     counts = np.zeros((E, S))
-    A = np.empty((len(rows), pa))
-    Al = A if lags == 0 else np.empty((len(rows), da))
-    Z, Y = z_std[rows], y_std[rows]
+    X = _with_covariates(len(rows), pa, z_std[rows])   # [shifted actions | covariates]
+    A = X[:, :pa]
+    Al = np.empty((len(rows), da))
+    Y = y_std[rows]
     for j in range(S):
         mj = valid[j]
         counts[:, j] = np.bincount(ep, weights=mj, minlength=E)
@@ -261,12 +275,9 @@ def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: Floa
         for lag in range(lags + 1):
             idx = np.where(mj, rows + (int(shifts[j]) - lag), zero)
             np.take(a_pad, idx, axis=0, out=Al, mode="clip")
-            if lags:
-                A[:, lag * da:(lag + 1) * da] = Al
+            A[:, lag * da:(lag + 1) * da] = Al
         w = mj.astype(np.float64)
-        pred = A @ W[j, :pa]
-        if Z.shape[1]:
-            pred += Z @ W[j, pa:]
+        pred = X @ W[j]
         pred += c0[j]
         pred -= Y
         loss[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred, delta),
@@ -303,10 +314,11 @@ def _valid_rows(design: ShiftDesign, rows: NDArray[np.int64], shifts: NDArray[np
                 lags: int, min_local: int) -> NDArray[np.bool_]:
     """S x N: whether a_{t+r-lags} .. a_{t+r} all lie inside row t's episode (and at or after
     local step ``min_local``)."""
-    t = design.local_t[rows][None, :]
-    lo = t + shifts[:, None] - lags
-    hi = t + shifts[:, None]
-    out: NDArray[np.bool_] = (lo >= min_local) & (hi < design.ep_len[rows][None, :])
+    t = design.local_t[rows]
+    lowest = (min_local + lags) - t                 # the shifts row t admits, per row
+    highest = design.ep_len[rows] - 1 - t
+    r = shifts[:, None]
+    out: NDArray[np.bool_] = (r >= lowest[None, :]) & (r <= highest[None, :])
     return out
 
 

@@ -59,6 +59,33 @@ def test_a_flat_curve_is_not_stable():
     assert r.stability is not None and r.stability < 0.9
 
 
+def test_a_corpus_below_half_the_coupling_floor_is_not_searched_for_runs(monkeypatch):
+    import importlib
+
+    est = importlib.import_module("actsync_ros.core.estimators")
+    calls: list[int] = []
+    scored = est._episode_losses
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return scored(*args, **kwargs)
+
+    monkeypatch.setattr(est, "_episode_losses", spy)
+    rng = np.random.default_rng(1)
+    c = synthetic_corpus(60, seed=1)
+    eps = [type(e)(states=e.states, actions=rng.permutation(e.actions), episode_id=e.episode_id)
+           for e in c.episodes]  # actions unrelated to the motion
+    c = c.with_episodes(eps)
+    ungated = audit(c, min_coupling=0.0)
+    assert calls, "without a floor the flat curve sets off the change-point search"
+    calls.clear()
+    r = audit(c)
+    assert r.coupling is not None and r.coupling < 0.025 and r.decision == "abstain"
+    assert not calls      # the training rows' per-episode losses were never computed
+    assert [s["shift"] for s in r.segments] == [r.shift] == [ungated.shift]
+    assert r.segments[0]["episodes"] == [0, c.n_episodes - 1]
+
+
 def test_vertex_of_a_parabola_is_exact_and_edges_stay_put():
     x = np.arange(-3, 4, dtype=float)
     assert vertex(x, (x - 0.3) ** 2) == pytest.approx(0.3)
