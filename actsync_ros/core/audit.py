@@ -489,10 +489,10 @@ def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
         fits[(a, b)] = e
         return None if e is None else (e.shift, e.confidence)
 
-    # A run is only reported when its own audit passes the coupling floor. Two runs that
-    # both do leave the whole corpus at least about half the floor at the longer run's
-    # shift, so a corpus below that has no run to find (G1's hands, coupling 0.012: their
-    # flat curve is what made the screen below fire, and the search cost most of the audit).
+    # Had every run of a change passed the coupling floor on its own, the whole corpus would
+    # show at least about half of it at the longer run's shift; below that, one side of any
+    # change is too weakly coupled to be dated, so no run is searched for (G1's hands,
+    # coupling 0.012: their flat curve set off the screen below, a quarter of the audit).
     if est.coupling is not None and est.coupling < cfg.min_coupling / 2:
         return sub, []
     # The held-out episodes screen for a change; every episode's evidence (the training
