@@ -100,6 +100,20 @@ def _with_covariates(n: int, pa: int, z: FloatArray) -> FloatArray:
     return X
 
 
+def _gather_shifted(A: FloatArray, Al: FloatArray, a_pad: FloatArray,
+                    rows: NDArray[np.int64], valid: NDArray[np.bool_], shift: int,
+                    lags: int, zero: int) -> None:
+    """Write a_{t+shift-lag} for every row t and lag 0..lags into A's lag blocks (the zero
+    row of ``a_pad`` where ``valid`` is False), through the contiguous buffer ``Al``
+    (``Al`` may be ``A`` itself when there is one block and nothing beside it)."""
+    da = Al.shape[1]
+    for lag in range(lags + 1):
+        idx = np.where(valid, rows + (shift - lag), zero)
+        np.take(a_pad, idx, axis=0, out=Al, mode="clip")
+        if Al is not A:
+            A[:, lag * da:(lag + 1) * da] = Al
+
+
 def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: FloatArray,
                              y_std: FloatArray, tr: NDArray[np.int64], va: NDArray[np.int64],
                              shifts: NDArray[np.int64], lags: int, alpha: float, delta: float,
@@ -122,7 +136,6 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
         return np.full(S, np.nan), (np.full(S, np.nan) if with_submodel else None)
     pa, q, dy = a_std.shape[1] * (lags + 1), z_std.shape[1], y_std.shape[1]
     p = pa + q
-    lag_off = np.arange(lags + 1, dtype=np.int64)
     m_tr = _valid_rows(design, tr, shifts, lags, min_local)                   # S x Ntr
     m_va = _valid_rows(design, va, shifts, lags, min_local)                   # S x Nva
     # Training rows: [Z, Y] per row is the same for every shift; only A moves. The [Z, Y]
@@ -155,11 +168,7 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
             B[j] = 0.0
             continue
         mj = m_tr[j]
-        for lag in range(lags + 1):
-            idx = np.where(mj, tr + (int(shifts[j]) - int(lag_off[lag])), zero)
-            np.take(a_pad, idx, axis=0, out=Al, mode="clip")
-            if lags:
-                A[:, lag * da:(lag + 1) * da] = Al
+        _gather_shifted(A, Al, a_pad, tr, mj, int(shifts[j]), lags, zero)
         inv = np.flatnonzero(~mj)
         M[:pa, :pa] = A.T @ A
         M[:pa, pa:] = A.T @ ZY
@@ -214,17 +223,14 @@ def _ridge_scores_all_shifts(design: ShiftDesign, a_std: FloatArray, z_std: Floa
     # the invalid rows is dropped by the mask.
     Xv = _with_covariates(len(va), pa, z_std[va])
     Av = Xv[:, :pa]
-    Avl = np.empty((len(va), da))
+    Avl = Av if lags == 0 and q == 0 else np.empty((len(va), da))
     Yv = y_std[va]
     nv = m_va.sum(axis=1)
     for j in range(S):
         if not ok[j] or nv[j] == 0:
             continue
         mj = m_va[j]
-        for lag in range(lags + 1):
-            idx = np.where(mj, va + (int(shifts[j]) - int(lag_off[lag])), zero)
-            np.take(a_pad, idx, axis=0, out=Avl, mode="clip")
-            Av[:, lag * da:(lag + 1) * da] = Avl
+        _gather_shifted(Av, Avl, a_pad, va, mj, int(shifts[j]), lags, zero)
         pred = Xv @ W[j]
         pred += c0[j]
         pred -= Yv
@@ -262,7 +268,7 @@ def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: Floa
     counts = np.zeros((E, S))
     X = _with_covariates(len(rows), pa, z_std[rows])   # [shifted actions | covariates]
     A = X[:, :pa]
-    Al = np.empty((len(rows), da))
+    Al = A if lags == 0 and z_std.shape[1] == 0 else np.empty((len(rows), da))
     Y = y_std[rows]
     for j in range(S):
         mj = valid[j]
@@ -272,10 +278,7 @@ def _episode_losses(out: dict[str, FloatArray], design: ShiftDesign, a_pad: Floa
         loss[:, j] = 0.0
         if loss_sub is not None:
             loss_sub[:, j] = 0.0
-        for lag in range(lags + 1):
-            idx = np.where(mj, rows + (int(shifts[j]) - lag), zero)
-            np.take(a_pad, idx, axis=0, out=Al, mode="clip")
-            A[:, lag * da:(lag + 1) * da] = Al
+        _gather_shifted(A, Al, a_pad, rows, mj, int(shifts[j]), lags, zero)
         w = mj.astype(np.float64)
         pred = X @ W[j]
         pred += c0[j]
