@@ -12,11 +12,23 @@ from contextlib import contextmanager
 from typing import Any
 
 
-def stopped_by_shutdown(err: BaseException, context: Any = None) -> bool:
-    """True when `err` is rclpy reporting that the context was shut down under it."""
+def stopped_by_shutdown(err: BaseException, context: Any = None, wait_s: float = 1.0) -> bool:
+    """True when `err` is rclpy reporting that the context was shut down under it. rclpy shuts
+    the context down from its own signal-handling thread, so a Ctrl-C that has already broken
+    a call in the main thread (a message being taken fails with pybind11's "Unable to convert
+    call argument") may not have shut it down yet: the context gets ``wait_s`` to follow."""
+    import time
+
     import rclpy
 
-    return isinstance(err, RuntimeError) and not rclpy.ok(context=context)
+    if not isinstance(err, RuntimeError):
+        return False
+    deadline = time.monotonic() + wait_s
+    while rclpy.ok(context=context):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 @contextmanager
