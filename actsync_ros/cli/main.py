@@ -67,8 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{err.filename}: " if err.filename else ""
         print(f"actsync: error: {where}{err.strerror or err}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("actsync: interrupted; nothing half-written was left behind", file=sys.stderr)
+    except KeyboardInterrupt:  # after the guard gave SIGINT back: the run had finished
+        print("actsync: interrupted (SIGINT); nothing half-written was left behind",
+              file=sys.stderr)
         return 130
 
 

@@ -94,6 +94,12 @@ def test_a_signal_at_any_moment_leaves_nothing_or_the_complete_file(
             for n in stale:
                 (tmp_path / n).unlink()
             continue
+        if proc.returncode == -signum:
+            # the default action: the signal landed before any handler existed (interpreter
+            # start, nothing written yet) or after the run committed and gave them back
+            assert not out.exists() or _demos(out) == N_DEMOS
+            assert _leftovers(tmp_path) == []
+            continue
         assert proc.returncode == 128 + signum, err
         lines = err.strip().splitlines()
         assert lines == [f"actsync: interrupted ({signal.Signals(signum).name}); nothing "

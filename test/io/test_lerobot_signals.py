@@ -89,9 +89,11 @@ def test_a_signal_at_any_moment_leaves_no_dataset_or_a_complete_one(big: Path,
             for n in stale:
                 shutil.rmtree(tmp_path / n)
             continue
-        if proc.returncode == -signum and not out.exists():
-            # on a loaded machine the signal can land while the interpreter still starts,
-            # before any handler exists: the default action, with nothing written yet
+        if proc.returncode == -signum:
+            # the default action: on a loaded machine the signal can land while the interpreter
+            # still starts, before any handler exists (nothing written yet), or after the run
+            # committed and gave the handlers back (the dataset is complete)
+            assert not out.exists() or _complete(out)
             assert _hidden(tmp_path) == []
             continue
         assert proc.returncode == 128 + signum, err
