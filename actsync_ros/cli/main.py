@@ -45,32 +45,52 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("actsync: interrupted (SIGINT); nothing half-written was left behind",
               file=sys.stderr)
         return 130
-    from ..core.errors import CoreError
     from ..io.interrupt import InterruptGuard, Interrupted, raise_if_interrupted
 
+    guard = InterruptGuard()
     try:
-        with InterruptGuard():  # SIGINT and SIGTERM stop the run: exit 130 / 143
+        with guard:  # SIGINT and SIGTERM stop the run: exit 130 / 143
             code = int(args.func(args) or 0)
             raise_if_interrupted()  # one swallowed by an extension's cleanup still counts
             return code
     except Interrupted as err:
-        print(f"actsync: interrupted ({err}); nothing half-written was left behind",
-              file=sys.stderr)
-        return err.exit_code
-    except CoreError as err:
+        return _interrupted(err)
+    except Exception as err:
+        if guard.pending is not None:
+            # The signal broke something on its way out (a lazy import it landed in, such as
+            # pyarrow importing pandas) and another exception surfaced: the writers clean up
+            # on any exception, so this is the interruption, not a failure.
+            return _interrupted(Interrupted(guard.pending))
+        status = _error_status(err)
+        if status is None:
+            raise
+        return status
+    except KeyboardInterrupt:  # after the guard gave SIGINT back: the run had finished
+        return _interrupted(Interrupted(2))
+
+
+def _interrupted(err: BaseException) -> int:
+    print(f"actsync: interrupted ({err}); nothing half-written was left behind",
+          file=sys.stderr)
+    return int(getattr(err, "exit_code", 130))
+
+
+def _error_status(err: Exception) -> int | None:
+    """One line and the exit status for an error that ended a command (None: not ours to
+    report, a bug: it propagates with its traceback)."""
+    from ..core.errors import CoreError
+
+    if isinstance(err, CoreError):
         print(f"actsync: error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    except BrokenPipeError:  # `actsync audit X --json - | head`: the reader left, not an error
+    if isinstance(err, BrokenPipeError):  # `actsync audit X --json - | head`: the reader left
         _silence_stdout()
         return 0
-    except OSError as err:
+    if isinstance(err, OSError):
         where = f"{err.filename}: " if err.filename else ""
         print(f"actsync: error: {where}{err.strerror or err}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:  # after the guard gave SIGINT back: the run had finished
-        print("actsync: interrupted (SIGINT); nothing half-written was left behind",
-              file=sys.stderr)
-        return 130
+    return None
 
 
 def _silence_stdout() -> None:
