@@ -21,7 +21,6 @@ The scripted datasets are the audit tables' inputs (``actsync generate --task T 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from actsync_ros import audit, load
+from actsync_ros.cli.common import write_json
 from actsync_ros.core.corpus import Corpus
 from actsync_ros.core.perturb import fractional_delay, label_shift
 from actsync_ros.eval.sections import eef_only
@@ -107,10 +107,9 @@ def main(argv: list[str] | None = None) -> int:
             entry["no_velocity_covariate"] = measure(c, False)
         results["datasets"][name] = entry
         print(f"{name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    text = json.dumps(results, indent=2) + "\n"
-    print(text)
+    write_json(results, "-")
     if args.out:
-        args.out.write_text(text)
+        write_json(results, str(args.out))  # atomic: a stopped run leaves the old file
     return 0
 
 

@@ -4,8 +4,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .. import __version__
+
+if TYPE_CHECKING:
+    from ..io.interrupt import Interrupted
 
 __all__ = ["main", "build_parser"]
 
@@ -42,9 +46,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:  # Ctrl-C while the subcommands' modules are still importing
-        print("actsync: interrupted (SIGINT); nothing half-written was left behind",
-              file=sys.stderr)
-        return 130
+        from ..io.interrupt import Interrupted
+
+        return _interrupted(Interrupted(2))
     from ..io.interrupt import InterruptGuard, Interrupted, raise_if_interrupted
 
     guard = InterruptGuard()
@@ -69,10 +73,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _interrupted(Interrupted(2))
 
 
-def _interrupted(err: BaseException) -> int:
+def _interrupted(err: Interrupted) -> int:
     print(f"actsync: interrupted ({err}); nothing half-written was left behind",
           file=sys.stderr)
-    return int(getattr(err, "exit_code", 130))
+    return err.exit_code
 
 
 def _error_status(err: Exception) -> int | None:
