@@ -15,11 +15,12 @@ from .action_models import (ACTION_MODELS, ActionGroup, action_groups, expected_
 from .channels import GRIPPER
 from .conditioned import ConditionedEstimator
 from .config import AuditConfig
-from .corpus import Corpus, Episode
+from .corpus import Corpus
 from .design import build_design
 from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
 from .evidence import EpisodeLosses, Subframe, episode_costs, subframe, vertex
+from .finegrid import fine_column, fine_fits, fine_width
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import select_shift
 from .segments import MIN_RUN, Run, best_split, find_runs
@@ -518,33 +519,12 @@ def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
 def _fine_fits(corpus: Corpus, cfg: AuditConfig, est: Estimate
                ) -> list[tuple[float, EpisodeLosses]] | None:
     """Where every episode carries its state re-gridded between the commands
-    (``Episode.substates``), one fit per fraction of a frame (the estimate's own first)."""
-    keys = corpus.state_keys
-    subs = [e.substates for e in corpus.episodes]
-    if est.evidence is None or any(s is None or any(k not in s for k in keys) for s in subs):
+    (``Episode.substates``), one fit per fraction of a frame (``core/finegrid.py``)."""
+    n_sub = fine_width(corpus)
+    if n_sub is None:
         return None
-    widths = {int(np.asarray(s[k]).shape[1]) for s in subs if s is not None for k in keys}
-    if len(widths) != 1 or (n_sub := widths.pop()) < 2:
-        return None
-    # The previous state change as a covariate (the delta model's default) leans the fine
-    # grid: re-gridded between commands, it already carries part of the next command's
-    # effect, so the delta model is fit here on the shifted actions alone (measured on
-    # 200 Hz bags: +0.09 frame of bias with it, none without). Target data need it.
-    fine_cfg = (dataclasses.replace(cfg, velocity_covariate=False)
-                if est.action_model == "delta" and cfg.velocity_covariate else cfg)
-    out: list[tuple[float, EpisodeLosses]] = []
-    for j in range(n_sub):
-        if j == 0 and fine_cfg is cfg:
-            out.append((0.0, est.evidence))
-            continue
-        eps = [Episode(states={k: np.asarray(s[k])[:, j] for k in keys}, actions=e.actions,
-                       episode_id=e.episode_id, session=e.session)
-               for e, s in zip(corpus.episodes, subs) if s is not None]
-        f = _fit(build_design(corpus.with_episodes(eps)), fine_cfg, est.action_model)
-        if f.evidence is None:
-            return None
-        out.append((j / n_sub, f.evidence))
-    return out
+    return fine_fits(est, cfg, n_sub, lambda j, c: _fit(
+        build_design(fine_column(corpus, j)), c, est.action_model))
 
 
 def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Corpus,

@@ -160,14 +160,7 @@ def label_shift_channels(corpus: Corpus, shifts: Mapping[tuple[int, ...], int] |
         acts = np.asarray(e.actions, dtype=np.float64)[keep].copy()
         for dims, k in plan:
             acts[:, dims] = np.asarray(e.actions, dtype=np.float64)[keep + k][:, dims]
-        states = {}
-        for key, v in e.states.items():
-            v = np.asarray(v)
-            end = keep[-1] + 2 if v.shape[0] > T else keep[-1] + 1
-            states[key] = v[keep[0]:end]
-        ts = None if e.timestamps is None else np.asarray(e.timestamps)[keep]
-        eps.append(Episode(states=states, actions=acts, episode_id=e.episode_id,
-                           session=e.session, timestamps=ts))
+        eps.append(e.cut(int(keep[0]), int(keep[-1]), acts))
     if not eps:
         raise CorpusError(f"label_shift_channels: offsets {[k for _, k in plan]} leave no "
                           f"episode with two or more steps")

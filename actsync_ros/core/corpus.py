@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +27,11 @@ class Episode:
     ``substates``, when the state was sampled faster than the commands (bags, the live
     node), maps a feature name to an array of shape ``(T_s, n_sub, d)``: the same feature
     re-gridded at ``j / n_sub`` of a control period after each step (``[:, 0]`` equals
-    ``states``). The audit searches the latency on that finer grid. Anything that rebuilds an
-    episode without them simply loses the finer grid (the control-rate estimate remains).
+    ``states``). The audit searches the latency on that finer grid.
+
+    An episode is changed only through ``dataclasses.replace`` or :meth:`cut` (which keep
+    every field they are not told to change), never rebuilt field by field: a rebuild that
+    forgets ``substates`` loses the finer grid without a word.
     """
 
     states: Mapping[str, FloatArray]
@@ -47,6 +50,23 @@ class Episode:
         """Number of control steps t with an observed state change s_{t+1} - s_t."""
         first = next(iter(self.states.values()))
         return int(min(first.shape[0] - 1, self.n_steps))
+
+    def cut(self, lo: int, hi: int, actions: FloatArray) -> Episode:
+        """Control steps ``lo..hi`` (inclusive) labelled with ``actions`` (one row per step):
+        states and substates keep the rows those steps see (through ``hi + 1`` where the
+        episode holds the state after its final action), timestamps those of the steps, and
+        every other field is kept."""
+        n = self.n_steps
+
+        def rows(v: FloatArray) -> FloatArray:
+            v = np.asarray(v)
+            return v[lo:hi + 2 if v.shape[0] > n else hi + 1]
+
+        return replace(
+            self, states={k: rows(v) for k, v in self.states.items()}, actions=actions,
+            timestamps=None if self.timestamps is None else np.asarray(self.timestamps)[lo:hi + 1],
+            substates=None if self.substates is None
+            else {k: rows(v) for k, v in self.substates.items()})
 
     def state_matrix(self, keys: Sequence[str]) -> FloatArray:
         """The selected state features side by side, shape ``(T_s, sum d)``."""

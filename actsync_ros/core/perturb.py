@@ -3,6 +3,7 @@ session mixing. All are deterministic given a ``numpy.random.Generator``."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,8 +17,7 @@ __all__ = ["label_shift", "circular_shift", "reverse_actions", "action_noise",
 
 
 def _replace_actions(ep: Episode, actions: NDArray[np.float64]) -> Episode:
-    return Episode(states=ep.states, actions=actions, episode_id=ep.episode_id,
-                   session=ep.session, timestamps=ep.timestamps)
+    return replace(ep, actions=actions)
 
 
 def circular_shift(corpus: Corpus, rng: np.random.Generator, min_shift: int = 8) -> Corpus:
@@ -58,14 +58,7 @@ def _delay_episode(ep: Episode, offsets: NDArray[np.float64]) -> Episode | None:
     i0 = np.floor(s).astype(np.int64)
     i1 = np.minimum(i0 + 1, T - 1)
     w = (s - i0)[:, None]
-    acts = (1 - w) * ep.actions[i0] + w * ep.actions[i1]
-    states = {}
-    for k, v in ep.states.items():
-        end = hi + 2 if v.shape[0] > T else hi + 1
-        states[k] = v[lo:end]
-    ts = None if ep.timestamps is None else ep.timestamps[keep]
-    return Episode(states=states, actions=acts, episode_id=ep.episode_id, session=ep.session,
-                   timestamps=ts)
+    return ep.cut(lo, hi, (1 - w) * ep.actions[i0] + w * ep.actions[i1])
 
 
 def _kept(corpus: Corpus, eps: list[Episode | None], what: str) -> Corpus:
@@ -112,7 +105,5 @@ def mix_sessions(parts: Mapping[str, Corpus]) -> Corpus:
     eps = []
     for sid, c in parts.items():
         for e in c.episodes:
-            eps.append(Episode(states=e.states, actions=e.actions,
-                               episode_id=f"{sid}/{e.episode_id}", session=sid,
-                               timestamps=e.timestamps))
+            eps.append(replace(e, episode_id=f"{sid}/{e.episode_id}", session=sid))
     return first.with_episodes(eps)

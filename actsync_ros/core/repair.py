@@ -52,14 +52,7 @@ def relabel_episode(ep: Episode, offset: int) -> Episode:
     if len(idx.keep) == 0:
         raise CorpusError(f"episode {ep.episode_id or '?'} ({ep.n_steps} steps) is too short "
                           f"for a shift of {offset}")
-    lo, hi = int(idx.keep[0]), int(idx.keep[-1])
-    states = {}
-    for k, v in ep.states.items():
-        end = hi + 2 if v.shape[0] > ep.n_steps else hi + 1
-        states[k] = v[lo:end]
-    ts = None if ep.timestamps is None else ep.timestamps[idx.keep]
-    return Episode(states=states, actions=ep.actions[idx.source], episode_id=ep.episode_id,
-                   session=ep.session, timestamps=ts)
+    return ep.cut(int(idx.keep[0]), int(idx.keep[-1]), ep.actions[idx.source])
 
 
 def repair(corpus: Corpus, shift: int) -> Corpus:

@@ -28,7 +28,7 @@ from ..core.corpus import Corpus, Episode
 
 __all__ = ["CACHE_FORMAT", "content_hash", "entry_key", "read_entry", "write_entry", "evict"]
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2   # 2: episodes keep their substates (the finer grid)
 _SUFFIX = ".actsync-cache.npz"
 
 
@@ -77,8 +77,12 @@ def write_entry(cache_dir: Path, key: str, corpus: Corpus) -> bool:
             arrays[f"s{i}_{j}"] = np.asarray(e.states[k])
         if e.timestamps is not None:
             arrays[f"t{i}"] = np.asarray(e.timestamps)
+        subs = [k for k in keys if e.substates is not None and k in e.substates]
+        for j, k in enumerate(keys):
+            if k in subs:
+                arrays[f"u{i}_{j}"] = np.asarray(e.substates[k])  # type: ignore[index]
         eps.append({"id": e.episode_id, "session": e.session, "states": keys,
-                    "timestamps": e.timestamps is not None})
+                    "timestamps": e.timestamps is not None, "substates": subs})
     if any(a.dtype.kind not in "biuf" for a in arrays.values()):
         return False
     try:
@@ -112,9 +116,12 @@ def read_entry(cache_dir: Path, key: str) -> Corpus | None:
             eps = []
             for i, e in enumerate(header["episodes"]):
                 states = {k: z[f"s{i}_{j}"] for j, k in enumerate(e["states"])}
+                subs = {k: z[f"u{i}_{j}"] for j, k in enumerate(e["states"])
+                        if k in e["substates"]}
                 eps.append(Episode(states=states, actions=z[f"a{i}"],
                                    episode_id=str(e["id"]), session=str(e["session"]),
-                                   timestamps=z[f"t{i}"] if e["timestamps"] else None))
+                                   timestamps=z[f"t{i}"] if e["timestamps"] else None,
+                                   substates=subs or None))
             corpus = Corpus(tuple(eps), tuple(header["state_keys"]), header["period_s"],
                             tuple(header["inputs"]), header["meta"])
     except (OSError, ValueError, KeyError, TypeError, IndexError, EOFError,

@@ -18,7 +18,8 @@ import numpy as np
 
 from ..core.action_models import action_groups, resolve_max_shift
 from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, report_of
-from ..core.evidence import subframe
+from ..core.evidence import EpisodeLosses, subframe
+from ..core.finegrid import fine_fits, fine_width
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
@@ -27,7 +28,8 @@ from ..core.report import AuditReport, SessionEstimate
 from ..core.search import select_shift
 from ..core.stats import fit_sharded
 from ..io.errors import ReaderError
-from .shards import LoadJob, ShardInfo, ShardLost, session_estimate, validate_shard
+from .shards import (LoadJob, ShardInfo, ShardLost, at_fine_column, session_estimate,
+                     validate_shard)
 
 __all__ = ["EngineOptions", "audit_inputs", "engine_summary"]
 
@@ -270,11 +272,34 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
     # change-point search needs every episode's evidence and refits of its parts, which
     # this engine does not compute: its report has one segment (docs/scale.md).
     sub = (None if est is None or est.evidence is None
-           else subframe(est.shifts, est.shift, est.evidence, seed=cfg.seed))
+           else subframe(est.shifts, est.shift, est.evidence, _fine(whole, cfg, est),
+                         seed=cfg.seed))
     return report_of(est, sessions, corpus, cfg, inputs=summary.inputs,
                      n_episodes=summary.n_episodes,
                      n_samples=sum(sum(s.info.n_steps) for s in shards),
                      period_s=summary.period_s, meta=meta, subframe=sub)
+
+
+class _FineRunner:
+    """A runner over the shards' states re-gridded ``j / n_sub`` of a period later."""
+
+    def __init__(self, run: _Runner, j: int) -> None:
+        self.run, self.j, self.n_eps = run, j, run.n_eps
+
+    def __call__(self, fn: Any, args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        return self.run(at_fine_column, [(self.j, fn, *a) for a in args])
+
+
+def _fine(run: _Runner, cfg: AuditConfig, est: Estimate
+          ) -> list[tuple[float, EpisodeLosses]] | None:
+    """`core.audit._fine_fits` shard by shard: the same fractions of a frame, where every
+    shard has the same finer grid."""
+    widths = set(run(fine_width, [()] * len(run.parts)))
+    n_sub = widths.pop() if len(widths) == 1 else None
+    if n_sub is None:
+        return None
+    return fine_fits(est, cfg, n_sub, lambda j, c: _fit(_FineRunner(run, j), c,
+                                                        est.action_model))
 
 
 def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:

@@ -3,13 +3,13 @@ and apply a statistics pass to a shard. Plain functions, so any engine can ship 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..core.corpus import Corpus, Episode
+from ..core.corpus import Corpus
 from ..core.errors import CorpusError
 
 __all__ = ["LoadJob", "ShardInfo", "load_shard", "call", "validate_shard", "session_estimate",
@@ -88,10 +88,8 @@ def load_shard(job: LoadJob) -> tuple[ShardInfo, Corpus | None]:
     except (ReaderError, CorpusError) as err:
         return ShardInfo(input=job.input, error=str(err), error_kind=type(err).__name__), None
     if job.prefix is not None:
-        eps = tuple(Episode(states=e.states, actions=e.actions,
-                            episode_id=f"{job.prefix}:{e.episode_id}", session=e.session,
-                            timestamps=e.timestamps) for e in corpus.episodes)
-        corpus = Corpus(eps, corpus.state_keys, corpus.period_s, corpus.inputs, corpus.meta)
+        corpus = corpus.with_episodes([replace(e, episode_id=f"{job.prefix}:{e.episode_id}")
+                                       for e in corpus.episodes])
     if job.session_map is not None:
         from ..io.load import apply_session_map
 
@@ -120,6 +118,14 @@ def call(corpus: Corpus, episodes: tuple[int, ...] | None, fn: Callable[..., Any
     if episodes is not None:
         corpus = corpus.subset([corpus.episodes[i] for i in episodes])
     return fn(corpus, *args)
+
+
+def at_fine_column(corpus: Corpus, j: int, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn`` on the shard's states re-gridded ``j / n_sub`` of a period after each command
+    (``core.finegrid.fine_column``)."""
+    from ..core.finegrid import fine_column
+
+    return fn(fine_column(corpus, j), *args)
 
 
 def validate_shard(corpus: Corpus, max_shift: int) -> str | None:

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..core.corpus import Corpus, Episode
+from ..core.corpus import Corpus
 from .errors import ReaderError
 from .formats import detect_format
 
@@ -73,8 +74,7 @@ def apply_session_map(corpus: Corpus, mapping: Mapping[str, str]) -> Corpus:
     eps = []
     for e in corpus.episodes:
         sess = mapping.get(e.episode_id, mapping.get(e.session, e.session))
-        eps.append(Episode(states=e.states, actions=e.actions, episode_id=e.episode_id,
-                           session=str(sess), timestamps=e.timestamps))
+        eps.append(replace(e, session=str(sess)))
     return corpus.with_episodes(eps)
 
 
@@ -207,9 +207,7 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
         for p, path, name, moved in zip(parts, paths, names, renamed):
             prefix = name if moved else path.name
             for e in p.episodes:
-                eps.append(Episode(states=e.states, actions=e.actions,
-                                   episode_id=f"{prefix}:{e.episode_id}",
-                                   session=e.session, timestamps=e.timestamps))
+                eps.append(replace(e, episode_id=f"{prefix}:{e.episode_id}"))
     else:
         eps = list(parts[0].episodes)
     meta = _merge_meta([p.meta for p in parts])
