@@ -30,6 +30,7 @@ from .channels import ActionGroup, parse_channels
 from .config import AuditConfig
 from .corpus import Corpus, Episode
 from .errors import ConfigError, CorpusError
+from .joints import VELOCITY
 
 __all__ = ["ACTION_MODELS", "ActionGroup", "action_groups", "dim_names", "expected_frames",
            "group_corpus", "group_of", "group_state_keys", "resolve_max_shift",
@@ -178,6 +179,8 @@ def target_compatible(corpus: Corpus) -> tuple[bool, str]:
         len(corpus.episodes[0].states[k]), -1).shape[1] for k in corpus.state_keys))
     if a_names is None or s_names is None:
         return False, "state and action dimensions are not named"
+    if corpus.meta.get("action_quantity") == VELOCITY:
+        return False, "the commands are velocities (JointState velocity), not targets"
     if da != ds or list(a_names) != list(s_names):
         return False, (f"state ({ds}) and action ({da}) dimensions do not carry the same "
                        f"names")

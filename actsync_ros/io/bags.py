@@ -23,12 +23,13 @@ from numpy.typing import NDArray
 
 from ..core.channels import channel_kind, format_dims
 from ..core.corpus import Corpus, Episode
+from ..core.joints import in_order, named_corpus
 from ..core.errors import ConfigError
 from .bags_mcap import MCAP_MAGIC, check_mcap
 from .bag_sources import (NotFast, generic_batches, mcap_batches, ros1_batches,
                           sqlite_batches)
-from .msgtypes import (COMMAND_TYPES, JOINT_FIELDS, JOINT_STATE, MSG_TYPES, SCALAR_TYPES,
-                       STATE_TYPES, Field, feature_name, field_of)
+from .msgtypes import (COMMAND_TYPES, MSG_TYPES, SCALAR_TYPES, STATE_TYPES, Field, fell_back,
+                       feature_name, field_of)
 from .rawdecode import BatchDecoder, RawBatch
 from .errors import ReaderError
 from .grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, Cleaner, EpisodeSpan, GridPlan, GridPolicy,
@@ -519,6 +520,7 @@ class _Sink:
     buf: _Growing = field(default_factory=_Growing)
     joint_names: bool = False           # JointState: check the name list of each message
     names: tuple[str, ...] | None = None  # the first message's joint names
+    velocity: bool = False              # the values are the field's fallback (velocities)
     decoder: BatchDecoder | None = None
 
     def add(self, batch: RawBatch, origin: int) -> int:
@@ -560,13 +562,14 @@ class _Sink:
     def _by_name(self, names: tuple[str, ...], vals: FloatArray) -> FloatArray:
         """JointState values in the order of the topic's first name list: messages that list
         the same joints in another order are reordered; other joints make them malformed."""
-        ref = self.names
-        if ref is None or names == ref or not names:
-            return vals
-        if len(names) != len(ref) or set(names) != set(ref) or vals.shape[1] != len(names):
-            return np.empty((len(vals), 0))
-        pos = {nm: i for i, nm in enumerate(names)}
-        return vals[:, [pos[nm] for nm in ref]]
+        return vals if self.names is None else in_order(names, self.names, vals)
+
+    def dim_names(self) -> tuple[str, ...] | None:
+        """What each value is: the joints the messages name, else the table's field names
+        (``position.x``, ``linear.x``), else None."""
+        if self.joint_names:
+            return self.names or None
+        return self.fld.names or None
 
 
 class _Cleaned(NamedTuple):
@@ -681,6 +684,7 @@ def read_bag(path: Path | str, state_topic: str | None = None,
         sinks = _sinks(cfg, topics, path)
         try:
             _fill(bag, sinks, path, reference=decode == "rosbags", progress=progress)
+            _velocity_commands(bag, sinks)
         except BaseException:
             for s in sinks:
                 s.buf.close()
@@ -711,7 +715,7 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
         hdr = (typ in MSG_TYPES and MSG_TYPES[typ].header and not cfg.use_log_time
                if header is None else header)
         return _Sink(role, topic, key, ex, hdr, typ, used, _Growing(role in _ROLES_SAMPLED),
-                     joint_names=typ == JOINT_STATE and used in JOINT_FIELDS)
+                     joint_names=typ in MSG_TYPES and bool(MSG_TYPES[typ].names_path))
 
     for role, streams in (("state", state), ("obs", cfg.obs)):
         for s in streams:
@@ -747,6 +751,16 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
         typ = topics[cfg.episode_topic][0]
         out.append(sink("marker", cfg.episode_topic, "marker", typ, "", Field(())))
     return out
+
+
+def _velocity_commands(bag: OpenBag, sinks: list[_Sink]) -> None:
+    """A command field with a fallback (JointState ``position``, else ``velocity``) is a
+    velocity command when its first message has no positions but velocities."""
+    for s in sinks:
+        if s.role == "action" and s.fld.fallback and s.buf.received:
+            for _, _, msg in bag.messages([s.topic]):
+                s.velocity = fell_back(msg, s.fld)
+                break
 
 
 def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
@@ -904,10 +918,23 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     if env_args is not None:
         meta["env_args"] = env_args
     keys = tuple(s.key for s in state_sinks)
-    hint = _channels_hint(sinks, small, episodes, keys)
+    corpus = _named(Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta),
+                    sinks)
+    hint = _channels_hint(sinks, small, corpus.episodes, keys)
     if hint is not None:
-        meta["channels"] = hint
-    return Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta)
+        corpus = replace(corpus, meta={**corpus.meta, "channels": hint})
+    return corpus
+
+
+def _named(corpus: Corpus, sinks: list[_Sink]) -> Corpus:
+    """The commands' dimensions matched by name to the first named state stream's
+    (``core/joints.py``): JointState joint names, else the table's field names."""
+    act = next(s for s in sinks if s.role == "action")
+    state = next((s for s in sinks if s.role == "state" and s.dim_names()), None)
+    if state is None:
+        return named_corpus(corpus, "", None, None, velocity=act.velocity)
+    return named_corpus(corpus, state.key, act.dim_names(), state.dim_names(),
+                        joints=act.joint_names or state.joint_names, velocity=act.velocity)
 
 
 def _channels_hint(sinks: list[_Sink], small: Mapping[str, _Cleaned],

@@ -24,17 +24,21 @@ from .errors import ReaderError, WriterError
 
 __all__ = ["Field", "MsgType", "MSG_TYPES", "STATE_TYPES", "COMMAND_TYPES", "SCALAR_TYPES",
            "JOINT_STATE", "JOINT_FIELDS", "FIELD_ALIASES", "msg_type", "field_of",
-           "values_of", "header_ns", "build_message", "parse_path", "feature_name"]
+           "values_of", "names_of", "fell_back", "header_ns", "build_message", "parse_path",
+           "feature_name"]
 
 FloatArray = NDArray[np.float64]
 
 
 class Field(NamedTuple):
     """The numbers a field takes: ``paths`` in order; when they are all empty (a JointState
-    without positions), ``fallback`` instead."""
+    without positions), ``fallback`` instead. ``names``: what each number is, where the table
+    fixes it (``position.x``, ``linear.x``: the same in a Pose and a PoseStamped); empty where
+    the message names its values itself (``MsgType.names_path``) or they are anonymous."""
 
     paths: tuple[str, ...]
     fallback: tuple[str, ...] = ()
+    names: tuple[str, ...] = ()
 
 
 class MsgType(NamedTuple):
@@ -54,18 +58,23 @@ def _xyzw(base: str) -> tuple[str, ...]:
     return tuple(f"{base}.{c}" for c in "xyzw")
 
 
+def _named(pre: str, names: tuple[str, ...]) -> Field:
+    """The numbers at ``pre`` + each name, named by the name alone."""
+    return Field(tuple(pre + n for n in names), names=names)
+
+
 def _pose_fields(p: str) -> dict[str, Field]:
     pre = p + "." if p else ""
-    return {"position": Field(_xyz(pre + "position")),
-            "orientation": Field(_xyzw(pre + "orientation")),
-            "pose": Field(_xyz(pre + "position") + _xyzw(pre + "orientation"))}
+    return {"position": _named(pre, _xyz("position")),
+            "orientation": _named(pre, _xyzw("orientation")),
+            "pose": _named(pre, _xyz("position") + _xyzw("orientation"))}
 
 
 def _twist_fields(p: str) -> dict[str, Field]:
     pre = p + "." if p else ""
-    return {"twist": Field(_xyz(pre + "linear") + _xyz(pre + "angular")),
-            "linear": Field(_xyz(pre + "linear")),
-            "angular": Field(_xyz(pre + "angular"))}
+    return {"twist": _named(pre, _xyz("linear") + _xyz("angular")),
+            "linear": _named(pre, _xyz("linear")),
+            "angular": _named(pre, _xyz("angular"))}
 
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -204,6 +213,22 @@ def _gather(msg: Any, paths: Sequence[str]) -> FloatArray:
     if len(paths) == 1:
         return np.asarray(_resolve(msg, paths[0]), dtype=np.float64).ravel()
     return np.array([_resolve(msg, p) for p in paths], dtype=np.float64).ravel()
+
+
+def names_of(msg: Any, name: str) -> tuple[str, ...] | None:
+    """The names a message gives its values (JointState ``name``), None for a type that
+    names none."""
+    t = MSG_TYPES.get(name)
+    if t is None or not t.names_path:
+        return None
+    return tuple(str(n) for n in getattr(msg, t.names_path))
+
+
+def fell_back(msg: Any, field: Field) -> bool:
+    """Whether the message's values come from the field's ``fallback`` (a JointState command
+    with an empty ``position`` and a filled ``velocity``)."""
+    return bool(field.fallback) and _gather(msg, field.paths).size == 0 \
+        and _gather(msg, field.fallback).size > 0
 
 
 def header_ns(msg: Any) -> int:

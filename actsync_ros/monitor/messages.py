@@ -11,9 +11,10 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..io.msgtypes import FIELD_ALIASES, MSG_TYPES, field_of, values_of
+from ..io.msgtypes import FIELD_ALIASES, MSG_TYPES, fell_back, field_of, names_of, values_of
 
-__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor"]
+__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "names_reader",
+           "fallback_reader"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
@@ -48,3 +49,21 @@ def extractor(type_name: str, field: str = "", role: str = "state") -> Extract:
     (as in the bag reader)."""
     _, fld = field_of(type_name, "?", field or None, role)
     return lambda m: values_of(m, fld)
+
+
+def names_reader(type_name: str) -> Callable[[Any], tuple[str, ...] | None]:
+    """message -> the names it gives its values (JointState ``name``); None for a type that
+    names none."""
+    if not MSG_TYPES[type_name].names_path:
+        return lambda m: None
+    return lambda m: names_of(m, type_name)
+
+
+def fallback_reader(type_name: str, field: str = "", role: str = "state"
+                    ) -> Callable[[Any], bool]:
+    """message -> whether its values are the field's fallback (a JointState command with
+    velocities and no positions: a velocity command)."""
+    _, fld = field_of(type_name, "?", field or None, role)
+    if not fld.fallback:
+        return lambda m: False
+    return lambda m: fell_back(m, fld)

@@ -21,11 +21,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
+from ..core.joints import in_order, named_corpus
+from ..io.msgtypes import MSG_TYPES, field_of
 from .buffers import RingBuffer
 from .change import ShiftChangeDetector, Step
 from .config import MonitorConfig, SessionConfig
 from .values import report_values
-from .window import window_corpus
+from .window import STATE_KEY, window_corpus
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "SessionMonitor", "SessionResult",
            "Counters", "AuditJob", "AuditOutcome", "run_audit", "cross_check", "describe",
@@ -75,6 +77,10 @@ class AuditJob(NamedTuple):
     gap_factor: float
     window_full: bool
     subframe_n: int = 1            # >1: re-grid a fast state stream at 1/subframe_n frame
+    state_names: tuple[str, ...] | None = None    # what each value is (JointState ``name``,
+    command_names: tuple[str, ...] | None = None  # or the table's ``position.x``, ...)
+    named_joints: bool = False     # the names come from the messages (report the match)
+    velocity: bool = False         # the commands are velocities (JointState ``velocity``)
 
 
 class AuditOutcome(NamedTuple):
@@ -85,6 +91,14 @@ class AuditOutcome(NamedTuple):
     audit_ms: float                # time to grid and audit the window (where it ran)
     extra: dict[str, Any]
     window_full: bool
+
+
+def _field_names(type_name: str, fld: str, role: str) -> tuple[str, ...] | None:
+    """The table's names of a field's values (``position.x``, ...), None where the messages
+    name them or they are anonymous."""
+    if type_name not in MSG_TYPES:
+        return None
+    return field_of(type_name, "?", fld or None, role)[1].names or None
 
 
 def _block_steps(job: AuditJob, period: float) -> int:
@@ -141,6 +155,8 @@ def run_audit(job: AuditJob) -> AuditOutcome:
              "window_span_s": float(t_c[-1] - t_c[0]) if len(t_c) > 1 else 0.0}
     report = None
     if corpus is not None:
+        corpus = named_corpus(corpus, STATE_KEY, job.command_names, job.state_names,
+                              joints=job.named_joints, velocity=job.velocity)
         try:
             report = audit(corpus, config=job.config)
         except CoreError as err:          # e.g. a window the core refuses: say why, carry on
@@ -212,17 +228,39 @@ class SessionMonitor:
         self.detector = ShiftChangeDetector(config.change_drift, config.change_threshold,
                                             config.settle_audits)
         self._verdict = _Verdict()
+        # what each value is: the first message's name list, else the table's field names
+        self.names: dict[str, tuple[str, ...] | None] = {
+            "state": _field_names(session.state_type, session.state_field, "state"),
+            "command": _field_names(session.command_type, session.command_field, "command")}
+        self.named_joints = any(MSG_TYPES[t].names_path for t in
+                                (session.state_type, session.command_type) if t in MSG_TYPES)
+        self.velocity = False              # the first command's values were velocities
 
     # ---- callback side: cheap, never raises on bad data ------------------------------------
     def ingest(self, role: str, stamp: float | None, x: FloatArray, receive_time: float,
-               wall_time: float) -> bool:
-        """Validate and buffer one message of ``role`` ("state" or "command"); False if skipped."""
+               wall_time: float, names: Sequence[str] | None = None,
+               fallback: bool = False) -> bool:
+        """Validate and buffer one message of ``role`` ("state" or "command"); False if skipped.
+        ``names``: the joints the message names (JointState ``name``): the first message's
+        list fixes the order, later ones in another order are reordered, and one naming
+        other joints counts as the wrong length. ``fallback``: the values are the field's
+        fallback (a JointState command's velocities)."""
         c = self.counts[role]
         buf = self.state if role == "state" else self.command
         c.received += 1
         if x.size == 0:
             c.empty += 1
             return False
+        if role == "command" and not c.accepted:
+            self.velocity = bool(fallback)
+        if names:
+            ref = self.names[role]
+            if ref is None:
+                self.names[role] = ref = tuple(names)
+            x = in_order(names, ref, x.reshape(1, -1))[0]
+            if x.size == 0:
+                c.wrong_length += 1
+                return False
         if buf.width is not None and x.size != buf.width:
             c.wrong_length += 1
             return False
@@ -303,7 +341,8 @@ class SessionMonitor:
         return AuditJob(self.session.name, t_s, x_s, t_c, x_c, breaks,
                         self.session.control_period_s, cfg.audit_config_for(self.session),
                         cfg.block_steps, cfg.window_s, cfg.min_blocks, cfg.gap_factor,
-                        self.window_full, cfg.subframe_n)
+                        self.window_full, cfg.subframe_n, self.names["state"],
+                        self.names["command"], self.named_joints, self.velocity)
 
     def apply(self, outcome: AuditOutcome, wall_time: float, wait_ms: float = 0.0,
               transfer_ms: float = 0.0) -> None:

@@ -9,10 +9,11 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..monitor.messages import MESSAGE_TYPES, MessageKind, extractor, field_choices
+from ..monitor.messages import (MESSAGE_TYPES, MessageKind, extractor, fallback_reader,
+                                field_choices, names_reader)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "ros_class",
-           "extractor", "header_stamp"]
+           "extractor", "names_reader", "fallback_reader", "header_stamp"]
 
 
 def ros_class(type_name: str) -> Any:

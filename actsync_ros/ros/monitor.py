@@ -28,7 +28,8 @@ from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, p
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
-from .messages import extractor, header_stamp, message_class
+from .messages import (extractor, fallback_reader, header_stamp, message_class,
+                       names_reader)
 from .qos import OUTPUT_QOS, input_qos
 from .shutdown import stop_quietly
 
@@ -90,7 +91,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                      s.command_qos)):
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
-                    self._callback(mon, role, extractor(mtype, fld, role)),
+                    self._callback(mon, role, extractor(mtype, fld, role),
+                                   names_reader(mtype), fallback_reader(mtype, fld, role)),
                     input_qos(qos, self.config.qos_depth)))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
@@ -117,7 +119,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if f"{s.name}.{k}" not in given:
                     self.declare_parameter(f"{s.name}.{k}", v)
 
-    def _callback(self, mon: SessionMonitor, role: str, extract: Any) -> Any:
+    def _callback(self, mon: SessionMonitor, role: str, extract: Any, names: Any,
+                  fallback: Any) -> Any:
         clock = self.get_clock()
         last_seq = [0]
 
@@ -136,7 +139,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if recv <= 0.0:     # use_sim_time before the first /clock message: no time
                     mon.unclocked(role)
                     return
-            mon.ingest(role, stamp, extract(msg), recv, time.monotonic())
+            mon.ingest(role, stamp, extract(msg), recv, time.monotonic(), names(msg),
+                       fallback(msg))
 
         return on_message
 
