@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from .channels import ActionGroup, parse_channels
 from .config import AuditConfig
-from .corpus import Corpus, Episode
+from .corpus import Corpus
 from .errors import ConfigError, CorpusError
 from .joints import VELOCITY
 
@@ -154,9 +155,8 @@ def group_corpus(corpus: Corpus, group: ActionGroup) -> Corpus:
                     f"{', '.join(sorted(e.states))}); read it with --state-keys")
         meta.pop("action_names", None)
         meta.pop("state_names", None)
-    eps = tuple(Episode(states=_pick(e.states, keys, cols),
-                        actions=np.asarray(e.actions)[:, a_idx], episode_id=e.episode_id,
-                        session=e.session, timestamps=e.timestamps,
+    eps = tuple(replace(e, states=_pick(e.states, keys, cols),
+                        actions=np.asarray(e.actions)[:, a_idx],
                         substates=(None if e.substates is None
                                    or any(k not in e.substates for k in keys)
                                    else _pick(e.substates, keys, cols)))

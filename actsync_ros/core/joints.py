@@ -10,7 +10,7 @@ match in ``input_meta.joints``.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -89,14 +89,13 @@ def named_corpus(corpus: Corpus, state_key: str, command_names: Sequence[str] | 
     a_idx = list(m.action_idx + extra)
     s_idx = list(m.state_idx)
 
-    def cols(arrays: object) -> object:
-        if arrays is None:
-            return None
+    def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
         return {k: (np.ascontiguousarray(np.asarray(v)[..., s_idx]) if k == state_key else v)
-                for k, v in arrays.items()}  # type: ignore[attr-defined]
+                for k, v in arrays.items()}
 
     eps = [replace(e, actions=np.ascontiguousarray(np.asarray(e.actions)[:, a_idx]),
-                   states=cols(e.states), substates=cols(e.substates))
+                   states=cols(e.states),
+                   substates=None if e.substates is None else cols(e.substates))
            for e in corpus.episodes]
     if joints:
         meta["joints"] = m.record()
