@@ -928,13 +928,14 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
 
 def _named(corpus: Corpus, sinks: list[_Sink]) -> Corpus:
     """The commands' dimensions matched by name to the first named state stream's
-    (``core/joints.py``): JointState joint names, else the table's field names."""
+    (``core/joints.py``): JointState joint names, else the table's field names. The match is
+    reported (``joints``) when both streams name joints."""
     act = next(s for s in sinks if s.role == "action")
     state = next((s for s in sinks if s.role == "state" and s.dim_names()), None)
     if state is None:
         return named_corpus(corpus, "", None, None, velocity=act.velocity)
     return named_corpus(corpus, state.key, act.dim_names(), state.dim_names(),
-                        joints=act.joint_names or state.joint_names, velocity=act.velocity)
+                        joints=act.joint_names and state.joint_names, velocity=act.velocity)
 
 
 def _channels_hint(sinks: list[_Sink], small: Mapping[str, _Cleaned],

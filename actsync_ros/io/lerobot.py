@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
+from ..core.joints import match_joints
 from .errors import ReaderError
 
 __all__ = ["LeRobotInfo", "is_lerobot", "read_info", "read_lerobot", "episode_files",
@@ -422,4 +423,7 @@ def read_lerobot(root: Path, state_keys: Sequence[str] | None = None,
     if state_names is not None and a_names is not None:  # tuples: kept whole when merged
         meta["state_names"] = tuple(state_names)
         meta["action_names"] = tuple(a_names)
+        match = match_joints(a_names, state_names)
+        if match is not None:  # the report's input_meta.joints (nothing is dropped here)
+            meta["joints"] = match.record()
     return Corpus(tuple(episodes), tuple(s_specs), info.period_s, (str(root),), meta)

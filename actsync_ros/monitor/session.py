@@ -232,8 +232,8 @@ class SessionMonitor:
         self.names: dict[str, tuple[str, ...] | None] = {
             "state": _field_names(session.state_type, session.state_field, "state"),
             "command": _field_names(session.command_type, session.command_field, "command")}
-        self.named_joints = any(MSG_TYPES[t].names_path for t in
-                                (session.state_type, session.command_type) if t in MSG_TYPES)
+        self.named_joints = all(t in MSG_TYPES and MSG_TYPES[t].names_path
+                                for t in (session.state_type, session.command_type))
         self.velocity = False              # the first command's values were velocities
 
     # ---- callback side: cheap, never raises on bad data ------------------------------------

@@ -15,8 +15,11 @@ import pytest
 from actsync_ros.core import audit
 from actsync_ros.core.perturb import label_shift
 from actsync_ros.io import load
+from actsync_ros.io.bags_write import BagWriter
+from actsync_ros.io.lerobot_write import write_lerobot
 from actsync_ros.io.msgtypes import MSG_TYPES
-from test.joint_streams import ARM, FINGERS, STATE_JOINTS, joint_streams, write_joint_bag
+from test.joint_streams import (ARM, FINGERS, JOINT_STATE, STATE_JOINTS, joint_streams,
+                                write_joint_bag)
 
 TOPICS = ("--state-topic", "/robot/joint_states", "--action-topic", "/robot/joint_targets")
 LATENCY = 2
@@ -118,3 +121,33 @@ def test_twist_commands_on_a_pose_state_keep_the_pose(tmp_path):  # type: ignore
     c = load(write(tmp_path / "t.mcap", "bare-mcap", plant(3, 1.0, n_ep=2)))
     assert "action_names" not in c.meta and "joints" not in c.meta
     assert c.episodes[0].actions.shape[1] == 6
+
+
+def test_a_joint_state_under_twist_commands_reports_no_joint_match(tmp_path):  # type: ignore[no-untyped-def]
+    twist = "geometry_msgs/msg/TwistStamped"
+    with BagWriter(tmp_path / "jt.mcap", "bare-mcap") as w:
+        w.add_topic("/robot/joint_states", JOINT_STATE)
+        w.add_topic("/robot/cmd", twist)
+        for m in joint_streams(4, LATENCY, n_ep=4):
+            ns = int(round(m.stamp * 1e9))
+            if m.role == "state":
+                w.write("/robot/joint_states", ns, w.message(JOINT_STATE, ns, m.value,
+                                                             names=m.names))
+            else:
+                w.write("/robot/cmd", ns, w.message(twist, ns, m.value[:6]))
+    c = load(tmp_path / "jt.mcap", state_topic="/robot/joint_states", action_topic="/robot/cmd")
+    assert "joints" not in c.meta and "action_names" not in c.meta
+    assert np.asarray(c.episodes[0].states[c.state_keys[0]]).shape[1] == 9
+
+
+def test_lerobot_names_are_reported_as_the_joint_match(tmp_path):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(0)
+    states = [rng.normal(size=(60, 9)) for _ in range(3)]
+    actions = [rng.normal(size=(60, 7)) for _ in range(3)]
+    root = write_lerobot(tmp_path / "ds", states, actions, fps=20,
+                         state_names=list(STATE_JOINTS), action_names=list(ARM))
+    c = load(root)
+    assert c.meta["joints"] == {"matched": list(ARM), "state_only": list(FINGERS),
+                                "command_only": []}
+    # LeRobot keeps its features whole: the names pair its dimensions for the action models
+    assert c.episodes[0].actions.shape[1] == 7
