@@ -11,20 +11,20 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from ._version import __version__
+
 __all__ = ["load", "audit", "__version__"]
 
 if TYPE_CHECKING:
+    from .api import load
     from .core.audit import audit
-    from .io.load import load
 
 
 def __getattr__(name: str) -> Any:
     # The real functions, imported on first use so that `import actsync_ros` stays light
     # (no numpy, h5py or scipy until they are needed).
     if name == "load":
-        from .io.load import load as _load
-        from .sim import replay  # noqa: F401 - plugs the raw robosuite reader in
+        from .api import load as _load  # every reader, composed in one place
 
         return _load
     if name == "audit":

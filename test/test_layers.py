@@ -1,5 +1,6 @@
 """The import directions of the layout (../shared/STYLE.md), read from the source: every
-``import`` statement, at module level or inside a function, counts."""
+``import`` statement counts, at module level, inside a function or under ``TYPE_CHECKING``,
+and the package root is a module like any other."""
 from __future__ import annotations
 
 import ast
@@ -10,19 +11,22 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "actsync_ros"
 
-#: which subpackages each one may import (besides itself); the top-level package and the
-#: command line sit above everything
+#: which subpackages each one may import (besides itself and the leaves); the package root,
+#: the composition root ``api`` (the reader table, which eval and learn read through) and the
+#: command line sit above the rest
 ALLOWED = {
     "core": set(),
     "io": {"core"},
     "monitor": {"core", "io"},
     "engine": {"core", "io"},
     "sim": {"core", "io"},
-    "learn": {"core", "io", "sim"},
+    "learn": {"core", "io", "sim", "api"},
     "ros": {"core", "io", "monitor", "sim"},
-    "eval": {"core", "io", "monitor", "engine", "sim", "learn"},
+    "eval": {"core", "io", "monitor", "engine", "sim", "learn", "api"},
     "data": {"io"},
 }
+#: modules every layer may import; they import nothing of the package themselves
+LEAVES = {"_version"}
 #: third-party packages a subpackage must never import
 FORBIDDEN = {
     "core": {"rclpy", "torch", "robosuite", "mujoco", "h5py", "rosbags", "ray"},
@@ -38,8 +42,13 @@ def _module(f: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+MODULES = {_module(f) for f in PKG.rglob("*.py")}
+
+
 def _imports() -> dict[str, set[str]]:
-    """Module -> the modules and packages it imports (absolute names)."""
+    """Module -> the modules of the package (and third-party names) it imports, from every
+    import statement in it. ``from pkg import name`` imports ``pkg.name`` when that is a
+    module, and the package ``pkg`` otherwise."""
     out: dict[str, set[str]] = defaultdict(set)
     for f in sorted(PKG.rglob("*.py")):
         mod = _module(f)
@@ -51,17 +60,19 @@ def _imports() -> dict[str, set[str]]:
                     target = ".".join(base + ([node.module] if node.module else []))
                 else:
                     target = node.module or ""
-                out[mod].add(target)
-                for a in node.names:  # ``from . import x`` may name a submodule
-                    out[mod].add(f"{target}.{a.name}")
+                subs = [f"{target}.{a.name}" for a in node.names]
+                named = [s for s in subs if s in MODULES]
+                out[mod].update(named)
+                if len(named) < len(subs) or node.module:
+                    out[mod].add(target)
             elif isinstance(node, ast.Import):
                 out[mod].update(a.name for a in node.names)
     return out
 
 
 def _layer(mod: str) -> str:
-    """The subpackage a module belongs to; names on the package itself (``__version__``,
-    ``load``) are the top level."""
+    """The subpackage or top-level module a module belongs to; the package root is
+    ``(top)``."""
     parts = mod.split(".")
     if len(parts) > 1 and ((PKG / parts[1]).is_dir() or (PKG / f"{parts[1]}.py").exists()):
         return parts[1]
@@ -72,52 +83,52 @@ def test_each_layer_imports_only_the_layers_below_it():
     wrong = []
     for mod, targets in _imports().items():
         layer = _layer(mod)
-        if layer not in ALLOWED:
-            continue
         for t in targets:
             if t.split(".")[0] == "actsync_ros":
                 other = _layer(t)
-                if other not in (layer, "(top)") and other not in ALLOWED[layer]:
+                if layer in LEAVES and t != mod:
+                    wrong.append(f"{mod} imports {t} (a leaf imports nothing of the package)")
+                elif layer in ALLOWED and other != layer and other not in LEAVES \
+                        and other not in ALLOWED[layer]:
                     wrong.append(f"{mod} imports {t}")
             elif t.split(".")[0] in FORBIDDEN.get(layer, ()):
                 wrong.append(f"{mod} imports {t}")
     assert not wrong, "\n".join(sorted(wrong))
 
 
-def test_no_import_cycles_between_modules():
-    """Module-level imports only: a cycle there breaks importing; imports inside functions
-    run later and may point anywhere the layers allow."""
-    graph: dict[str, set[str]] = defaultdict(set)
-    mods = {_module(f) for f in PKG.rglob("*.py")}
-    for f in sorted(PKG.rglob("*.py")):
-        mod = _module(f)
-        here = mod.split(".") if f.name == "__init__.py" else mod.split(".")[:-1]
-        for node in ast.parse(f.read_text(), str(f)).body:
-            if isinstance(node, ast.ImportFrom) and node.level:
-                base = here[:len(here) - node.level + 1]
-                target = ".".join(base + ([node.module] if node.module else []))
-                subs = [f"{target}.{a.name}" for a in node.names]
-                graph[mod].update(t for t in [target, *subs] if t in mods and t != mod)
+def _cycle(graph: dict[str, set[str]]) -> list[str]:
+    """One import cycle of ``graph`` (module -> modules it imports), or []."""
     seen: dict[str, int] = {}
     cycle: list[str] = []
 
     def visit(m: str, path: list[str]) -> bool:
         seen[m] = 1
-        for n in graph[m]:
-            # a package's __init__ importing its own submodules is how packages work
-            if m.startswith(n + ".") or n.startswith(m + "."):
+        for n in sorted(graph[m]):
+            # a package's __init__ importing its own submodules is how packages work; a
+            # submodule importing its package's __init__ is not exempt
+            if n.startswith(m + "."):
                 continue
             if seen.get(n) == 1:
-                cycle.extend(path[path.index(n):] + [n] if n in path else [m, n])
+                cycle.extend(path[path.index(n):] + [n])
                 return True
             if n not in seen and visit(n, [*path, n]):
                 return True
         seen[m] = 2
         return False
 
-    for m in sorted(mods):
+    for m in sorted(graph):
         if m not in seen and visit(m, [m]):
             break
+    return cycle
+
+
+def test_no_import_cycles_between_modules():
+    """Every import counts: one inside a function or under TYPE_CHECKING still ties the two
+    modules together, so a cycle through it is a circle in the design."""
+    graph: dict[str, set[str]] = defaultdict(set)
+    for mod, targets in _imports().items():
+        graph[mod].update(t for t in targets if t in MODULES and t != mod)
+    cycle = _cycle(graph)
     assert not cycle, " -> ".join(cycle)
 
 

@@ -29,11 +29,12 @@ def cmd_audit(args: argparse.Namespace) -> int:
         episodes = [{"id": e.episode_id, "session": e.session, "n_steps": e.n_steps}
                     for e in corpus.episodes] if args.per_episode else None
     else:
+        from ..api import readers
         from ..engine import audit_inputs
 
         reader, smap = reader_settings(args)
         report, engine, episodes = audit_inputs(args.inputs, cfg, opts, reader, smap,
-                                                per_episode=args.per_episode)
+                                                per_episode=args.per_episode, readers=readers())
     report = with_engine(report, engine, episodes)
     if args.html is not None:
         from ..eval.html_report import write_html

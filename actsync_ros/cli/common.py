@@ -249,16 +249,10 @@ def check_paths(args: argparse.Namespace, inputs: list[str] | tuple[str, ...],
 
 
 def write_json(obj: Any, dest: str) -> None:
-    text = json.dumps(obj, indent=2) + "\n"
+    """``obj`` as indented JSON on stdout (``-``) or in a file (``io.atomic.write_json``)."""
     if dest == "-":
-        sys.stdout.write(text)
+        sys.stdout.write(json.dumps(obj, indent=2) + "\n")
         return
-    from ..io import WriterError
-    from ..io.atomic import atomic_output
+    from ..io.atomic import write_json as write_file
 
-    try:
-        with atomic_output(Path(dest)) as tmp:
-            tmp.write_text(text)
-    except OSError as err:
-        raise WriterError(f"{dest}: could not write ({err.strerror or err}); nothing was "
-                          f"written") from err
+    write_file(obj, Path(dest))

@@ -6,7 +6,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from .. import __version__
+from .._version import __version__
 
 if TYPE_CHECKING:
     from ..io.interrupt import Interrupted

@@ -10,26 +10,18 @@ __all__ = ["register", "run"]
 
 
 def run(args: argparse.Namespace) -> int:
-    import shutil
-
-    from ..io.atomic import replace_tree, sibling_tmp
+    from ..io.atomic import atomic_output
     from ..io.paths import refuse_existing
     from ..sim.record import record_sim
 
     out = Path(args.output)
     refuse_existing(out, args.overwrite)
-    target = sibling_tmp(out, "new") if out.exists() else out
-    try:
+    # the bag is written under a free sibling name and renamed over OUT when complete: a
+    # failed or interrupted run leaves the old OUT (or none) as it was
+    with atomic_output(out, "name") as target:
         res = record_sim(args.task, args.demos, target, latency_s=args.latency_ms / 1000.0,
                          seed=args.seed, container=args.storage, state_hz=args.state_hz,
                          progress=not args.quiet)
-        if target != out:
-            replace_tree(target, out)
-    finally:  # a failed or interrupted replacement leaves the old OUT as it was
-        if target != out and target.is_dir():
-            shutil.rmtree(target, ignore_errors=True)
-        elif target != out and target.exists():
-            target.unlink()
     steps = sum(len(d.actions) for d in res.demos)
     print(f"actsync record-sim: wrote {out} ({len(res.demos)} demos of {args.task}, "
           f"{steps} control steps, {res.attempts} attempts, commands stamped "

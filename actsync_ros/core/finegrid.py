@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
@@ -14,10 +14,18 @@ from .config import AuditConfig
 from .corpus import Corpus
 from .evidence import EpisodeLosses
 
-if TYPE_CHECKING:
-    from .audit import Estimate
+__all__ = ["fine_width", "fine_column", "fine_fits", "FitEvidence"]
 
-__all__ = ["fine_width", "fine_column", "fine_fits"]
+
+class FitEvidence(Protocol):
+    """What the fine grid reads of a fit (``audit.Estimate`` has it), so that this module
+    needs nothing from the audit that calls it."""
+
+    @property
+    def evidence(self) -> EpisodeLosses | None: ...
+
+    @property
+    def action_model(self) -> str: ...
 
 
 def fine_width(corpus: Corpus) -> int | None:
@@ -42,8 +50,8 @@ def fine_column(corpus: Corpus, j: int) -> Corpus:
         for e in corpus.episodes if e.substates is not None])
 
 
-def fine_fits(est: Estimate, cfg: AuditConfig, n_sub: int,
-              fit: Callable[[int, AuditConfig], Estimate]
+def fine_fits(est: FitEvidence, cfg: AuditConfig, n_sub: int,
+              fit: Callable[[int, AuditConfig], FitEvidence]
               ) -> list[tuple[float, EpisodeLosses]] | None:
     """One fit per fraction ``j / n_sub`` (``fit(j, config)``; the estimate's own at 0), or
     None when one of them has no held-out evidence."""

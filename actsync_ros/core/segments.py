@@ -43,6 +43,15 @@ def _best_shift(total: FloatArray, shifts: IntArray) -> int:
     return int(min((int(shifts[j]) for j in tied), key=lambda r: (abs(r), r)))
 
 
+def _rest(whole: FloatArray, head: FloatArray) -> FloatArray:
+    """``whole - head``: the cost of what follows a prefix. A shift that is infinite in both
+    (an invalid shift inside the prefix) has no defined rest: NaN, without the invalid-value
+    warning that ``inf - inf`` raises."""
+    both = np.isinf(whole) & np.isinf(head) & (np.sign(whole) == np.sign(head))
+    out = np.full(np.broadcast(whole, head).shape, np.nan)
+    return np.subtract(whole, head, out=out, where=~both)
+
+
 def best_split(cost: FloatArray, shifts: IntArray, start: int, stop: int, min_run: int
                ) -> tuple[int, int, int, float] | None:
     """The change point k in (start, stop) that lowers the cost of [start, stop) most, with
@@ -54,14 +63,14 @@ def best_split(cost: FloatArray, shifts: IntArray, start: int, stop: int, min_ru
     whole = P[-1]
     ks = np.arange(min_run, stop - start - min_run + 1)
     left = np.min(P[ks], axis=1)
-    right = np.min(whole[None, :] - P[ks], axis=1)
+    right = np.min(_rest(whole[None, :], P[ks]), axis=1)
     total = left + right
     if not np.isfinite(total).any():
         return None
     i = int(np.nanargmin(np.where(np.isfinite(total), total, np.inf)))
     k = int(ks[i])
     saved = float(np.min(whole) - total[i])
-    return (start + k, _best_shift(P[k], shifts), _best_shift(whole - P[k], shifts), saved)
+    return (start + k, _best_shift(P[k], shifts), _best_shift(_rest(whole, P[k]), shifts), saved)
 
 
 def find_runs(cost: FloatArray, shifts: IntArray, whole: Run,

@@ -51,7 +51,7 @@ def content_hash(path: Path) -> str:
 
 
 def entry_key(digest: str, settings: Mapping[str, Any]) -> str:
-    from .. import __version__
+    from .._version import __version__
 
     doc = json.dumps({"format": CACHE_FORMAT, "version": __version__, "content": digest,
                       "settings": settings}, sort_keys=True, default=str)

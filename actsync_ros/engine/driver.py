@@ -9,7 +9,7 @@ shards are still read in parallel and cached.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -80,10 +80,13 @@ def make_engine(opts: EngineOptions) -> Any:
 
 def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions,
                  reader: Mapping[str, Any], session_map: Mapping[str, str] | None = None,
-                 per_episode: bool = False
+                 per_episode: bool = False,
+                 readers: Mapping[str, Callable[..., Corpus]] | None = None
                  ) -> tuple[AuditReport, dict[str, Any], list[dict[str, Any]] | None]:
     """Audit ``inputs`` as one corpus with the chosen engine: the report, the engine's
-    summary (``engine`` of the report) and, with ``per_episode``, one row per episode."""
+    summary (``engine`` of the report) and, with ``per_episode``, one row per episode.
+    ``reader`` holds the readers' settings, ``readers`` the reader of each format (None:
+    ``io``'s own; the command line passes ``actsync_ros.api.readers()``)."""
     from ..io.load import _input_path, session_names
 
     if not inputs:
@@ -94,7 +97,7 @@ def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions
     max_bytes = int(opts.cache_max_gb * (1 << 30))
     jobs = [LoadJob(str(raw), {**reader, "session": name if moved else None},
                     (name if moved else p.name) if several else None, session_map,
-                    opts.cache_dir, max_bytes)
+                    opts.cache_dir, max_bytes, None if readers is None else dict(readers))
             for raw, p, name, moved in zip(inputs, paths, names, renamed)]
     engine = make_engine(opts)
     try:

@@ -32,6 +32,10 @@ class LoadJob:
     session_map: Mapping[str, str] | None
     cache_dir: str | None = None
     cache_max_bytes: int = 0
+    #: format -> reader, carried to the worker (None: ``io``'s own, ``io.load.FORMATS``);
+    #: the driver's caller passes the full table (``actsync_ros.api.readers()``), so a worker
+    #: reads raw robosuite demos whatever it imported before
+    readers: Mapping[str, Callable[..., Corpus]] | None = None
 
 
 @dataclass(frozen=True)
@@ -58,8 +62,9 @@ def _read(job: LoadJob) -> tuple[Corpus, str]:
 
     path = Path(job.input)
     fmt = detect_format(path)
+    read = (FORMATS if job.readers is None else job.readers)[fmt]
     if not job.cache_dir:
-        return FORMATS[fmt](path, **job.reader), ""
+        return read(path, **job.reader), ""
     from .cache import content_hash, entry_key, evict, read_entry, write_entry
 
     try:
@@ -72,7 +77,7 @@ def _read(job: LoadJob) -> tuple[Corpus, str]:
     hit = read_entry(Path(job.cache_dir), key)
     if hit is not None:
         return hit, "hit"
-    corpus = FORMATS[fmt](path, **job.reader)
+    corpus = read(path, **job.reader)
     if write_entry(Path(job.cache_dir), key, corpus) and job.cache_max_bytes > 0:
         evict(Path(job.cache_dir), job.cache_max_bytes)
     return corpus, "miss"

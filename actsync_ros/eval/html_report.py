@@ -435,7 +435,7 @@ footer { margin-top: 28px; color: #9aa5b1; font-size: 12px; }
 
 def render_html(doc: Mapping[str, Any], source: str = "") -> str:
     """The page for report ``doc`` (checked first; :class:`ReaderError` if it is not one)."""
-    from .. import __version__
+    from .._version import __version__
 
     _check(dict(doc), source or "report")
     decision = str(doc["decision"])

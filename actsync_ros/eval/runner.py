@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core import Corpus
-from .. import load
+from ..api import load
 from ..io import atomic_output
 from .sections import EEF_GRIP, SECTIONS
 

@@ -546,7 +546,7 @@ def human(corpora: Mapping[str, Corpus] | None = None, seed: int = 0,
     exactly -k from the unshifted estimate. (``corpora`` is unused: these are raw files.)"""
     from pathlib import Path
 
-    from .. import load
+    from ..api import load
 
     rows, per_task = [], {}
     for task in tasks:

@@ -3,16 +3,19 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, Literal
 
 from .errors import WriterError
 from .interrupt import raise_if_interrupted, signals_blocked
+from .paths import refuse_existing
 
-__all__ = ["atomic_output", "refuse_same_file", "sha256_of", "write_bytes", "TMP_SUFFIX",
-           "sibling_tmp", "replace_tree"]
+__all__ = ["atomic_output", "refuse_same_file", "sha256_of", "write_bytes", "write_json",
+           "TMP_SUFFIX", "sibling_tmp", "replace_tree"]
 
 #: temporary files are ``.NAME.<random>.tmp`` next to NAME; a run killed by SIGKILL can leave
 #: one behind, which no later run reads, reuses or mistakes for an output
@@ -26,31 +29,83 @@ def refuse_same_file(src: Path, dst: Path) -> None:
         raise WriterError(f"output {dst} is the input file; choose a different OUTPUT path")
 
 
+#: what ``atomic_output`` yields: a new empty file, a new empty directory, or a free name
+Kind = Literal["file", "dir", "name"]
+
+
 @contextlib.contextmanager
-def atomic_output(dst: Path) -> Iterator[Path]:
-    """Yield a temporary path next to ``dst``; on success it replaces ``dst`` in one rename,
-    on any error (or interrupt) it is removed and ``dst`` is untouched."""
+def atomic_output(dst: Path, kind: Kind = "file", overwrite: bool = True) -> Iterator[Path]:
+    """Yield a temporary sibling of ``dst``; on success it takes the place of ``dst`` in one
+    rename (after an fsync), on any error or interrupt it is removed and ``dst`` is untouched.
+
+    ``kind`` is what the caller writes: ``"file"`` (an empty file is made), ``"dir"`` (an
+    empty directory is made) or ``"name"`` (nothing is made: the writer creates a file or a
+    directory there itself, such as a bag); those two replace an existing ``dst`` with
+    ``replace_tree``. ``overwrite=False`` refuses an existing ``dst`` (an empty directory may
+    be filled)."""
     dst = Path(dst)
     parent = dst.parent if str(dst.parent) else Path(".")
     if not parent.is_dir():
         raise WriterError(f"output directory {parent} does not exist")
-    with signals_blocked():  # an interrupt between mkstemp and the try would leak the file
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=TMP_SUFFIX, dir=parent)
-        os.close(fd)
-    tmp = Path(tmp_name)
+    if not overwrite and not (dst.is_dir() and not any(dst.iterdir())):
+        refuse_existing(dst, overwrite)  # an empty directory may be filled
+    with signals_blocked():  # an interrupt between making it and the try would leak it
+        if kind == "file":
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=TMP_SUFFIX,
+                                            dir=parent)
+            os.close(fd)
+            tmp = Path(tmp_name)
+        else:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", suffix=TMP_SUFFIX, dir=parent))
+            if kind == "name":
+                tmp.rmdir()  # a fresh name no other writer holds; the caller makes it
     try:
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make outputs private to the writer
+        if kind != "name":  # mkstemp's 0600 / mkdtemp's 0700 would make outputs private
+            os.chmod(tmp, (0o666 if kind == "file" else 0o777) & ~umask)
         yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
+        _fsync(tmp)
         raise_if_interrupted()  # an interrupt swallowed by a C extension's cleanup stops here
-        os.replace(tmp, dst)
+        if kind == "file":
+            os.replace(tmp, dst)
+        else:
+            replace_tree(tmp, dst)
     except BaseException:
-        with signals_blocked(), contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        with signals_blocked():
+            _remove(tmp)
         raise
+
+
+def _fsync(path: Path) -> None:
+    """Flush a written file, or every file of a written tree and the tree itself, to disk."""
+    if path.is_symlink() or not os.path.lexists(path):
+        return
+    if path.is_file():
+        with open(path, "rb+") as fh:
+            os.fsync(fh.fileno())
+        return
+    for root, _, files in os.walk(path):
+        for name in files:
+            p = Path(root) / name
+            if p.is_file() and not p.is_symlink():
+                with open(p, "rb") as fh:
+                    os.fsync(fh.fileno())
+        fd = os.open(root, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _remove(path: Path) -> None:
+    import shutil
+
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
 
 
 def sibling_tmp(dst: Path, tag: str) -> Path:
@@ -88,6 +143,18 @@ def write_bytes(path: Path, data: bytes | memoryview) -> None:
             fh.write(view[i:i + _CHUNK])
             raise_if_interrupted()
         fh.flush()
+
+
+def write_json(obj: Any, path: Path, indent: int = 2) -> None:
+    """Write ``obj`` as indented JSON to ``path``, atomically; a failed write is one
+    ``WriterError`` and leaves nothing."""
+    text = json.dumps(obj, indent=indent) + "\n"
+    try:
+        with atomic_output(Path(path)) as tmp:
+            tmp.write_text(text)
+    except OSError as err:
+        raise WriterError(f"{path}: could not write ({err.strerror or err}); nothing was "
+                          f"written") from err
 
 
 def sha256_of(path: Path, chunk: int = 1 << 20) -> str:

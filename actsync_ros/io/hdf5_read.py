@@ -8,6 +8,7 @@ depending on which HDF5 call met it; those are caught only around the h5py calls
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -23,11 +24,13 @@ from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
 
 __all__ = ["DEFAULT_STATE_KEYS", "open_hdf5", "demo_names", "is_robomimic", "is_raw_robosuite",
-           "read_robomimic", "period_from_env_args", "control_period", "member", "has_member",
-           "members", "numeric_array", "read_attr", "attr_text", "json_attr", "check_masks",
-           "check_tree"]
+           "read_robomimic", "robomimic_header", "MIN_STEPS", "period_from_env_args",
+           "control_period", "member", "has_member", "members", "numeric_array", "read_attr",
+           "attr_text", "json_attr", "check_masks", "check_tree"]
 
 DEFAULT_STATE_KEYS = ("robot0_eef_pos",)
+#: the fewest steps a demo may hold: one step has no state change after it
+MIN_STEPS = 2
 _DEMO = re.compile(r"^demo_([0-9]{1,18})$")
 #: what h5py raises when the HDF5 library meets a damaged or unsupported object
 _H5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
@@ -429,10 +432,31 @@ def _rows(arr: NDArray[np.float64], T: int, path: str, what: str) -> NDArray[np.
     return out
 
 
+def _read_feature(obs: h5py.Group, nxt: h5py.Group | None, k: str, T: int, base: str
+                  ) -> NDArray[np.float64]:
+    """``obs/<k>`` as (T, d), with the final ``next_obs/<k>`` row appended when present."""
+    if not has_member(obs, k, f"{base}/obs"):
+        raise ReaderError(f"{base} lacks obs/{k}")
+    s = _rows(numeric_array(member(obs, k, "dataset", f"{base}/obs"), f"{base}/obs/{k}"),
+              T, f"{base}/obs/{k}", "obs")
+    if nxt is not None and has_member(nxt, k, f"{base}/next_obs"):
+        path = f"{base}/next_obs/{k}"
+        n = _rows(numeric_array(member(nxt, k, "dataset", f"{base}/next_obs"), path),
+                  T, path, "next_obs")
+        if n.shape[1] != s.shape[1]:
+            raise ReaderError(f"{path}: has {n.shape[1]} columns but obs/{k} has "
+                              f"{s.shape[1]}")
+        s = np.concatenate([s, n[-1:]])
+    return s
+
+
 def _read_demo(data: h5py.Group, name: str, keys: Sequence[str], where: str,
-               widths: dict[str, int], session: str) -> Episode:
-    """One demo: ``actions`` (T, d) with T, d >= 1, ``obs/<key>`` with T rows, and
-    ``next_obs/<key>`` (when present) with T rows of the same width."""
+               widths: dict[str, int], session: str, optional: Sequence[str] = (),
+               absent: set[str] | None = None) -> Episode:
+    """One demo: ``actions`` (T, d) with T >= 2 finite rows and d >= 1, ``obs/<key>`` with T
+    rows, and ``next_obs/<key>`` (when present) with T rows of the same width. An
+    ``optional`` feature this demo cannot give (missing or malformed) is added to
+    ``absent`` instead of refusing the file."""
     g = member(data, name, "group", f"{where}: data")
     base = f"{where}: data/{name}"
     if not has_member(g, "actions", base):
@@ -442,6 +466,11 @@ def _read_demo(data: h5py.Group, name: str, keys: Sequence[str], where: str,
     if T == 0 or d == 0:
         raise ReaderError(f"{base}/actions has shape {acts.shape}: expected (T, d) with at "
                           f"least one step and one action dimension")
+    if T < MIN_STEPS:
+        raise ReaderError(f"{base} has {T} step; a demo needs at least {MIN_STEPS} (one step "
+                          f"holds no state change to learn from)")
+    if not np.isfinite(acts).all():
+        raise ReaderError(f"{base}/actions contain NaN or inf values")
     widths.setdefault("actions", d)
     if d != widths["actions"]:
         raise ReaderError(f"{base}/actions has {d} columns, the first demo has "
@@ -451,23 +480,18 @@ def _read_demo(data: h5py.Group, name: str, keys: Sequence[str], where: str,
     obs = member(g, "obs", "group", base)
     nxt = member(g, "next_obs", "group", base) if has_member(g, "next_obs", base) else None
     states = {}
-    for k in keys:
-        if not has_member(obs, k, f"{base}/obs"):
-            raise ReaderError(f"{base} lacks obs/{k}")
-        s = _rows(numeric_array(member(obs, k, "dataset", f"{base}/obs"), f"{base}/obs/{k}"),
-                  T, f"{base}/obs/{k}", "obs")
-        if nxt is not None and has_member(nxt, k, f"{base}/next_obs"):
-            path = f"{base}/next_obs/{k}"
-            n = _rows(numeric_array(member(nxt, k, "dataset", f"{base}/next_obs"), path),
-                      T, path, "next_obs")
-            if n.shape[1] != s.shape[1]:
-                raise ReaderError(f"{path}: has {n.shape[1]} columns but obs/{k} has "
-                                  f"{s.shape[1]}")
-            s = np.concatenate([s, n[-1:]])
-        widths.setdefault(k, s.shape[1])
-        if s.shape[1] != widths[k]:
-            raise ReaderError(f"{base}/obs/{k} has {s.shape[1]} columns, the first demo has "
-                              f"{widths[k]}: demos disagree on the width of {k}")
+    for k in (*keys, *optional):
+        try:
+            s = _read_feature(obs, nxt, k, T, base)
+            widths.setdefault(k, s.shape[1])
+            if s.shape[1] != widths[k]:
+                raise ReaderError(f"{base}/obs/{k} has {s.shape[1]} columns, the first demo "
+                                  f"has {widths[k]}: demos disagree on the width of {k}")
+        except ReaderError:
+            if k in keys or absent is None:
+                raise
+            absent.add(k)
+            continue
         states[k] = s
     raw = read_attr(g, "session", base)
     sess = session if raw is None else _session_text(raw, f"{base}: attribute session")
@@ -483,12 +507,32 @@ def _session_text(raw: Any, where: str) -> str:
     return text
 
 
+def robomimic_header(path: Path) -> tuple[str | None, tuple[str, ...]]:
+    """The text of ``data.attrs["env_args"]`` (None when absent) and the observation names of
+    the first demo of a RoboMimic file; `ReaderError` for anything else."""
+    path = Path(path)
+    where = str(path)
+    with open_hdf5(path) as f:
+        if not is_robomimic(f):
+            raise ReaderError(f"{where}: not a RoboMimic low-dim dataset (no data/demo_N/obs)")
+        data = _data_group(f, where, "RoboMimic dataset")
+        raw = read_attr(data, "env_args", f"{where}: data")
+        env = None if raw is None else attr_text(raw, f"{where}: data attribute env_args")
+        name = demo_names(data, f"{where}: data")[0]
+        first = member(data, name, "group", f"{where}: data")
+        obs = member(first, "obs", "group", f"{where}: data/{name}")
+        return env, tuple(members(obs, f"{where}: data/{name}/obs"))
+
+
 def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
-                   session: str | None = None) -> Corpus:
+                   session: str | None = None, optional: Sequence[str] = ()) -> Corpus:
     """Read a RoboMimic HDF5 file. The session of an episode is its ``session`` attribute when
     present, else ``session`` (default: the file's stem). Raises `ReaderError` for anything
     malformed: wrong kinds, dtypes or shapes, dangling or external links, duplicate demo
-    numbers, masks naming missing demos, a control_freq that is not a positive number."""
+    numbers, masks naming missing demos, a control_freq that is not a positive number, a
+    demo of one step, NaN or inf actions. ``optional`` observations are read into the
+    episodes' states (not the state features) when every demo holds them well formed, and
+    left out otherwise, in the same pass over the file."""
     path = Path(path)
     where = str(path)
     with open_hdf5(path) as f:
@@ -507,5 +551,11 @@ def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
                                 where)
         default_session = session or path.stem
         widths: dict[str, int] = {}
-        eps = [_read_demo(data, name, keys, where, widths, default_session) for name in names]
+        extra = [k for k in dict.fromkeys(optional) if k not in keys]
+        absent: set[str] = set()
+        eps = [_read_demo(data, name, keys, where, widths, default_session, extra, absent)
+               for name in names]
+    if absent:
+        eps = [dataclasses.replace(e, states={k: v for k, v in e.states.items()
+                                              if k not in absent}) for e in eps]
     return Corpus(tuple(eps), keys, period, (str(path),))

@@ -13,11 +13,10 @@ sibling directory and renamed into place, so an interrupted run leaves nothing b
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.repair import relabel_indices
+from .atomic import atomic_output
 from .errors import ReaderError, WriterError
 from .lerobot import (DEFAULT_ACTION, DEFAULT_STATE, LeRobotInfo, _int, arrow, episode_files,
                       episode_list, read_info, read_table)
@@ -33,36 +33,6 @@ __all__ = ["write_lerobot_relabelled", "write_lerobot", "episode_stats", "LEROBO
 
 LEROBOT_VERSIONS = ("v2.1", "v3.0")
 _STAT_KEYS = ("min", "max", "mean", "std", "count")
-
-
-@contextlib.contextmanager
-def _building(dst: Path, overwrite: bool = False) -> Iterator[Path]:
-    """A hidden sibling directory to build ``dst`` in; renamed into place on success, removed
-    on any error or interrupt."""
-    from .atomic import replace_tree, sibling_tmp
-    from .interrupt import raise_if_interrupted, signals_blocked
-
-    dst = Path(dst)
-    parent = dst.parent if str(dst.parent) else Path(".")
-    if not parent.is_dir():
-        raise WriterError(f"output directory {parent} does not exist")
-    if os.path.lexists(dst) and not overwrite and not (dst.is_dir() and not any(dst.iterdir())):
-        raise WriterError(f"output {dst} already exists; add --overwrite to replace it, or "
-                          f"choose another path")
-    tmp = sibling_tmp(dst, "build")
-    with signals_blocked():
-        tmp.mkdir()
-    try:
-        yield tmp
-        raise_if_interrupted()
-        if os.path.lexists(dst):
-            replace_tree(tmp, dst)
-        else:
-            os.rename(tmp, dst)
-    except BaseException:
-        with signals_blocked():
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 def _write_parquet(table: Any, path: Path) -> None:
@@ -243,7 +213,7 @@ def write_lerobot_relabelled(src: Path, dst: Path, offset: int, provenance: Mapp
     if action not in info.features:
         raise ReaderError(f"{src / 'meta' / 'info.json'}: no feature {action!r}")
     eps = episode_list(info)
-    with _building(dst, overwrite) as tmp:
+    with atomic_output(dst, "dir", overwrite) as tmp:
         if info.major == 2:
             total = _relabel_v2(info, eps, tmp, action, offset)
         else:
@@ -452,7 +422,7 @@ def write_lerobot(dst: Path, states: Sequence[NDArray[Any]], actions: Sequence[N
                               f"with the same number of frames")
     ds, da = states[0].shape[1], actions[0].shape[1]
     feats = _features(ds, da, state_names, action_names, nested=version == "v2.1")
-    with _building(Path(dst), overwrite) as tmp:
+    with atomic_output(Path(dst), "dir", overwrite) as tmp:
         if version == "v2.1":
             _write_new_v21(tmp, states, actions, fps, task, feats)
         else:

@@ -11,8 +11,11 @@ from ..core.corpus import Corpus
 from .errors import ReaderError
 from .formats import detect_format
 
-__all__ = ["load", "detect_format", "FORMATS", "apply_session_map", "session_names",
-           "register_reader"]
+__all__ = ["load", "detect_format", "FORMATS", "Reader", "apply_session_map", "session_names"]
+
+#: a format's reader: ``reader(path, **settings)`` -> Corpus (settings as ``load`` takes them)
+Reader = Callable[..., Corpus]
+
 
 def _read_robomimic(path: Path, **kw: Any) -> Corpus:
     from .robomimic import read_robomimic
@@ -20,24 +23,10 @@ def _read_robomimic(path: Path, **kw: Any) -> Corpus:
     return read_robomimic(path, state_keys=kw.get("state_keys"), session=kw.get("session"))
 
 
-#: readers that live above ``io`` (the raw robosuite replay needs the simulator adapter):
-#: they register themselves with :func:`register_reader` when their package is imported
-_PLUGINS: dict[str, Callable[..., Corpus]] = {}
-
-
-def register_reader(fmt: str, reader: Callable[..., Corpus]) -> None:
-    """Let a package above ``io`` read one input format (``sim`` registers raw robosuite
-    demos, so ``io`` never imports the simulator)."""
-    _PLUGINS[fmt] = reader
-
-
 def _read_raw(path: Path, **kw: Any) -> Corpus:
-    reader = _PLUGINS.get("robosuite-raw")
-    if reader is None:
-        raise ReaderError(f"{path}: raw robosuite demos are replayed in the simulator: read "
-                          f"them with `actsync` or `actsync_ros.load` (which plug the replay "
-                          f"in), or import actsync_ros.sim.replay first")
-    return reader(path, session=kw.get("session"))
+    raise ReaderError(f"{path}: raw robosuite demos are replayed in the simulator: read them "
+                      f"with `actsync` or `actsync_ros.load`, whose readers "
+                      f"(actsync_ros.api.READERS) include the replay")
 
 
 def _read_bag(path: Path, **kw: Any) -> Corpus:
@@ -58,7 +47,9 @@ def _read_lerobot(path: Path, **kw: Any) -> Corpus:
                         session=kw.get("session"))
 
 
-FORMATS: dict[str, Callable[..., Corpus]] = {
+#: the readers ``io`` holds itself, by format; raw robosuite needs the simulator, so the full
+#: table is composed in ``actsync_ros.api`` (``READERS``)
+FORMATS: dict[str, Reader] = {
     "lerobot": _read_lerobot,
     "robomimic": _read_robomimic,
     "robosuite-raw": _read_raw,
@@ -157,7 +148,7 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
          state_topic: str | None = None, action_topic: str | None = None,
          sessions: Mapping[str, str] | str | Path | None = None,
          bag_config: Mapping[str, Any] | None = None, action_key: str | None = None,
-         progress: bool = True) -> Corpus:
+         progress: bool = True, readers: Mapping[str, Reader] | None = None) -> Corpus:
     """Read one or more inputs (any supported format, detected from content) into one corpus.
 
     - ``state_keys`` (None): the observation keys used as state, a list or ``"k1,k2"``;
@@ -170,6 +161,8 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
     - ``action_key`` (None): the action feature of a LeRobot dataset (None: ``action``).
     - ``progress`` (True): a progress bar on stderr for reads longer than two seconds (never
       when stderr is not a terminal).
+    - ``readers`` (None): the reader of each format (None: ``FORMATS``, which refuses raw
+      robosuite demos; ``actsync_ros.load`` passes ``actsync_ros.api.READERS``).
 
     Sessions: an episode's own ``session`` attribute wins; otherwise each input is one session
     named by its file stem, and inputs whose stems collide are named by the shortest path tail
@@ -188,13 +181,14 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
         state_keys = [k for k in state_keys.split(",") if k.strip()]
     names, renamed = session_names(paths)
     several = len(paths) > 1
+    table = FORMATS if readers is None else readers
     parts: list[Corpus] = []
     for path, name, moved in zip(paths, names, renamed):
         fmt = detect_format(path)
-        parts.append(FORMATS[fmt](path, state_keys=state_keys, state_topic=state_topic,
-                                  action_topic=action_topic, bag_config=bag_config,
-                                  action_key=action_key, session=name if moved else None,
-                                  progress=progress))
+        parts.append(table[fmt](path, state_keys=state_keys, state_topic=state_topic,
+                                action_topic=action_topic, bag_config=bag_config,
+                                action_key=action_key, session=name if moved else None,
+                                progress=progress))
     keys = parts[0].state_keys
     for p in parts[1:]:
         if p.state_keys != keys:

@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import __version__
+from .._version import __version__
 from ..core.corpus import Corpus
 from ..core.errors import CorpusError
 from ..core.repair import check_shift_keeps, kept_range, relabel_actions, relabel_indices
@@ -49,19 +49,18 @@ def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
     (dims 0-5, the state features) and ``gripper`` (dim 6, the gripper state), audited apart
     (``core/channels.py``). A file whose demos do not all hold the gripper state is read
     without them."""
-    corpus = _read_file(path, state_keys=state_keys, session=session)
-    if (not corpus.episodes or int(corpus.episodes[0].actions.shape[1]) != 7
-            or GRIPPER_STATE_KEY in corpus.state_keys):
+    corpus = _read_file(path, state_keys=state_keys, session=session,
+                        optional=(GRIPPER_STATE_KEY,))  # in every demo or in none
+    eps = corpus.episodes
+    if GRIPPER_STATE_KEY in corpus.state_keys or not eps or GRIPPER_STATE_KEY not in eps[0].states:
         return corpus
-    try:
-        grip = _read_file(path, state_keys=[GRIPPER_STATE_KEY], session=session)
-    except ReaderError:  # no gripper state (or not in every demo): one channel
-        return corpus
-    eps = tuple(dataclasses.replace(e, states={**e.states, **g.states})
-                for e, g in zip(corpus.episodes, grip.episodes))
+    if int(eps[0].actions.shape[1]) != 7:  # no gripper command to pair the state with
+        return corpus.with_episodes([
+            dataclasses.replace(e, states={k: v for k, v in e.states.items()
+                                           if k != GRIPPER_STATE_KEY}) for e in eps])
     keys = ",".join(corpus.state_keys)
     meta = {**corpus.meta, "channels": f"arm=0-5:{keys};gripper=6:{GRIPPER_STATE_KEY}"}
-    return Corpus(eps, corpus.state_keys, corpus.period_s, corpus.inputs, meta)
+    return dataclasses.replace(corpus, meta=meta)
 
 
 def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:

@@ -64,51 +64,45 @@ class BCDataset:
         return str(self.env_args.get("env_name", "?"))
 
 
-def _obs_key(group: Any, key: str, where: str) -> str:
+def _obs_key(names: Sequence[str], key: str, where: str) -> str:
     for k in _ALIASES.get(key, (key,)):
-        if k in group:
+        if k in names:
             return k
-    raise LearnError(f"{where}: no obs/{key} (has: {', '.join(sorted(group.keys()))}); "
+    raise LearnError(f"{where}: no obs/{key} (has: {', '.join(sorted(names))}); "
                      f"behaviour cloning needs {', '.join(OBS_KEYS)}")
 
 
 def load_bc_dataset(path: Path, obs_keys: Sequence[str] = OBS_KEYS) -> BCDataset:
-    """Read every demo's low-dim observations and actions plus ``data.attrs['env_args']``."""
+    """Read every demo's low-dim observations and actions plus ``data.attrs['env_args']``,
+    through the RoboMimic reader of ``io`` (and its checks)."""
     from ..io.atomic import sha256_of
-    from ..io.robomimic import demo_names, is_robomimic, open_hdf5
+    from ..io.errors import ReaderError
+    from ..io.hdf5_read import read_robomimic, robomimic_header
 
     path = Path(path)
-    with open_hdf5(path) as f:
-        if not is_robomimic(f):
-            raise LearnError(f"{path}: not a RoboMimic low-dim dataset (no data/demo_N/obs)")
-        raw = f["data"].attrs.get("env_args")
-        if raw is None:
-            raise LearnError(f"{path}: data has no env_args attribute, so the robosuite "
-                             f"environment cannot be rebuilt for rollouts")
-        try:
-            env_args = json.loads(raw if isinstance(raw, str) else raw.decode())
-        except (ValueError, AttributeError) as err:
-            raise LearnError(f"{path}: data.attrs['env_args'] is not JSON ({err})") from err
-        if not isinstance(env_args, dict) or "env_name" not in env_args:
-            raise LearnError(f"{path}: env_args has no env_name")
-        obs, acts, names = [], [], []
-        for name in demo_names(f["data"]):
-            g = f["data"][name]
-            a = np.asarray(g["actions"][()], dtype=np.float64)
-            cols = []
-            for k in obs_keys:
-                v = np.asarray(g["obs"][_obs_key(g["obs"], k, f"{path}: {name}")][()],
-                               dtype=np.float64)
-                v = v.reshape(v.shape[0], -1)
-                if v.shape[0] != a.shape[0]:
-                    raise LearnError(f"{path}: {name}/obs/{k} has {v.shape[0]} rows but "
-                                     f"actions have {a.shape[0]}")
-                cols.append(v)
-            obs.append(np.concatenate(cols, axis=1))
-            acts.append(a)
-            names.append(name)
-    return BCDataset(str(path), sha256_of(path), env_args, tuple(obs_keys), tuple(obs),
-                     tuple(acts), tuple(names))
+    try:
+        raw, names = robomimic_header(path)
+    except ReaderError as err:
+        raise LearnError(str(err)) from err
+    if raw is None:
+        raise LearnError(f"{path}: data has no env_args attribute, so the robosuite "
+                         f"environment cannot be rebuilt for rollouts")
+    try:
+        env_args = json.loads(raw)
+    except ValueError as err:
+        raise LearnError(f"{path}: data.attrs['env_args'] is not JSON ({err})") from err
+    if not isinstance(env_args, dict) or "env_name" not in env_args:
+        raise LearnError(f"{path}: env_args has no env_name")
+    keys = [_obs_key(names, k, str(path)) for k in obs_keys]
+    try:
+        corpus = read_robomimic(path, state_keys=keys)
+    except ReaderError as err:
+        raise LearnError(f"{err}; behaviour cloning needs {', '.join(OBS_KEYS)}") from err
+    obs = tuple(np.concatenate([e.states[k][:e.n_steps] for k in keys], axis=1)
+                for e in corpus.episodes)
+    return BCDataset(str(path), sha256_of(path), env_args, tuple(obs_keys), obs,
+                     tuple(np.asarray(e.actions, dtype=np.float64) for e in corpus.episodes),
+                     tuple(e.episode_id for e in corpus.episodes))
 
 
 def data_digest(x: NDArray[np.float64], y: NDArray[np.float64]) -> str:

@@ -13,15 +13,7 @@ from .bc import BCBudget
 from .conditions import ConditionData
 from .errors import LearnError
 
-__all__ = ["Cache", "write_json", "read_json"]
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON, atomically."""
-    from ..io.atomic import atomic_output
-
-    with atomic_output(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
+__all__ = ["Cache", "read_json"]
 
 
 def read_json(path: Path) -> Any:
@@ -65,5 +57,7 @@ class Cache:
 
     def save_rollouts(self, key: str, horizon: int, done: Mapping[int, tuple[bool, int]]
                       ) -> None:
-        write_json(self.rollout_path(key, horizon),
-                   {str(s): [bool(v[0]), int(v[1])] for s, v in sorted(done.items())})
+        from ..io.atomic import write_json
+
+        write_json({str(s): [bool(v[0]), int(v[1])] for s, v in sorted(done.items())},
+                   self.rollout_path(key, horizon), indent=1)

@@ -11,9 +11,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .stats import clean_gate, paired_interval, recovery, sign_test
+from .schema import run_conditions as _conditions
+from .stats import PairedInterval, Tally, tally
 
-__all__ = ["run_stats", "markdown", "write_table_files", "plot_runs", "CONDITIONS"]
+__all__ = ["run_tally", "markdown", "write_table_files", "plot_runs", "CONDITIONS"]
 
 CONDITIONS = ("clean", "corrupt", "actsync", "oracle")
 LABELS = {"clean": "clean-trim", "corrupt": "corrupted", "actsync": "ActSync-repaired",
@@ -23,47 +24,17 @@ COLORS = {"clean": "#4c72b0", "corrupt": "#c44e52", "actsync": "#55a868", "oracl
           "per_channel": "#dd8452", "subframe": "#dd8452", "per_segment": "#dd8452"}
 
 
-def _conditions(run: Mapping[str, Any]) -> tuple[str, ...]:
-    from .results import run_conditions
-
-    return run_conditions(run)
-
-
 def _finer(run: Mapping[str, Any]) -> str | None:
     extra = [c for c in _conditions(run) if c not in CONDITIONS]
     return extra[0] if extra else None
 
 
-def run_stats(run: Mapping[str, Any]) -> dict[str, Any]:
-    """Totals, rates, recovery, sign test and 95% interval over the seeds with all cells (and,
-    for a kind with a finer repair, the finer repair against the whole-corpus one)."""
-    n = int(run["rollouts_per_seed"])
+def run_tally(run: Mapping[str, Any]) -> Tally | None:
+    """The statistics of a results-file run over its seeds with all cells (``stats.tally``,
+    as ``validation.json`` has them); None when no seed is complete."""
     conds = _conditions(run)
     rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in conds)]
-    out: dict[str, Any] = {"seeds": len(rows), "rollouts": n}
-    if not rows:
-        return out
-    tot = {c: sum(int(r[c]) for r in rows) for c in conds}
-    rate = {c: tot[c] / (n * len(rows)) for c in conds}
-    finer = _finer(run)
-    if finer is not None:
-        fd = [(int(r[finer]) - int(r["actsync"])) / n for r in rows]
-        fst, fci = sign_test(fd), paired_interval(fd)
-        out.update(finer=finer, finer_sign_p=fst.p_value, finer_n_pos=fst.n_pos,
-                   finer_n_neg=fst.n_neg, finer_mean_delta=fci.mean,
-                   finer_ci=(fci.low, fci.high),
-                   finer_recovery=recovery(rate["clean"], rate["corrupt"], rate[finer]))
-    d = [(int(r["actsync"]) - int(r["corrupt"])) / n for r in rows]
-    st, ci = sign_test(d), paired_interval(d)
-    dmg = paired_interval([(int(r["clean"]) - int(r["corrupt"])) / n for r in rows])
-    out.update(damage=dmg.mean, damage_ci=(dmg.low, dmg.high),
-               damage_p=sign_test([int(r["clean"]) - int(r["corrupt"]) for r in rows]).p_value)
-    out.update(totals=tot, rates=rate,
-               recovery=recovery(rate["clean"], rate["corrupt"], rate["actsync"]),
-               gate=clean_gate(rate["clean"]), sign_p=st.p_value, n_pos=st.n_pos,
-               mean_delta=ci.mean, ci=(ci.low, ci.high),
-               every_seed=all(int(r["actsync"]) > int(r["corrupt"]) for r in rows))
-    return out
+    return tally(rows, conds, int(run["rollouts_per_seed"]), _finer(run))
 
 
 def _pct(x: float) -> str:
@@ -74,10 +45,10 @@ def _fmt(x: float | None, nd: int = 3) -> str:
     return "n/a" if x is None else f"{x:.{nd}f}"
 
 
-def _delta(mean: float, ci: tuple[float | None, float | None]) -> str:
-    lo, hi = ci
+def _delta(ci: PairedInterval) -> str:
+    lo, hi = ci.low, ci.high
     band = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-    return f"{100 * mean:+.1f} pp{band}"
+    return f"{100 * ci.mean:+.1f} pp{band}"
 
 
 def markdown(doc: Mapping[str, Any]) -> str:
@@ -96,33 +67,34 @@ def markdown(doc: Mapping[str, Any]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     n_kinds = 0
     for run in doc["runs"]:
-        s = run_stats(run)
+        s = run_tally(run)
         conds = _conditions(run)
-        if s.get("totals") and "finer" in s:
-            n_kinds += 1
-            tot, rate, m = s["totals"], s["rates"], s["seeds"] * s["rollouts"]
+        if s is not None:
+            tot, rate, m = s.totals, s.rates, s.seeds * s.rollouts
             cell = {c: f"{tot[c]}/{m} ({_pct(rate[c])})" for c in conds}
-            f = s["finer"]
+            act = (f"{cell['actsync']} (r={int(run['actsync_shift']):+d}, "
+                   f"{run['actsync_decision']})")
+            dmg = s.pairs[("clean", "corrupt")]
+            won = s.pairs[("actsync", "corrupt")]
+        if s is not None and s.finer is not None:
+            n_kinds += 1
+            f = s.finer
+            fin = s.pairs[(f, "actsync")]
             kinds.append(
                 f"| {run['task']} | {run.get('kind')} | {float(run['shift']):+g} "
-                f"| {s['seeds']} x {s['rollouts']} | {cell['clean']} | {cell['corrupt']} "
-                f"| {cell['actsync']} (r={int(run['actsync_shift']):+d}, "
-                f"{run['actsync_decision']}) | {f}: {cell[f]} | {cell['oracle']} "
-                f"| {_delta(s['damage'], s['damage_ci'])} "
-                f"| {_delta(s['finer_mean_delta'], s['finer_ci'])}, p={s['finer_sign_p']:.4f} "
-                f"| {s['finer_n_pos']}/{s['seeds']} seeds (worse in {s['finer_n_neg']}) "
-                f"| {_fmt(s['finer_recovery'])} |")
-        elif s.get("totals"):
-            tot, rate, m = s["totals"], s["rates"], s["seeds"] * s["rollouts"]
-            cell = {c: f"{tot[c]}/{m} ({_pct(rate[c])})" for c in CONDITIONS}
+                f"| {s.seeds} x {s.rollouts} | {cell['clean']} | {cell['corrupt']} "
+                f"| {act} | {f}: {cell[f]} | {cell['oracle']} | {_delta(dmg.interval)} "
+                f"| {_delta(fin.interval)}, p={fin.sign.p_value:.4f} "
+                f"| {fin.sign.n_pos}/{s.seeds} seeds (worse in {fin.sign.n_neg}) "
+                f"| {_fmt(s.recovery_of(f))} |")
+        elif s is not None:
             lines.append(
-                f"| {run['task']} | {int(run['shift']):+d} | {s['seeds']} x {s['rollouts']} "
-                f"| {cell['clean']} | {cell['corrupt']} | {cell['actsync']} "
-                f"(r={int(run['actsync_shift']):+d}, {run['actsync_decision']}) "
-                f"| {cell['oracle']} | {_delta(s['damage'], s['damage_ci'])}, "
-                f"p={s['damage_p']:.4f} | {_fmt(s['recovery'])} "
-                f"| {s['n_pos']}/{s['seeds']} seeds | {_delta(s['mean_delta'], s['ci'])}, "
-                f"p={s['sign_p']:.4f} | {s['gate']} |")
+                f"| {run['task']} | {int(run['shift']):+d} | {s.seeds} x {s.rollouts} "
+                f"| {cell['clean']} | {cell['corrupt']} | {act} "
+                f"| {cell['oracle']} | {_delta(dmg.interval)}, "
+                f"p={dmg.sign.p_value:.4f} | {_fmt(s.recovery_of('actsync'))} "
+                f"| {won.sign.n_pos}/{s.seeds} seeds "
+                f"| {_delta(won.interval)}, p={won.sign.p_value:.4f} | {s.gate} |")
         if not any(r.get(c) is not None for r in run["seeds"] for c in conds):
             continue
         what = "" if "kind" not in run else f" ({run['kind']})"
@@ -167,7 +139,7 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    runs = [r for r in doc["runs"] if run_stats(r).get("totals")]
+    runs = [(r, s) for r in doc["runs"] if (s := run_tally(r)) is not None]
     if not runs:
         return
     cols = min(len(runs), PLOT_COLUMNS)
@@ -177,13 +149,12 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
     for ax in axes.flat[len(runs):]:
         ax.set_visible(False)
     rng = np.random.default_rng(0)
-    for ax, run in zip(axes.flat, runs):
-        s = run_stats(run)
-        n = s["rollouts"]
+    for ax, (run, s) in zip(axes.flat, runs):
+        n = s.rollouts
         conds = _conditions(run)
         rows = [r for r in run["seeds"] if all(r.get(c) is not None for c in conds)]
         for i, c in enumerate(conds):
-            ax.bar(i, s["rates"][c], color=COLORS[c], alpha=0.55, width=0.7)
+            ax.bar(i, s.rates[c], color=COLORS[c], alpha=0.55, width=0.7)
             pts = np.array([int(r[c]) / n for r in rows])
             ax.scatter(i + rng.uniform(-0.18, 0.18, pts.size), pts, color=COLORS[c],
                        edgecolor="black", linewidth=0.5, s=18, zorder=3)
@@ -193,10 +164,10 @@ def plot_runs(doc: Mapping[str, Any], path: Path) -> None:
                  "oracle": "oracle", "per_channel": "per\nchannel", "subframe": "sub-\nframe",
                  "per_segment": "per\nsegment"}
         ax.set_xticks(range(len(conds)), [ticks[c] for c in conds])
-        rec = s["recovery"]
+        rec = s.recovery_of("actsync")
         what = str(run.get("kind", "label shift")).replace("_", " ")
         ax.set_title(f"{run['task']}, {what} {float(run['shift']):+g}\n"
-                     f"{s['seeds']} seeds x {n} rollouts, recovery {_fmt(rec, 2)}", fontsize=9)
+                     f"{s.seeds} seeds x {n} rollouts, recovery {_fmt(rec, 2)}", fontsize=9)
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
     for row in axes:

@@ -11,30 +11,17 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from .cache import read_json, write_json
-from .conditions import KIND_NAMES, KINDS
+from ..io.atomic import write_json
+from .cache import read_json
+from .conditions import KIND_NAMES
 from .errors import LearnError
+from .report import write_table_files
+from .schema import DEFAULT_KIND, SCHEMA, run_conditions, run_kind
 
 __all__ = ["SCHEMA", "DEFAULT_KIND", "run_kind", "run_conditions", "schema_run",
            "merge_results", "write_reports"]
 
-SCHEMA = "actsync.bc/1"
-DEFAULT_KIND = "label_shift"
 _IDENT = ("task", "shift", "rollouts_per_seed", "horizon")
-
-
-def run_kind(run: Mapping[str, Any]) -> str:
-    """The kind of a results-file run (absent: a label shift)."""
-    return str(run.get("kind", DEFAULT_KIND))
-
-
-def run_conditions(run: Mapping[str, Any]) -> tuple[str, ...]:
-    """The main conditions a results-file run reports per seed, in table order."""
-    kind = KINDS.get(run_kind(run))
-    if kind is None:
-        raise LearnError(f"unknown kind {run_kind(run)!r} in a results file (known: "
-                         f"{', '.join(KIND_NAMES)})")
-    return kind.conditions(())
 
 
 def schema_run(summary: Mapping[str, Any]) -> dict[str, Any]:
@@ -88,18 +75,14 @@ def merge_results(path: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
         runs.append(run)
         runs.sort(key=_order)
         doc = {"schema": SCHEMA, "runs": runs}
-        write_json(path, doc)
-        from .report import write_table_files
-
+        write_json(doc, path, indent=1)
         write_table_files(doc, path.with_suffix(""))
     return doc
 
 
 def write_reports(summary: Mapping[str, Any], out_dir: Path) -> None:
     """DIR/validation.json (everything), and its CSV, markdown and plot."""
-    from .report import write_table_files
-
-    write_json(Path(out_dir) / "validation.json", dict(summary))
+    write_json(dict(summary), Path(out_dir) / "validation.json", indent=1)
     write_table_files({"schema": SCHEMA, "runs": [schema_run(summary)]},
                       Path(out_dir) / "validation",
                       plot=summary["stats"].get("complete_seeds", 0) > 0)

@@ -5,13 +5,14 @@ Pure numpy/scipy; every function takes plain per-seed numbers so it is checked o
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["SignTest", "PairedInterval", "sign_test", "paired_interval", "recovery",
-           "clean_gate", "CLEAN_GATE"]
+__all__ = ["SignTest", "PairedInterval", "Paired", "Tally", "sign_test", "paired_interval",
+           "recovery", "clean_gate", "tally", "CLEAN_GATE"]
 
 CLEAN_GATE = 0.30  # a clean policy below this success rate makes the comparison uninterpretable
 
@@ -67,3 +68,53 @@ def recovery(clean: float, corrupt: float, repaired: float) -> float | None:
 def clean_gate(clean_rate: float, threshold: float = CLEAN_GATE) -> str:
     """'ok' when the clean reference policy works well enough to measure damage against."""
     return "ok" if clean_rate >= threshold else "uninterpretable"
+
+
+class Paired(NamedTuple):
+    """Per-seed deltas a - b (as rates), their exact sign test and paired interval."""
+    deltas: tuple[float, ...]
+    sign: SignTest
+    interval: PairedInterval
+
+
+@dataclass(frozen=True)
+class Tally:
+    """The statistics of the complete seeds of one run: what ``validation.json`` and the
+    tables both report, unrounded."""
+    seeds: int                                  # complete seeds counted
+    rollouts: int                               # rollouts per seed
+    totals: dict[str, int]                      # condition -> successes over the seeds
+    rates: dict[str, float]                     # condition -> success rate
+    pairs: dict[tuple[str, str], Paired]        # (a, b) -> a against b, seed by seed
+    every_seed: dict[tuple[str, str], bool]     # (a, b) -> a beat b on every seed
+    finer: str | None                           # the kind's finer repair, if any
+
+    def recovery_of(self, repaired: str) -> float | None:
+        """How much of the damage ``repaired`` wins back (None: no damage)."""
+        return recovery(self.rates["clean"], self.rates["corrupt"], self.rates[repaired])
+
+    @property
+    def gate(self) -> str:
+        return clean_gate(self.rates["clean"])
+
+
+def tally(rows: Sequence[Mapping[str, int]], conditions: Sequence[str], rollouts: int,
+          finer: str | None = None) -> Tally | None:
+    """Totals, rates, sign tests and paired intervals over per-seed success counts (rows
+    holding every condition); the pairs are ActSync and clean against the corrupted data,
+    ActSync against clean and, with a finer repair, that repair against ActSync and the
+    corrupted data. None for no rows."""
+    if not rows:
+        return None
+    n = int(rollouts)
+    tot = {c: int(sum(int(r[c]) for r in rows)) for c in conditions}
+    rate = {c: tot[c] / (n * len(rows)) for c in conditions}
+    names = [("actsync", "corrupt"), ("clean", "corrupt"), ("actsync", "clean")]
+    if finer:
+        names += [(finer, "actsync"), (finer, "corrupt")]
+    pairs, every = {}, {}
+    for a, b in names:
+        d = [(int(r[a]) - int(r[b])) / n for r in rows]
+        pairs[(a, b)] = Paired(tuple(d), sign_test(d), paired_interval(d))
+        every[(a, b)] = all(int(r[a]) > int(r[b]) for r in rows)
+    return Tally(len(rows), n, tot, rate, pairs, every, finer or None)

@@ -2,14 +2,12 @@
 sign tests and paired intervals of what is done (``validation.json``)."""
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from .stats import clean_gate, paired_interval, recovery, sign_test
-
-if TYPE_CHECKING:
-    from .validate import ValidateConfig
+from .config import ValidateConfig
+from .stats import Paired, tally
 
 __all__ = ["Cell", "RunState", "summarise", "paired"]
 
@@ -65,11 +63,10 @@ class RunState:
         self.cells[f"{cell.seed}/{cell.condition}"] = cell
 
 
-def paired(rows: Sequence[Mapping[str, Any]], a: str, b: str, n: int) -> dict[str, Any]:
-    """Per-seed deltas a - b (as rates), the exact sign test and the paired 95% interval."""
-    d = [(r[a] - r[b]) / n for r in rows]
-    st, ci = sign_test(d), paired_interval(d)
-    return {"deltas": [round(x, 4) for x in d], "n_pos": st.n_pos, "n_neg": st.n_neg,
+def paired(p: Paired) -> dict[str, Any]:
+    """A paired comparison as ``validation.json`` records it (rounded)."""
+    st, ci = p.sign, p.interval
+    return {"deltas": [round(x, 4) for x in p.deltas], "n_pos": st.n_pos, "n_neg": st.n_neg,
             "n_ties": st.n_ties, "sign_test_p": round(st.p_value, 6),
             "mean_delta": round(ci.mean, 4),
             "ci95": None if ci.low is None or ci.high is None
@@ -96,30 +93,19 @@ def summarise(state: RunState | Mapping[str, Any], cfg: ValidateConfig) -> dict[
         seeds.append(row)
     complete = [r for r in seeds if all(r[c] is not None for c in main)]
     stats: dict[str, Any] = {"complete_seeds": len(complete)}
-    if complete:
-        tot = {c: int(sum(r[c] for r in complete)) for c in main}
-        rate = {c: tot[c] / (n * len(complete)) for c in main}
-        stats["totals"] = tot
-        stats["rates"] = {c: round(v, 4) for c, v in rate.items()}
-        stats["recovery"] = _round(recovery(rate["clean"], rate["corrupt"], rate["actsync"]))
-        stats["oracle_recovery"] = _round(recovery(rate["clean"], rate["corrupt"],
-                                                   rate["oracle"]))
-        stats["clean_gate"] = clean_gate(rate["clean"])
-        pairs = [("actsync_vs_corrupt", "actsync", "corrupt"),
-                 ("clean_vs_corrupt", "clean", "corrupt"),
-                 ("actsync_vs_clean", "actsync", "clean")]
+    t = tally(complete, main, n, finer)
+    if t is not None:
+        stats["totals"] = t.totals
+        stats["rates"] = {c: round(v, 4) for c, v in t.rates.items()}
+        stats["recovery"] = _round(t.recovery_of("actsync"))
+        stats["oracle_recovery"] = _round(t.recovery_of("oracle"))
+        stats["clean_gate"] = t.gate
+        for (a, b), p in t.pairs.items():
+            stats[f"{a}_vs_{b}"] = paired(p)
+        stats["actsync_beats_corrupt_every_seed"] = t.every_seed[("actsync", "corrupt")]
         if finer:
-            pairs += [(f"{finer}_vs_actsync", finer, "actsync"),
-                      (f"{finer}_vs_corrupt", finer, "corrupt")]
-        for label, a, b in pairs:
-            stats[label] = paired(complete, a, b, n)
-        stats["actsync_beats_corrupt_every_seed"] = all(r["actsync"] > r["corrupt"]
-                                                        for r in complete)
-        if finer:
-            stats[f"{finer}_recovery"] = _round(recovery(rate["clean"], rate["corrupt"],
-                                                         rate[finer]))
-            stats[f"{finer}_beats_actsync_every_seed"] = all(r[finer] > r["actsync"]
-                                                             for r in complete)
+            stats[f"{finer}_recovery"] = _round(t.recovery_of(finer))
+            stats[f"{finer}_beats_actsync_every_seed"] = t.every_seed[(finer, "actsync")]
         for c in conditions[len(main):]:
             done = [r for r in complete if r[c] is not None]
             if done:

@@ -243,24 +243,24 @@ def _recompress(path: Path, compression: str) -> None:
     """Rewrite the file with compressed datasets (for the bundled sample), atomically."""
     import h5py
 
-    from ..io import atomic_output
+    from ..io.h5write import hdf5_output
+    from ..io.hdf5_read import open_hdf5
 
-    with atomic_output(path) as tmp:
-        with h5py.File(path, "r") as src, h5py.File(tmp, "w") as dst:
-            def copy(name: str, obj: Any) -> None:
-                if isinstance(obj, h5py.Dataset):
-                    kw = ({"compression": compression, "shuffle": True} if obj.shape
-                          and obj.size > 16 else {})
-                    ds = dst.create_dataset(name, data=obj[()], **kw)
-                    for k, v in obj.attrs.items():
-                        ds.attrs[k] = v
-                else:
-                    g = dst.require_group(name)
-                    for k, v in obj.attrs.items():
-                        g.attrs[k] = v
-            for k, v in src.attrs.items():
-                dst.attrs[k] = v
-            src.visititems(copy)
+    with open_hdf5(path) as src, hdf5_output(path) as dst:
+        def copy(name: str, obj: Any) -> None:
+            if isinstance(obj, h5py.Dataset):
+                kw = ({"compression": compression, "shuffle": True} if obj.shape
+                      and obj.size > 16 else {})
+                ds = dst.create_dataset(name, data=obj[()], **kw)
+                for k, v in obj.attrs.items():
+                    ds.attrs[k] = v
+            else:
+                g = dst.require_group(name)
+                for k, v in obj.attrs.items():
+                    g.attrs[k] = v
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        src.visititems(copy)
 
 
 class _NoBar:

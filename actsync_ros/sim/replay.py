@@ -18,11 +18,10 @@ from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
 from ..io.errors import ReaderError
-from ..io.load import register_reader
 from .env import SimError, make_robosuite_env
 
-__all__ = ["read_raw_robosuite", "ForwardKinematics", "replay_actions", "reset_to_state",
-           "DEFAULT_CHUNK"]
+__all__ = ["read_raw_robosuite", "read_raw_input", "ForwardKinematics", "replay_actions",
+           "reset_to_state", "DEFAULT_CHUNK"]
 
 #: default pseudo-episode length for long raw demos (a single demo cannot be split 70/30)
 DEFAULT_CHUNK = 60
@@ -230,12 +229,12 @@ def replay_actions(task_or_env: str, initial_state: NDArray[Any], actions: NDArr
         env.close()
 
 
-def _read_raw_input(path: Path, session: str | None = None) -> Corpus:
+def read_raw_input(path: Path, session: str | None = None, **_: Any) -> Corpus:
+    """The raw robosuite reader as ``actsync_ros.api.READERS`` lists it (``load``'s other
+    settings do not apply to it); a missing simulator is a one-line ``ReaderError``."""
     try:
         return read_raw_robosuite(path, session=session)
     except ImportError as err:  # robosuite or mujoco missing
         raise ReaderError(f"{path}: raw robosuite demos need the simulator adapter "
                           f"(install robosuite==1.5.2 mujoco==3.3.7): {err}") from err
 
-
-register_reader("robosuite-raw", _read_raw_input)

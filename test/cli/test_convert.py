@@ -150,3 +150,44 @@ def test_convert_accepts_any_load_format_and_never_overwrites_an_input(bag, tmp_
     assert r.returncode == 2 and "is the input file" in r.stderr
     assert first.read_bytes() == before
     shutil.rmtree(tmp_path / "unused", ignore_errors=True)
+
+
+def _robomimic(path: Path, n_steps: int | None = None, nan_at: tuple[int, int] | None = None
+               ) -> Path:
+    """25 synthetic demos as RoboMimic HDF5: cut to ``n_steps``, or with one NaN action."""
+    from actsync_ros.core.synthetic import synthetic_corpus
+    from test.conftest import write_corpus
+
+    c = synthetic_corpus(25, seed=1)
+    if n_steps is not None:
+        c = c.with_episodes([e.cut(0, n_steps - 1, e.actions[:n_steps]) for e in c.episodes])
+    write_corpus(path, c)
+    if nan_at is not None:
+        with h5py.File(path, "a") as f:
+            a = f["data/demo_3/actions"][()]
+            a[nan_at] = np.nan
+            del f["data/demo_3/actions"]
+            f["data/demo_3/actions"] = a
+    return path
+
+
+@pytest.mark.parametrize("case, match", [
+    ("nan", "data/demo_3/actions contain NaN or inf values"),
+    ("one-step", "data/demo_0 has 1 step; a demo needs at least 2")])
+def test_convert_and_audit_refuse_the_same_bad_robomimic_file(tmp_path, case, match):
+    src = _robomimic(tmp_path / "in.hdf5", **({"nan_at": (2, 0)} if case == "nan"
+                                               else {"n_steps": 1}))
+    out = tmp_path / "out.hdf5"
+    for r in (actsync("convert", src, "-o", out), actsync("audit", src)):
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert r.stderr.startswith("actsync: error: ") and match in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not out.exists() and not list(tmp_path.glob(".out.hdf5*"))
+
+
+def test_convert_of_twelve_step_demos_prints_no_numpy_warning(tmp_path):
+    src = _robomimic(tmp_path / "in.hdf5", n_steps=12)
+    r = actsync("convert", src, "-o", tmp_path / "out.hdf5", "--repair", "--max-shift", "3")
+    a = actsync("audit", src)
+    assert a.returncode == 0 and "Warning" not in a.stderr, a.stderr
+    assert "Warning" not in r.stderr, r.stderr

@@ -151,3 +151,45 @@ def test_written_files_get_normal_permissions(tmp_path, clean_file):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
+
+
+def _rewrite(path, name, actions):  # type: ignore[no-untyped-def]
+    with h5py.File(path, "a") as f:
+        del f[f"data/{name}/actions"]
+        f[f"data/{name}/actions"] = actions
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_actions_are_refused_by_the_reader(tmp_path, clean_corpus, bad):
+    path = write_corpus(tmp_path / "d.hdf5", clean_corpus.subset(clean_corpus.episodes[:4]))
+    acts = clean_corpus.episodes[2].actions.copy()
+    acts[5, 1] = bad
+    _rewrite(path, "demo_2", acts)
+    with pytest.raises(ReaderError, match=r"data/demo_2/actions contain NaN or inf values"):
+        read_robomimic(path)
+
+
+def test_a_one_step_demo_is_refused_by_the_reader(tmp_path, clean_corpus):
+    from actsync_ros.core import Episode
+
+    eps = list(clean_corpus.episodes[:4])
+    e = eps[1]
+    eps[1] = Episode({k: v[:2] for k, v in e.states.items()}, e.actions[:1], "demo_1")
+    path = write_corpus(tmp_path / "d.hdf5", clean_corpus.with_episodes(eps))
+    with pytest.raises(ReaderError, match=r"data/demo_1 has 1 step; a demo needs at least 2"):
+        read_robomimic(path)
+
+
+def test_the_gripper_state_comes_from_the_same_read_only_when_every_demo_has_it(
+        tmp_path, clean_corpus):
+    path = write_corpus(tmp_path / "d.hdf5", clean_corpus.subset(clean_corpus.episodes[:4]))
+    both = read_robomimic(path)
+    assert "channels" in both.meta
+    assert all("robot0_gripper_qpos" in e.states for e in both.episodes)
+    with h5py.File(path, "a") as f:
+        del f["data/demo_3/obs/robot0_gripper_qpos"]
+    arm = read_robomimic(path)
+    assert "channels" not in arm.meta
+    assert all(set(e.states) == {"robot0_eef_pos"} for e in arm.episodes)
+    for a, b in zip(arm.episodes, both.episodes):
+        np.testing.assert_array_equal(a.states["robot0_eef_pos"], b.states["robot0_eef_pos"])

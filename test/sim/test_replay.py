@@ -7,7 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
-from actsync_ros.io import ReaderError, load
+import actsync_ros
+from actsync_ros.io import ReaderError
 from actsync_ros.sim.generate import run_episode
 from actsync_ros.sim.replay import read_raw_robosuite, replay_actions
 
@@ -52,7 +53,7 @@ def test_raw_human_demo_is_rebuilt_by_forward_kinematics(name: str) -> None:
 def test_raw_human_demo_whole_and_through_load() -> None:
     whole = read_raw_robosuite(HUMAN / "lift.hdf5", chunk=None)
     assert whole.n_episodes == 1 and whole.episodes[0].n_steps == 412
-    via_load = load(HUMAN / "lift.hdf5")
+    via_load = actsync_ros.load(HUMAN / "lift.hdf5")
     assert via_load.n_episodes == 6 and via_load.episodes[0].session == "lift"
 
 
