@@ -59,3 +59,12 @@ def test_the_reader_table_names_every_format_once() -> None:
     assert set(READERS) == set(FORMATS)
     assert READERS["robomimic"] is FORMATS["robomimic"]
     assert READERS["robosuite-raw"] is not FORMATS["robosuite-raw"]
+
+
+def test_the_sharded_command_line_audit_reads_raw_robosuite(tmp_path: Path) -> None:
+    raw = write_raw_robosuite(tmp_path / "demo.hdf5", T=200)
+    out = subprocess.run([sys.executable, "-m", "actsync_ros", "audit", str(raw), "--workers",
+                          "2", "--json", "-"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rep = json.loads(out.stdout)
+    assert rep["n_samples"] == 200 and rep["engine"]["workers"] == 2
