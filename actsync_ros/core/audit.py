@@ -17,8 +17,11 @@ from .conditioned import ConditionedEstimator
 from .config import AuditConfig
 from .corpus import Corpus, Episode
 from .design import build_design
+from .echo import Echo, echo_entries, echo_note, find_echoes, in_channel, only_echoes_reason
+from .echo import without_echoes
 from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
+from .pseudo import pseudo_episodes
 from .evidence import EpisodeLosses, Subframe, episode_costs, subframe, vertex
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import select_shift
@@ -261,6 +264,11 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
                      for g, r in zip(groups, reports))
     top = reports[0]
     extras = dict(top.extras)
+    echo = [x for g, r in zip(groups, reports)
+            for x in in_channel(r.extras.get("echo", ()), g.name, g.action_dims, g.state_dims)]
+    extras.pop("echo", None)
+    if echo:
+        extras["echo"] = echo
     if corpus.meta:
         extras["input_meta"] = dict(corpus.meta)
     return dataclasses.replace(top, channels=channels, extras=extras)
@@ -424,9 +432,13 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
+    corpus = pseudo_episodes(corpus, cfg.min_episodes, cfg.max_shift)
     groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
+    echoes = find_echoes(corpus, cfg.max_shift)
+    if echoes:
+        return _audit_echoed(corpus, cfg, echoes)
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)
     corpus.validate(cfg.max_shift)
@@ -439,6 +451,21 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     return report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
                      n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
                      period_s=corpus.period_s, meta=corpus.meta, subframe=detail, runs=runs)
+
+
+def _audit_echoed(corpus: Corpus, cfg: AuditConfig, echoes: Sequence[Echo]) -> AuditReport:
+    """State dimensions that copy a command (``core/echo.py``) are left out of the fit and
+    listed as ``echo``; a state made only of echoes abstains."""
+    rest = without_echoes(corpus, echoes)
+    if rest is None:
+        rep = _abstained(corpus, cfg, only_echoes_reason(echoes))
+    else:
+        rep = audit(rest, config=cfg)
+        rep = dataclasses.replace(rep, reasons=(*rep.reasons, echo_note(echoes)))
+    extras = {**rep.extras, "echo": echo_entries(echoes)}
+    if corpus.meta:
+        extras["input_meta"] = dict(corpus.meta)
+    return dataclasses.replace(rep, extras=extras)
 
 
 def _session_estimates(corpus: Corpus, est: Estimate | None,

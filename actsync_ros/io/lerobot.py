@@ -29,7 +29,8 @@ from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
 
 __all__ = ["LeRobotInfo", "is_lerobot", "read_info", "read_lerobot", "episode_files",
-           "read_table", "column_matrix", "DEFAULT_STATE", "DEFAULT_ACTION", "VERSIONS"]
+           "episode_list", "count_warnings", "template_warnings", "read_table",
+           "column_matrix", "DEFAULT_STATE", "DEFAULT_ACTION", "VERSIONS"]
 
 DEFAULT_STATE = "observation.state"
 DEFAULT_ACTION = "action"
@@ -276,39 +277,84 @@ def _episodes_v3(info: LeRobotInfo) -> list[tuple[int, int]]:
 
 
 def episode_list(info: LeRobotInfo) -> list[tuple[int, int]]:
-    """The episodes the metadata lists, checked against the totals in info.json."""
+    """The episodes the metadata lists (the totals in info.json are checked against them by
+    `count_warnings`, once the data agree with the list)."""
     eps = _episodes_v2(info) if info.major == 2 else _episodes_v3(info)
     where = info.root / "meta" / ("episodes.jsonl" if info.major == 2 else "episodes")
     idx = [e for e, _ in eps]
     if len(set(idx)) != len(idx):
         dup = next(i for i in idx if idx.count(i) > 1)
         raise ReaderError(f"{where}: episode_index {dup} is listed twice")
-    if len(eps) != info.total_episodes:
-        raise ReaderError(f"{where}: lists {len(eps)} episodes, meta/info.json total_episodes "
-                          f"says {info.total_episodes}")
-    frames = sum(n for _, n in eps)
-    if frames != info.total_frames:
-        raise ReaderError(f"{where}: episode lengths add up to {frames} frames, "
-                          f"meta/info.json total_frames says {info.total_frames}")
     if not eps:
         raise ReaderError(f"{where}: the dataset has no episodes")
     return sorted(eps)
 
 
+def count_warnings(info: LeRobotInfo, episodes: Sequence[tuple[int, int]]) -> list[str]:
+    """Totals in info.json that disagree with an episode index the data agree with: a copy
+    cut down from a larger recording often keeps the original's totals. A warning, not an
+    error: the episode index and the data are what is read."""
+    where = "meta/episodes.jsonl" if info.major == 2 else "meta/episodes"
+    frames = sum(n for _, n in episodes)
+    out = []
+    if len(episodes) != info.total_episodes:
+        out.append(f"meta/info.json total_episodes says {info.total_episodes}, {where} and the "
+                   f"data hold {len(episodes)} episodes: read as {len(episodes)}")
+    if frames != info.total_frames:
+        out.append(f"meta/info.json total_frames says {info.total_frames}, {where} and the "
+                   f"data hold {frames} frames: read as {frames}")
+    return out
+
+
+#: the names a v2.x ``data_path`` may use for an episode's chunk and file; v2.1 writes
+#: ``{episode_chunk}``, some exporters the v3.0 names ``{chunk_index}``/``{file_index}``
+_V3_FIELDS = ("chunk_index", "file_index")
+
+
+def _template_fields(tmpl: str) -> set[str]:
+    import string
+
+    try:
+        return {f.split(".")[0].split("[")[0] for _, f, _, _ in string.Formatter().parse(tmpl)
+                if f}
+    except ValueError:
+        return set()
+
+
+def template_warnings(info: LeRobotInfo) -> list[str]:
+    """A v2.x ``data_path`` that uses the v3.0 field names, read as v2.1's."""
+    tmpl = info.raw.get("data_path")
+    if info.major != 2 or not isinstance(tmpl, str):
+        return []
+    used = [f for f in _V3_FIELDS if f in _template_fields(tmpl)]
+    if not used:
+        return []
+    return [f"meta/info.json data_path {tmpl!r} uses {', '.join('{' + f + '}' for f in used)} "
+            f"(v3.0 names) in a {info.version} dataset: read as {{episode_chunk}} = episode "
+            f"// chunks_size and one file per episode"]
+
+
 def episode_files(info: LeRobotInfo, episodes: Sequence[tuple[int, int]]) -> list[Path]:
-    """v2.x: the data file of each episode, from the ``data_path`` template."""
+    """v2.x: the data file of each episode, from the ``data_path`` template. ``{chunk_index}``
+    stands for ``{episode_chunk}``; ``{file_index}`` for the episode (one file per episode:
+    its index, or its place within its chunk, whichever file exists)."""
     tmpl = info.raw.get("data_path")
     if not isinstance(tmpl, str):
         tmpl = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
-    chunks = _int(info.raw.get("chunks_size")) or 1000
+    chunks = max(_int(info.raw.get("chunks_size")) or 1000, 1)
     out = []
     for e, _ in episodes:
-        try:
-            rel = tmpl.format(episode_chunk=e // max(chunks, 1), episode_index=e)
-        except (KeyError, IndexError, ValueError) as err:
-            raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} is not "
-                              f"a usable template ({err})") from err
-        p = (info.root / rel)
+        chunk = e // chunks
+        rels = []
+        for file_index in dict.fromkeys((e, e % chunks)):
+            try:
+                rels.append(tmpl.format(episode_chunk=chunk, chunk_index=chunk,
+                                        episode_index=e, file_index=file_index))
+            except (KeyError, IndexError, ValueError) as err:
+                raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} is "
+                                  f"not a usable template ({err})") from err
+        paths = [info.root / rel for rel in dict.fromkeys(rels)]
+        p = next((q for q in paths if q.is_file()), paths[0])
         if not p.resolve().is_relative_to(info.root.resolve()):
             raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} leaves "
                               f"the dataset directory")
@@ -419,6 +465,9 @@ def read_lerobot(root: Path, state_keys: Sequence[str] | None = None,
         "lerobot": {"codebase_version": info.version, "fps": info.fps,
                     "state_keys": s_specs, "action_key": a_spec},
     }
+    warnings = [*template_warnings(info), *count_warnings(info, eps)]
+    if warnings:
+        meta["warnings"] = [f"{root}: {w}" for w in warnings]
     if state_names is not None and a_names is not None:  # tuples: kept whole when merged
         meta["state_names"] = tuple(state_names)
         meta["action_names"] = tuple(a_names)

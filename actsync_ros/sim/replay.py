@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
+from ..core.pseudo import cut_episode
 from ..io.errors import ReaderError
 from ..io.load import register_reader
 from .env import SimError, make_robosuite_env
@@ -172,15 +173,12 @@ def read_raw_robosuite(path: str | Path, session: str | None = None,
             pos, quat = fk(states[:, ARM_COLUMNS])
             grip = states[:, FINGER_COLUMNS]
             times = states[:, 0]
-            T = actions.shape[0]
-            for a, b in _chunks(T, chunk):
-                end = min(b + 1, T)  # one more state when the next step's state is recorded
-                eid = name if (a, b) == (0, T) else f"{name}[{a}:{b}]"
-                episodes.append(Episode(
-                    states={"robot0_eef_pos": pos[a:end], "robot0_eef_quat": quat[a:end],
-                            "robot0_gripper_qpos": grip[a:end]},
-                    actions=actions[a:b], episode_id=eid,
-                    session=session or path.stem, timestamps=times[a:b].copy()))
+            whole = Episode(states={"robot0_eef_pos": pos, "robot0_eef_quat": quat,
+                                    "robot0_gripper_qpos": grip},
+                            actions=actions, episode_id=name, session=session or path.stem,
+                            timestamps=times.copy())
+            bounds = [a for a, _ in _chunks(actions.shape[0], chunk)] + [actions.shape[0]]
+            episodes.extend(cut_episode(whole, bounds))
     meta: dict[str, Any] = {"format": "robosuite-raw", "env_name": env_name, "chunk": chunk}
     if episodes and episodes[0].actions.shape[1] == 7:  # OSC_POSE arm deltas and the gripper
         meta["channels"] = "arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos"

@@ -73,8 +73,33 @@ def test_estimate_on_search_boundary_abstains(clean_corpus):
 
 
 def test_single_episode_abstains_for_too_little_data(clean_corpus):
-    report = audit(clean_corpus.subset(clean_corpus.episodes[:1]))
+    # 140 steps: too short to cut into two pieces of 4 x the search range (20)
+    report = audit(clean_corpus.subset(clean_corpus.episodes[:1]), max_shift=20)
     assert report.decision == "abstain" and "too little usable data" in report.reasons[0]
+
+
+def test_single_long_episode_is_cut_into_pseudo_episodes_keeping_every_field(clean_corpus):
+    import dataclasses
+
+    from actsync_ros.core.pseudo import pseudo_episodes
+
+    e = clean_corpus.episodes[0]
+    sub = {k: np.repeat(np.asarray(v)[:, None], 2, axis=1) for k, v in e.states.items()}
+    e = dataclasses.replace(e, substates=sub, timestamps=np.arange(e.n_steps) * 0.05)
+    one = clean_corpus.subset([e])
+    cut = pseudo_episodes(one, 2, 5)
+    assert cut.n_episodes == 7 and sum(p.n_steps for p in cut.episodes) == e.n_steps
+    first, last = cut.episodes[0], cut.episodes[-1]
+    assert first.episode_id.endswith("[0:20]") and first.n_steps == 20
+    k = next(iter(e.states))
+    np.testing.assert_array_equal(first.states[k], np.asarray(e.states[k])[:21])
+    np.testing.assert_array_equal(first.substates[k][:, 1], np.asarray(e.states[k])[:21])
+    np.testing.assert_array_equal(last.timestamps, e.timestamps[120:])
+    assert "cut into 7 pseudo-episodes" in cut.meta["warnings"][0]
+    assert pseudo_episodes(clean_corpus, 2, 5) is clean_corpus
+    report = audit(one, max_shift=5)
+    assert report.n_episodes == 7 and report.decision != "abstain"
+    assert "pseudo-episodes" in report.to_dict()["input_meta"]["warnings"][0]
 
 
 def test_report_dict_has_every_contract_field(clean_corpus):

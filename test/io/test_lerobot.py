@@ -131,6 +131,18 @@ def _narrow(t: pa.Table) -> pa.Table:
     return t.set_column(t.column_names.index("action"), "action", col)
 
 
+def _list_twice(root: Path) -> None:
+    """The episode index lists episode 0 twice (the index contradicts itself)."""
+    if (root / "meta" / "episodes.jsonl").is_file():
+        path = root / "meta" / "episodes.jsonl"
+        lines = path.read_text().splitlines()
+        path.write_text("\n".join([*lines, lines[0]]) + "\n")
+        return
+    path = sorted((root / "meta" / "episodes").rglob("*.parquet"))[0]
+    t = pq.read_table(path)
+    pq.write_table(pa.concat_tables([t, t.slice(0, 1)]), path)
+
+
 BAD = {
     "no_info": (lambda p: (p / "meta" / "info.json").unlink(), "not a ROS 2 bag"),
     "version": (lambda p: _mutate_info(p, codebase_version="v9.9"),
@@ -140,10 +152,7 @@ BAD = {
                        r"\.parquet: missing column\(s\) action"),
     "width": (lambda p: _rewrite(_first_data_file(p), _narrow),
               r"\.parquet: column 'action' has width 3, meta/info.json says 4"),
-    "episode_count": (lambda p: _mutate_info(p, total_episodes=99),
-                      r"lists 25 episodes, meta/info.json total_episodes says 99"),
-    "frame_count": (lambda p: _mutate_info(p, total_frames=5),
-                    r"add up to \d+ frames, meta/info.json total_frames says 5"),
+    "duplicate_episode": (lambda p: _list_twice(p), r"episode_index 0 is listed twice"),
     "nan": (lambda p: _rewrite(_first_data_file(p), _nan_row),
             r"\.parquet: episode 0, column 'action': 1 row\(s\) with NaN"),
     "not_parquet": (lambda p: _first_data_file(p).write_bytes(b"PAR1 garbage"),

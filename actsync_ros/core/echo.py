@@ -1,0 +1,209 @@
+"""Echoes: state dimensions that copy a command instead of measuring the robot.
+
+Some recorders log, as the "state" of a part they cannot measure (a hand without encoders),
+the command they last sent; some exporters build the actions from the state after recording
+(``a_t = s_{t+1}``). Either way a state dimension equals an action dimension at some lag, to
+within float rounding: ``s_t == a_{t-lag}``. Such a pair fits every shift model perfectly at
+that lag and says nothing about the robot's timing, so it must not be scored as evidence.
+
+A state dimension is an echo of an action dimension at ``lag`` (``-K..K``) when it equals it on
+at least ``ECHO_SHARE`` of the steps where that command changes (steps where the command holds
+still are left out: a resting joint matches a resting target by chance). Candidates are screened
+on a few hundred evenly spread steps, then checked on every step.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .corpus import Corpus
+
+__all__ = ["Echo", "ECHO_SHARE", "find_echoes", "without_echoes", "echo_entries",
+           "echo_note", "only_echoes_reason", "in_channel"]
+
+#: the share of command changes an echo must copy
+ECHO_SHARE = 0.9
+#: the fewest command changes that can show an echo
+_MIN_CHANGES = 20
+#: steps per lag the screen compares every state dimension with every action dimension on
+_SCREEN = 384
+#: float tolerance: relative, and absolute against the command's own scale
+_RTOL = 1e-5
+_ATOL = 1e-6
+
+
+class Echo(NamedTuple):
+    """State dimension ``state_dim`` (of the corpus's state features side by side) equals
+    action dimension ``action_dim`` ``lag`` steps earlier: ``s_t == a_{t-lag}``."""
+
+    state_dim: int
+    action_dim: int
+    lag: int
+
+
+_Episode = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]
+
+
+def _matrices(corpus: Corpus) -> list[_Episode]:
+    """Each episode's state (side by side), actions, and where each command changes."""
+    out = []
+    for e in corpus.episodes:
+        a = np.asarray(e.actions, dtype=np.float64)
+        changed = np.vstack([np.zeros((1, a.shape[1]), dtype=bool), a[1:] != a[:-1]])
+        out.append((e.state_matrix(corpus.state_keys), a, changed))
+    return out
+
+
+def _aligned(episodes: Sequence[_Episode], lag: int
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """All episodes' rows (s_t, a_{t-lag}) side by side, and whether a_{t-lag} differs from
+    the command before it (per action dimension)."""
+    ss, aa, moved = [], [], []
+    for s, a, changed in episodes:
+        lo, hi = max(0, lag), min(s.shape[0], a.shape[0] + lag)
+        if hi <= lo:
+            continue
+        ss.append(s[lo:hi])
+        aa.append(a[lo - lag:hi - lag])
+        moved.append(changed[lo - lag:hi - lag])
+    if not ss:
+        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0), dtype=bool)
+    return np.concatenate(ss), np.concatenate(aa), np.concatenate(moved)
+
+
+def _close(s: NDArray[np.float64], a: NDArray[np.float64], scale: NDArray[np.float64]
+           ) -> NDArray[np.bool_]:
+    return np.abs(s - a) <= _ATOL * scale + _RTOL * np.abs(a)
+
+
+def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
+    """The state dimensions that echo a command at a lag in ``-max_lag..max_lag``: for each
+    echoed state dimension the best-matching command (then the smallest lag)."""
+    if not corpus.episodes:
+        return ()
+    found: dict[int, tuple[float, int, int]] = {}  # state dim -> (-share, |lag|, action dim)
+    lags: dict[int, int] = {}
+    mats = _matrices(corpus)
+    for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
+        s, a, moved = _aligned(mats, lag)
+        if len(s) == 0:
+            continue
+        scale = np.maximum(np.max(np.abs(a), axis=0), 1.0)
+        rows = np.unique(np.linspace(0, len(s) - 1, min(len(s), _SCREEN)).astype(np.int64))
+        screen = _close(s[rows][:, :, None], a[rows][:, None, :], scale[None, None, :])
+        for j, i in zip(*np.nonzero(screen.mean(axis=0) >= ECHO_SHARE / 2)):
+            m = moved[:, i]
+            if m.sum() < _MIN_CHANGES:
+                continue
+            share = float(_close(s[m, j], a[m, i], scale[i]).mean())
+            key = (-share, abs(lag), int(i))
+            if share >= ECHO_SHARE and (int(j) not in found or key < found[int(j)]):
+                found[int(j)] = key
+                lags[int(j)] = lag
+    return tuple(Echo(j, found[j][2], lags[j]) for j in sorted(found))
+
+
+def without_echoes(corpus: Corpus, echoes: Sequence[Echo]) -> Corpus | None:
+    """The corpus with its echoed state dimensions left out, and the commands they copy when
+    names say the command's joint has no measured state left; None when no state is left
+    (the state is only a copy of the commands)."""
+    if not echoes:
+        return corpus
+    first = corpus.episodes[0]
+    widths = [int(np.asarray(first.states[k]).reshape(len(first.states[k]), -1).shape[1])
+              for k in corpus.state_keys]
+    drop_s = {e.state_dim for e in echoes}
+    offsets = np.cumsum([0, *widths])
+    cols = {k: [j for j in range(w) if int(offsets[n]) + j not in drop_s]
+            for n, (k, w) in enumerate(zip(corpus.state_keys, widths))}
+    keys = tuple(k for k in corpus.state_keys if cols[k])
+    if not keys:
+        return None
+    kept_s = [int(offsets[n]) + j for n, k in enumerate(corpus.state_keys) for j in cols[k]]
+    width_a = int(first.actions.shape[1])
+    s_names, a_names = corpus.meta.get("state_names"), corpus.meta.get("action_names")
+    measured = ({s_names[j] for j in kept_s}
+                if isinstance(s_names, (list, tuple)) and len(s_names) == int(offsets[-1])
+                else None)
+    kept_a = list(range(width_a))
+    if measured is not None and isinstance(a_names, (list, tuple)) and len(a_names) == width_a:
+        echoed = {e.action_dim for e in echoes}
+        kept_a = [i for i in kept_a if i not in echoed or a_names[i] in measured]
+    if not kept_a:
+        return None
+
+    def cut(arrays: Any, lead: int) -> Any:
+        """The kept columns of each selected feature (``lead`` leading axes: rows, and the
+        sub-steps of ``substates``); other features untouched."""
+        if arrays is None:
+            return None
+        out = {k: v for k, v in arrays.items() if k not in corpus.state_keys}
+        for k in keys:
+            if k in arrays:
+                v = np.asarray(arrays[k])
+                out[k] = v.reshape(*v.shape[:lead], -1)[..., cols[k]]
+        return out
+
+    eps = tuple(dataclasses.replace(e, states=cut(e.states, 1), actions=e.actions[:, kept_a],
+                                    substates=cut(e.substates, 2))
+                for e in corpus.episodes)
+    meta = dict(corpus.meta)
+    for key, names, kept, width in (("state_names", s_names, kept_s, int(offsets[-1])),
+                                    ("action_names", a_names, kept_a, width_a)):
+        if isinstance(names, (list, tuple)) and len(names) == width:
+            meta[key] = tuple(names[i] for i in kept)
+        else:
+            meta.pop(key, None)
+    return dataclasses.replace(corpus, episodes=eps, state_keys=keys, meta=meta)
+
+
+def echo_entries(echoes: Sequence[Echo]) -> list[dict[str, Any]]:
+    """The report's ``echo``: one entry per lag, dimensions in the corpus's own numbering."""
+    out = []
+    for lag in sorted({e.lag for e in echoes}, key=lambda r: (abs(r), r)):
+        same = [e for e in echoes if e.lag == lag]
+        out.append({"state_dims": [e.state_dim for e in same],
+                    "action_dims": [e.action_dim for e in same], "lag": int(lag)})
+    return out
+
+
+def _copy_of(lag: int) -> str:
+    if lag > 0:
+        return (f"the command {lag} step(s) earlier (s_t = a_(t-{lag}))")
+    if lag < 0:
+        return f"the command {-lag} step(s) later (s_t = a_(t+{-lag}))"
+    return "the command of the same step (s_t = a_t)"
+
+
+def echo_note(echoes: Sequence[Echo]) -> str:
+    """A reason line for echoes left out of a fit that goes on with the measured state."""
+    parts = "; ".join(
+        f"state dims {', '.join(map(str, e['state_dims']))} equal {_copy_of(e['lag'])}"
+        for e in echo_entries(echoes))
+    return (f"echo: {parts}: these dimensions copy the command instead of measuring the robot "
+            f"and are left out of the fit")
+
+
+def only_echoes_reason(echoes: Sequence[Echo]) -> str:
+    """The abstain reason of a state made only of echoes."""
+    lags = sorted({e.lag for e in echoes}, key=abs)
+    later = [r for r in lags if r > 0]
+    why = "; ".join(_copy_of(r) for r in lags)
+    made = (f", or the actions were made from the state after recording "
+            f"(a_t = s_(t+{later[0]})), not logged" if later else "")
+    return (f"the state is a copy of the command: every state dimension equals {why}{made}; "
+            f"an echo is not a measurement, so there is no timing to audit")
+
+
+def in_channel(entries: Sequence[dict[str, Any]], name: str, action_dims: Sequence[int],
+               state_dims: Sequence[int]) -> list[dict[str, Any]]:
+    """A channel's ``echo`` entries renumbered into the whole corpus's dimensions (state dims
+    only when the channel names its columns of the single state feature)."""
+    return [{"channel": name,
+             "state_dims": [state_dims[j] if state_dims else j for j in e["state_dims"]],
+             "action_dims": [action_dims[i] for i in e["action_dims"]], "lag": e["lag"]}
+            for e in entries]
