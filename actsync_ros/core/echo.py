@@ -82,9 +82,11 @@ def _close(s: NDArray[np.float64], a: NDArray[np.float64], scale: NDArray[np.flo
 
 def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     """The state dimensions that echo a command at a lag in ``-max_lag..max_lag``: for each
-    echoed state dimension the best-matching command (then the smallest lag)."""
+    echoed state dimension the best-matching command (then the smallest lag). `CorpusError`
+    for a corpus the search cannot use (``Corpus.validate``)."""
     if not corpus.episodes:
         return ()
+    corpus.validate(max_lag)
     found: dict[int, tuple[float, int, int]] = {}  # state dim -> (-share, |lag|, action dim)
     lags: dict[int, int] = {}
     mats = _matrices(corpus)

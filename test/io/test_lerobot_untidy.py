@@ -162,3 +162,20 @@ def test_one_long_episode_is_cut_into_pseudo_episodes_with_a_warning(tmp_path): 
     assert r["decision"] != "abstain" and r["shift"] == -3
     assert r["segments"][0]["episode_ids"] == ["episode_000000[0:90]",
                                                "episode_000000[810:900]"]
+
+
+def test_a_hands_channel_that_echoes_its_commands_abstains_and_the_arms_still_audit(
+        tmp_path, arm):  # type: ignore[no-untyped-def]
+    S, A = arm
+    names = [f"arm_j{i}" for i in range(5)] + ["hand_index", "hand_thumb"]
+    echoed = [np.hstack([s[:, :5], np.vstack([a[:1, 5:], a[:-1, 5:]])]) for s, a in zip(S, A)]
+    root = write_lerobot(tmp_path / "hands", echoed, A, fps=30, state_names=names,
+                         action_names=names)
+    r = _audit_json(tmp_path, root)
+    arms, hands = r["channels"]
+    assert (arms["name"], hands["name"]) == ("arms", "hands")
+    assert r["echo"] == [{"channel": "hands", "state_dims": [5, 6], "action_dims": [5, 6],
+                          "lag": 1}]
+    assert hands["decision"] == "abstain" and hands["confidence"] == 0.0
+    assert hands["reasons"][0].startswith("the state is a copy of the command")
+    assert arms["decision"] != "abstain" and arms["shift"] == r["shift"]
