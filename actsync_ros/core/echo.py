@@ -77,7 +77,8 @@ def _aligned(episodes: Sequence[_Episode], lag: int
 
 def _close(s: NDArray[np.float64], a: NDArray[np.float64], scale: NDArray[np.float64]
            ) -> NDArray[np.bool_]:
-    return np.abs(s - a) <= _ATOL * scale + _RTOL * np.abs(a)
+    close: NDArray[np.bool_] = np.abs(s - a) <= _ATOL * scale + _RTOL * np.abs(a)
+    return close
 
 
 def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
