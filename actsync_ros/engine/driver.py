@@ -3,8 +3,8 @@
 It follows `core.audit.audit` step by step (validation, the action model, the sessions, the
 decision ladder) with the per-shift fit computed by `core.stats.fit_sharded`. Corpora the
 map-reduce does not cover (baseline estimators, named dimension groups, too few episodes
-to split, nothing usable) are gathered and audited by `core.audit.audit` itself; the
-shards are still read in parallel and cached.
+to split, nothing usable, a state dimension that echoes a command) are gathered and audited
+by `core.audit.audit` itself; the shards are still read in parallel and cached.
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from ..core.evidence import subframe
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
+from ..core.echo import Echo, find_echoes
 from ..core.errors import CorpusError
 from ..core.report import AuditReport, SessionEstimate
 from ..core.search import select_shift
@@ -185,7 +186,8 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
     n_total = sum(s.info.n_episodes for s in used)
     gather = (summary is None or cfg.estimator != "ridge" or n_total < max(cfg.min_episodes, 2)
               or bool(action_groups(cast(Corpus, summary), cfg.channels))
-              or _may_group_by_lag(cast(Corpus, summary), cfg))
+              or _may_group_by_lag(cast(Corpus, summary), cfg)
+              or _echoed(engine, used, cfg))
     if gather:
         report = _gathered(engine, shards, keys, period, inputs, meta, config)
     else:
@@ -196,6 +198,22 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
                 f"input_meta.skipped); the decision covers the other {len(shards)}")
         report = dataclasses.replace(report, reasons=(*report.reasons, note))
     return report
+
+
+def shard_echoes(corpus: Corpus, max_shift: int) -> tuple[Echo, ...]:
+    """`core.echo.find_echoes` on one shard (none for a shard the search refuses: its
+    refusal comes from `validate_shard`)."""
+    try:
+        return find_echoes(corpus, max_shift)
+    except CorpusError:
+        return ()
+
+
+def _echoed(engine: Any, shards: list[_Shard], cfg: AuditConfig) -> bool:
+    """Whether any shard holds a state dimension that copies a command: such a corpus is
+    gathered, so that the in-memory audit leaves the echo out of the fit and names it."""
+    run = _Runner(engine, shards, [(i, None) for i in range(len(shards))])
+    return any(run(shard_echoes, [(cfg.max_shift,)] * len(shards)))
 
 
 def _gathered(engine: Any, shards: list[_Shard], keys: tuple[str, ...], period: float | None,

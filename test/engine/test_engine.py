@@ -222,3 +222,26 @@ def test_an_unreachable_cluster_address_is_a_one_line_error(six, tmp_path):  # t
     assert res.code == 2 and "nothing answers" in res.stderr
     res = _cli(["audit", six[0], "--ray-address", "127.0.0.1:1", "--json", out], [six[0]], [out])
     assert res.code == 2 and "--engine ray" in res.stderr
+
+
+def test_a_state_feature_echoing_the_command_is_gathered_and_named_by_the_engines(tmp_path):  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    c = label_shift(synthetic_corpus(60, seed=23), 2)
+    eps = [dataclasses.replace(e, states={**e.states, "cmd_echo": np.vstack(
+        [e.actions[:1, :2], e.actions[:, :2]])}) for e in c.episodes]     # s_t = a_(t-1)
+    c = c.with_episodes(eps)
+    paths = [write_corpus(tmp_path / f"e{i}.hdf5", c.subset(c.episodes[i * 30:(i + 1) * 30]))
+             for i in range(2)]
+    keys = ["robot0_eef_pos", "robot0_gripper_qpos", "cmd_echo"]   # one channel: reduced
+    local = audit(load(*paths, state_keys=keys))
+    pooled, engine, _ = audit_inputs([str(p) for p in paths], AuditConfig(),
+                                     EngineOptions(engine="local", workers=2),
+                                     {**READER, "state_keys": keys})
+    assert engine["workers"] == 2
+    for rep in (local, pooled):
+        assert "channels" not in rep.to_dict()
+        assert rep.to_dict()["echo"] == [{"state_dims": [5, 6], "action_dims": [0, 1],
+                                          "lag": 1}]
+        assert rep.shift == -2
+    assert pooled.confidence == pytest.approx(local.confidence, rel=1e-9)
