@@ -255,6 +255,7 @@ def write_lerobot_relabelled(src: Path, dst: Path, offset: int, provenance: Mapp
                 _copy_file(src / extra, tmp / extra)
         new_info = dict(info.raw)
         new_info["total_frames"] = total
+        new_info["total_episodes"] = len(eps)   # a stale count in the source is not copied
         prov = dict(provenance)
         prov.setdefault("source", str(src))
         new_info["actsync_provenance"] = prov

@@ -137,6 +137,12 @@ def test_stale_totals_in_info_are_a_warning_when_index_and_data_agree(tmp_path, 
     assert any(f"total_frames says 14983, meta/episodes and the data hold {frames}" in w
                for w in warnings)
     assert any("total_episodes says 50" in w for w in warnings)
+    # a repaired copy carries the counts its data have
+    proc = run_cli("repair", str(root), str(tmp_path / "fixed"), "--shift", "1", "--force")
+    assert proc.returncode == 0, proc.stderr
+    fixed = json.loads((tmp_path / "fixed" / "meta" / "info.json").read_text())
+    assert (fixed["total_episodes"], fixed["total_frames"]) == (6, frames - 6)
+    assert "warnings" not in _audit_json(tmp_path, tmp_path / "fixed")["input_meta"]
 
 
 def test_data_contradicting_the_episode_index_still_exit_2(tmp_path, arm):  # type: ignore[no-untyped-def]
