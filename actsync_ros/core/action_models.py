@@ -22,14 +22,16 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from .channels import ActionGroup, parse_channels
 from .config import AuditConfig
-from .corpus import Corpus, Episode
+from .corpus import Corpus
 from .errors import ConfigError, CorpusError
+from .joints import VELOCITY
 
 __all__ = ["ACTION_MODELS", "ActionGroup", "action_groups", "dim_names", "expected_frames",
            "group_corpus", "group_of", "group_state_keys", "resolve_max_shift",
@@ -153,9 +155,8 @@ def group_corpus(corpus: Corpus, group: ActionGroup) -> Corpus:
                     f"{', '.join(sorted(e.states))}); read it with --state-keys")
         meta.pop("action_names", None)
         meta.pop("state_names", None)
-    eps = tuple(Episode(states=_pick(e.states, keys, cols),
-                        actions=np.asarray(e.actions)[:, a_idx], episode_id=e.episode_id,
-                        session=e.session, timestamps=e.timestamps,
+    eps = tuple(replace(e, states=_pick(e.states, keys, cols),
+                        actions=np.asarray(e.actions)[:, a_idx],
                         substates=(None if e.substates is None
                                    or any(k not in e.substates for k in keys)
                                    else _pick(e.substates, keys, cols)))
@@ -178,6 +179,8 @@ def target_compatible(corpus: Corpus) -> tuple[bool, str]:
         len(corpus.episodes[0].states[k]), -1).shape[1] for k in corpus.state_keys))
     if a_names is None or s_names is None:
         return False, "state and action dimensions are not named"
+    if corpus.meta.get("action_quantity") == VELOCITY:
+        return False, "the commands are velocities (JointState velocity), not targets"
     if da != ds or list(a_names) != list(s_names):
         return False, (f"state ({ds}) and action ({da}) dimensions do not carry the same "
                        f"names")
