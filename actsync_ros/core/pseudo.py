@@ -27,7 +27,10 @@ MAX_PIECES = 10
 def cut_episode(e: Episode, bounds: Sequence[int]) -> list[Episode]:
     """``e`` as consecutive pieces [bounds[i], bounds[i+1]) of its control steps, named
     ``ID[a:b]``; each keeps the state reached after its last step when the episode has it (a
-    piece followed by another gets T+1 states). One piece spanning ``e`` is ``e`` itself."""
+    piece followed by another gets T+1 states). One piece spanning ``e`` is ``e`` itself.
+    Unlike `Episode.cut` (a relabelled range that keeps the episode's own state count, as
+    writers need), a piece keeps the next piece's first state, so no step's state change is
+    lost at a cut."""
     if len(bounds) == 2 and bounds[0] == 0 and bounds[1] == e.n_steps:
         return [e]
 
