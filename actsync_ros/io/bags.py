@@ -27,8 +27,11 @@ from ..core.errors import ConfigError
 from .bags_mcap import MCAP_MAGIC, check_mcap
 from .bag_sources import (NotFast, generic_batches, mcap_batches, ros1_batches,
                           sqlite_batches)
-from .msgtypes import (COMMAND_TYPES, JOINT_FIELDS, JOINT_STATE, MSG_TYPES, SCALAR_TYPES,
-                       STATE_TYPES, Field, feature_name, field_of)
+from .msgtypes import (COMMAND_TYPES, CONTROLLER_STATE, JOINT_FIELDS, JOINT_STATE, MSG_TYPES,
+                       ODOMETRY, SCALAR_TYPES, STATE_TYPES, TF_MESSAGE, Field, feature_name,
+                       field_of, for_layout)
+from .tfchain import (TF_FIELDS, TF_STATIC_TOPIC, TF_TOPIC, TfEdges, TfSpec, compose,
+                      parse_tf_spec, tf_key)
 from .rawdecode import BatchDecoder, RawBatch
 from .errors import ReaderError
 from .grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, Cleaner, EpisodeSpan, GridPlan, GridPolicy,
@@ -520,6 +523,18 @@ class _Sink:
     joint_names: bool = False           # JointState: check the name list of each message
     names: tuple[str, ...] | None = None  # the first message's joint names
     decoder: BatchDecoder | None = None
+    extra_topics: tuple[str, ...] = ()  # further topics read into this sink (/tf_static)
+    row_time: bool = False              # one row per element (trajectory points), each at
+    #                                     the stamp plus its time_from_start
+    info: dict[str, Any] | None = None  # what the bag record says of this stream
+
+    def reset(self) -> None:
+        """Everything read so far dropped (the read starts again on the generic path)."""
+        self.buf.close()
+        self.buf, self.names = _Growing(self.buf.spill), None
+
+    def finish(self, path: Path) -> None:
+        """Called once every message is in (streams built from several messages)."""
 
     def add(self, batch: RawBatch, origin: int) -> int:
         """Decode one batch into the buffer; returns how many messages needed rosbags."""
@@ -533,6 +548,8 @@ class _Sink:
         groups = []
         if self.joint_names and self.names is None:  # the topic's first message names them
             self.names = next(nm or () for rows, nm in zip(dec.rows, dec.names) if 0 in rows)
+        if self.row_time:
+            return self._add_points(batch, dec, origin)
         for rows, vals, names in zip(dec.rows, dec.values, dec.names):
             if self.joint_names:
                 vals = self._by_name(names or (), vals)
@@ -557,6 +574,38 @@ class _Sink:
         b.extend((ns[ok] - origin) * 1e-9, x[ok])
         return dec.fallback
 
+    def _add_points(self, batch: RawBatch, dec: Any, origin: int) -> int:
+        """Trajectories: each point a row at the stamp plus its time_from_start; a point at
+        or after the next trajectory's stamp is replaced by that trajectory (dropped)."""
+        start = np.where(dec.stamp_ns != 0, dec.stamp_ns, batch.log_ns) if self.header \
+            else batch.log_ns
+        msg_of, t_of, rows_x = [], [], []
+        b = self.buf
+        for rows, vals, count in zip(dec.rows, dec.values, dec.elements):
+            w = vals.shape[1] // count if count else 0
+            if not count or w < 3 or w * count != vals.shape[1]:
+                b.malformed += len(rows)
+                continue
+            pts = vals.reshape(len(rows), count, w)
+            if b.width is None:
+                b.width = w - 2
+            if w - 2 != b.width:
+                b.malformed += len(rows)
+                continue
+            off = pts[:, :, 0].astype(np.int64) * 1_000_000_000 + pts[:, :, 1].astype(np.int64)
+            msg_of.append(np.repeat(rows, count))
+            t_of.append((start[rows][:, None] + off).ravel())
+            rows_x.append(pts[:, :, 2:].reshape(-1, w - 2))
+        if not msg_of:
+            return dec.fallback
+        m, t, x = np.concatenate(msg_of), np.concatenate(t_of), np.concatenate(rows_x)
+        order = np.lexsort((t, m))
+        m, t, x = m[order], t[order], x[order]
+        nxt = np.append(start[1:], np.iinfo(np.int64).max)[m]
+        keep = t < nxt
+        b.extend((t[keep] - origin) * 1e-9, x[keep])
+        return dec.fallback
+
     def _by_name(self, names: tuple[str, ...], vals: FloatArray) -> FloatArray:
         """JointState values in the order of the topic's first name list: messages that list
         the same joints in another order are reordered; other joints make them malformed."""
@@ -567,6 +616,49 @@ class _Sink:
             return np.empty((len(vals), 0))
         pos = {nm: i for i, nm in enumerate(names)}
         return vals[:, [pos[nm] for nm in ref]]
+
+
+@dataclass
+class _TfSink(_Sink):
+    """A pose composed from TF: every transform of ``/tf`` and ``/tf_static`` kept per edge;
+    once all are in, the chain BASE -> TIP is composed into the state stream."""
+
+    spec: TfSpec = TfSpec("", "", "position")
+    edges: TfEdges = field(default_factory=TfEdges)
+    stamps: bool = True     # each transform at its own header stamp (else the log time)
+
+    def reset(self) -> None:
+        super().reset()
+        self.edges = TfEdges()
+
+    def add(self, batch: RawBatch, origin: int) -> int:
+        assert self.decoder is not None
+        dec = self.decoder.decode(batch)
+        static = batch.topic == TF_STATIC_TOPIC
+        for rows, vals, names in zip(dec.rows, dec.values, dec.names):
+            k = len(names or ()) // 2
+            if k == 0 or vals.shape[1] != 9 * k:
+                self.buf.malformed += len(rows)
+                continue
+            log = batch.log_ns[rows]
+            for j in range(k):
+                c = vals[:, 9 * j:9 * j + 9]
+                ns = c[:, 0].astype(np.int64) * 1_000_000_000 + c[:, 1].astype(np.int64)
+                ns = np.where(ns != 0, ns, log) if self.stamps else log
+                assert names is not None
+                self.edges.add(names[2 * j], names[2 * j + 1], (ns - origin) * 1e-9,
+                               c[:, 2:9], static)
+        return dec.fallback
+
+    def finish(self, path: Path) -> None:
+        where = f"{path}: state {self.topic}:{self.spec.base}->{self.spec.tip}"
+        chain = self.edges.chain(self.spec, where)
+        t, pose = compose(self.edges, chain, where)
+        self.buf.width = TF_FIELDS[self.spec.field].stop - TF_FIELDS[self.spec.field].start
+        self.buf.extend(t, pose[:, TF_FIELDS[self.spec.field]])
+        self.info = {"base": self.spec.base, "tip": self.spec.tip,
+                     "chain": chain.describe(self.edges.static),
+                     "topics": [self.topic, *self.extra_topics], "samples": len(t)}
 
 
 class _Cleaned(NamedTuple):
@@ -588,9 +680,9 @@ def _pick(topics: Mapping[str, tuple[str, int]], role: str, path: Path,
     """The one topic of the preferred types for ``role`` (not one of ``taken``), else a
     ReaderError."""
     order = ((("geometry_msgs/msg/PoseStamped",), ("sensor_msgs/msg/JointState",),
-              ("std_msgs/msg/Float64MultiArray",)) if role == "state" else
+              (ODOMETRY,), ("std_msgs/msg/Float64MultiArray",)) if role == "state" else
              (("geometry_msgs/msg/TwistStamped", "trajectory_msgs/msg/JointTrajectory"),
-              ("std_msgs/msg/Float64MultiArray",)))
+              ("geometry_msgs/msg/Twist",), ("std_msgs/msg/Float64MultiArray",)))
     flag = "--state-topic" if role == "state" else "--action-topic"
     for types in order:
         cands = sorted(t for t, (typ, n) in topics.items()
@@ -678,9 +770,11 @@ def read_bag(path: Path | str, state_topic: str | None = None,
                                            for s in state_topic.split(",") if s))
         if action_topic:
             cfg = replace(cfg, action=Stream.parse(action_topic, "--action-topic"))
-        sinks = _sinks(cfg, topics, path)
+        sinks = _sinks(cfg, topics, path, bag.typestore)
         try:
             _fill(bag, sinks, path, reference=decode == "rosbags", progress=progress)
+            for s in sinks:
+                s.finish(path)
         except BaseException:
             for s in sinks:
                 s.buf.close()
@@ -700,21 +794,36 @@ def read_bag(path: Path | str, state_topic: str | None = None,
             s.buf.close()
 
 
-def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) -> list[_Sink]:
-    state = cfg.state or (Stream(_pick(topics, "state", path)),)
-    action = cfg.action or Stream(_pick(topics, "command", path, [s.topic for s in state]))
-    out = []
+def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path,
+           typestore: Any = None) -> list[_Sink]:
+    state, action = _default_streams(cfg, topics, path)
+    out: list[_Sink] = []
     keys: set[str] = set()
 
     def sink(role: str, topic: str, key: str, typ: str, used: str, ex: Any,
              header: bool | None = None) -> _Sink:
         hdr = (typ in MSG_TYPES and MSG_TYPES[typ].header and not cfg.use_log_time
                if header is None else header)
+        t = MSG_TYPES.get(typ)
+        if t is not None and t.layouts and typestore is not None \
+                and typ in getattr(typestore, "fielddefs", {}):
+            ex = for_layout(t, ex, [f for f, _ in typestore.fielddefs[typ][1]])
+        rows = bool(t is not None and t.row_time and role != "marker")
+        if rows:
+            assert t is not None
+            ex = Field(t.row_time + ex.paths, t.row_time + ex.fallback if ex.fallback else ())
         return _Sink(role, topic, key, ex, hdr, typ, used, _Growing(role in _ROLES_SAMPLED),
-                     joint_names=typ == JOINT_STATE and used in JOINT_FIELDS)
+                     joint_names=(typ == JOINT_STATE and used in JOINT_FIELDS)
+                     or typ == CONTROLLER_STATE, row_time=rows)
 
+    tf = [s for s in state if _is_tf(s)]
+    for s in tf:
+        out.append(_tf_sink(cfg, topics, path, s))
+        keys.add(out[-1].key)
     for role, streams in (("state", state), ("obs", cfg.obs)):
         for s in streams:
+            if s in tf:
+                continue
             typ = _need(topics, s.topic, STATE_TYPES, role, path)
             used, ex = field_of(typ, s.topic, s.field, "state")
             key = s.feature_key(used, typ)
@@ -723,7 +832,8 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
                                   f"give them distinct keys in the bags: config")
             keys.add(key)
             out.append(sink(role, s.topic, key, typ, used, ex))
-    if action.topic in {s.topic for s in (*state, *cfg.obs)}:
+    both = topics.get(action.topic, ("", 0))[0] == CONTROLLER_STATE
+    if action.topic in {s.topic for s in (*state, *cfg.obs)} and not both:
         raise ReaderError(f"{path}: topic {action.topic} cannot be both a state and the "
                           f"command; choose them with --state-topic and --action-topic")
     typ = _need(topics, action.topic, COMMAND_TYPES, "command", path)
@@ -749,6 +859,55 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path) ->
     return out
 
 
+def _is_tf(s: Stream) -> bool:
+    """``/tf:BASE->TIP``: a pose composed from the TF tree."""
+    return s.topic == TF_TOPIC and s.field is not None and "->" in s.field
+
+
+def _tf_sink(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path, s: Stream
+             ) -> _TfSink:
+    assert s.field is not None
+    spec = parse_tf_spec(s.field, f"{path}: --state-topic {s.topic}:{s.field}")
+    have = [t for t in (TF_TOPIC, TF_STATIC_TOPIC) if t in topics]
+    if TF_TOPIC not in have:
+        raise ReaderError(f"{path}: a TF state needs a {TF_TOPIC} topic (topics present: "
+                          f"{_topic_list(topics)})")
+    for t in have:
+        if topics[t][0] != TF_MESSAGE:
+            raise ReaderError(f"{path}: {t} has type {topics[t][0]}; a TF state needs "
+                              f"{TF_MESSAGE}")
+    _, ex = field_of(TF_MESSAGE, s.topic, None, "state")
+    return _TfSink("state", TF_TOPIC, tf_key(spec, s.key), ex, False, TF_MESSAGE,
+                   f"{spec.base}->{spec.tip}:{spec.field}", _Growing(True),
+                   extra_topics=tuple(t for t in have if t != TF_TOPIC), spec=spec,
+                   stamps=not cfg.use_log_time)
+
+
+def _default_streams(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path
+                     ) -> tuple[tuple[Stream, ...], Stream]:
+    """The state streams and the command stream: as configured, else picked by type. A
+    controller state gives both (``TOPIC:feedback`` and ``TOPIC:reference``): when it is
+    the state and no command is named, and, with no topic named, when it is the bag's only
+    candidate."""
+    ctrl = sorted(t for t, (typ, n) in topics.items() if typ == CONTROLLER_STATE and n > 0)
+    state = cfg.state
+    if not state:
+        others = [t for t, (typ, n) in topics.items() if n > 0 and typ in STATE_TYPES
+                  and typ != CONTROLLER_STATE and not t.startswith("/actsync/")]
+        if len(ctrl) == 1 and not others and (cfg.action is None
+                                              or cfg.action.topic == ctrl[0]):
+            state = (Stream(ctrl[0], "feedback"),)
+        else:
+            state = (Stream(_pick(topics, "state", path)),)
+    action = cfg.action
+    if action is None and len(state) == 1 and \
+            topics.get(state[0].topic, ("", 0))[0] == CONTROLLER_STATE:
+        action = Stream(state[0].topic, "reference")
+    if action is None:
+        action = Stream(_pick(topics, "command", path, [s.topic for s in state]))
+    return state, action
+
+
 def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
           progress: bool = True) -> None:
     """Every wanted topic's messages decoded into its sinks: the container's fast path where
@@ -757,7 +916,8 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
 
     by_topic: dict[str, list[_Sink]] = {}
     for s in sinks:
-        by_topic.setdefault(s.topic, []).append(s)
+        for t in (s.topic, *s.extra_topics):
+            by_topic.setdefault(t, []).append(s)
     topics = bag.topics()
     total = sum(topics[t][1] for t in by_topic)
     origin = bag.start_ns
@@ -796,8 +956,7 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
                 drain(not reference)
             except NotFast:
                 for s in sinks:  # start again on the generic path
-                    s.buf.close()
-                    s.buf, s.names = _Growing(s.buf.spill), None
+                    s.reset()
                 counted[0] = read[0] = 0
                 bar.reset()
                 drain(False)
@@ -880,8 +1039,7 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
                            if s.role in _ROLES_SAMPLED},
         "action_topic": next(s.topic for s in sinks if s.role == "action"),
         "gripper_topic": next((s.topic for s in sinks if s.role == "gripper"), None),
-        "time_source": {s.topic: ("header" if s.header else "log") for s in sinks
-                        if s.role != "marker"},
+        "time_source": {s.topic: _time_source(s) for s in sinks if s.role != "marker"},
         "streams": streams,
         "decoding": decoding,
     }
@@ -892,6 +1050,9 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
                            f"commands, {stats.get('steps_dropped_short', 0)} steps in shorter "
                            f"runs, {stats.get('steps_uncovered', 0)} not covered; check the "
                            f"topics, gap_s and min_steps)")
+    tf = {s.key: s.info for s in sinks if isinstance(s, _TfSink) and s.info}
+    if tf:
+        record["tf"] = tf
     record.update(stats)
     record.setdefault("subframe", {"n_sub": cfg.subframe_n, "state_rate_hz": None,
                                    "command_rate_hz": None, "rows": 0,
@@ -904,10 +1065,24 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     if env_args is not None:
         meta["env_args"] = env_args
     keys = tuple(s.key for s in state_sinks)
+    act = next(s for s in sinks if s.role == "action")
+    if act.msgtype == CONTROLLER_STATE and [s.topic for s in state_sinks] == [act.topic] \
+            and act.names:  # the controller's target and feedback of the same joints
+        meta["state_names"] = meta["action_names"] = list(act.names)
     hint = _channels_hint(sinks, small, episodes, keys)
     if hint is not None:
         meta["channels"] = hint
     return Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta)
+
+
+def _time_source(s: _Sink) -> str:
+    """Where a stream's times come from: header stamps, or the bag's log time (a type
+    without a header, such as an unstamped Twist, or ``use_log_time``)."""
+    if isinstance(s, _TfSink):
+        return "header (each transform)" if s.stamps else "log"
+    if s.row_time:
+        return "header + time_from_start" if s.header else "log + time_from_start"
+    return "header" if s.header else "log"
 
 
 def _channels_hint(sinks: list[_Sink], small: Mapping[str, _Cleaned],

@@ -2,8 +2,10 @@
 header, the float fields a stream may take from it, and how to build one.
 
 A field is a list of *paths* into the message (``pose.position.x``, ``position``,
-``points[0].positions``), each naming a number or a sequence of numbers; the field's values are
-those numbers in order. The same paths serve three readers, so they cannot disagree:
+``points[*].positions``), each naming a number or a sequence of numbers; the field's values are
+those numbers in order. ``[*]`` runs over every element of a sequence: the paths are repeated
+for element 0, then element 1, ... (a TF message's transforms, a trajectory's points).
+The same paths serve three readers, so they cannot disagree:
 
 - a decoded message (rosbags' or rclpy's objects): :func:`values_of`;
 - raw CDR or ROS 1 bytes, a whole batch at once: :mod:`.rawdecode` resolves each path to an
@@ -23,8 +25,10 @@ from numpy.typing import NDArray
 from .errors import ReaderError, WriterError
 
 __all__ = ["Field", "MsgType", "MSG_TYPES", "STATE_TYPES", "COMMAND_TYPES", "SCALAR_TYPES",
-           "JOINT_STATE", "JOINT_FIELDS", "FIELD_ALIASES", "msg_type", "field_of",
-           "values_of", "header_ns", "build_message", "parse_path", "feature_name"]
+           "JOINT_STATE", "JOINT_FIELDS", "FIELD_ALIASES", "ODOMETRY", "TF_MESSAGE",
+           "CONTROLLER_STATE", "JOINT_TRAJECTORY", "msg_type", "field_of", "values_of",
+           "names_of", "elements_of", "expand_paths", "wildcard", "for_layout", "header_ns",
+           "build_message", "parse_path", "feature_name"]
 
 FloatArray = NDArray[np.float64]
 
@@ -43,7 +47,12 @@ class MsgType(NamedTuple):
     fields: dict[str, Field]    # field name -> paths
     state_default: str          # field used when the topic carries the state
     command_default: str        # field used when the topic carries commands
-    names_path: str = ""        # a string list naming the values (JointState ``name``)
+    names_path: str = ""        # a string list naming the values (JointState ``name``);
+    #                             several paths separated by commas (TF frame ids)
+    row_time: tuple[str, ...] = ()  # one row per element of a ``[*]`` field, at the header
+    #                             stamp plus these (sec, nanosec) of the element
+    layouts: tuple[tuple[str, str], ...] = ()  # (field prefix, its name in another layout
+    #                             of the same type: ROS 1 ``actual`` for ROS 2 ``feedback``)
 
 
 def _xyz(base: str) -> tuple[str, ...]:
@@ -75,9 +84,25 @@ _JOINT_FIELDS = {"position": Field(("position",)), "velocity": Field(("velocity"
 #: JointState fields whose values follow the message's name list
 JOINT_FIELDS = tuple(_JOINT_FIELDS)
 _ARRAY = {"data": Field(("data",))}
-_TRAJ = {"positions": Field(("points[0].positions",)),
-         "velocities": Field(("points[0].velocities",)),
-         "accelerations": Field(("points[0].accelerations",))}
+JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+_TRAJ = {"positions": Field(("points[*].positions",)),
+         "velocities": Field(("points[*].velocities",)),
+         "accelerations": Field(("points[*].accelerations",))}
+ODOMETRY = "nav_msgs/msg/Odometry"
+_ODOM = {**_pose_fields("pose.pose"),
+         "twist": _twist_fields("twist.twist")["twist"]}
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+#: per transform: its stamp (sec, nanosec), translation xyz and rotation xyzw
+_TF = {"transforms": Field(("transforms[*].header.stamp.sec",
+                            "transforms[*].header.stamp.nanosec",
+                            *_xyz("transforms[*].transform.translation"),
+                            *_xyzw("transforms[*].transform.rotation")))}
+CONTROLLER_STATE = "control_msgs/msg/JointTrajectoryControllerState"
+_CTRL = {"feedback": Field(("feedback.positions",)),
+         "reference": Field(("reference.positions",)),
+         "error": Field(("error.positions",)),
+         "feedback_velocity": Field(("feedback.velocities",)),
+         "reference_velocity": Field(("reference.velocities",))}
 
 _TYPES = (
     MsgType("geometry_msgs/msg/PoseStamped", True, _pose_fields("pose"), "position", "position"),
@@ -89,18 +114,24 @@ _TYPES = (
     MsgType("std_msgs/msg/Float32MultiArray", False, _ARRAY, "data", "data"),
     MsgType("std_msgs/msg/Float64", False, _ARRAY, "data", "data"),
     MsgType("std_msgs/msg/Float32", False, _ARRAY, "data", "data"),
-    MsgType("trajectory_msgs/msg/JointTrajectory", True, _TRAJ, "positions", "positions",
-            "joint_names"),
+    MsgType(JOINT_TRAJECTORY, True, _TRAJ, "positions", "positions", "joint_names",
+            row_time=("points[*].time_from_start.sec", "points[*].time_from_start.nanosec")),
+    MsgType(ODOMETRY, True, _ODOM, "position", "twist"),
+    MsgType(TF_MESSAGE, False, _TF, "transforms", "transforms",
+            "transforms[*].header.frame_id,transforms[*].child_frame_id"),
+    MsgType(CONTROLLER_STATE, True, _CTRL, "feedback", "reference", "joint_names",
+            layouts=(("feedback.", "actual."), ("reference.", "desired."))),
 )
 #: every supported type by name (ROS 1 names are normalised to ``pkg/msg/Name`` by rosbags)
 MSG_TYPES: dict[str, MsgType] = {t.name: t for t in _TYPES}
 #: older field names still accepted
-FIELD_ALIASES = {"linear+angular": "twist"}
+FIELD_ALIASES = {"linear+angular": "twist", "actual": "feedback", "desired": "reference"}
 
 STATE_TYPES = ("geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/JointState",
-               "std_msgs/msg/Float64MultiArray")
+               "std_msgs/msg/Float64MultiArray", ODOMETRY, CONTROLLER_STATE)
 COMMAND_TYPES = ("geometry_msgs/msg/TwistStamped", "trajectory_msgs/msg/JointTrajectory",
-                 "std_msgs/msg/Float64MultiArray", "sensor_msgs/msg/JointState")
+                 "std_msgs/msg/Float64MultiArray", "sensor_msgs/msg/JointState",
+                 "geometry_msgs/msg/Twist", CONTROLLER_STATE)
 SCALAR_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
 
 
@@ -115,6 +146,12 @@ _NAMES: dict[tuple[str, str], tuple[str, tuple[str, ...]]] = {
     (JOINT_STATE, "velocity"): ("joint_vel", _JOINT_WORDS),
     (JOINT_STATE, "effort"): ("joint_effort", _JOINT_WORDS),
     (JOINT_STATE, "position_or_velocity"): ("joint_pos_or_vel", _JOINT_WORDS),
+    (ODOMETRY, "position"): ("base_pos", ("odom", "odometry")),
+    (ODOMETRY, "orientation"): ("base_quat", ("odom", "odometry")),
+    (ODOMETRY, "pose"): ("base_pose", ("odom", "odometry")),
+    (ODOMETRY, "twist"): ("base_twist", ("odom", "odometry")),
+    (CONTROLLER_STATE, "feedback"): ("joint_pos", ("controller_state", "state")),
+    (CONTROLLER_STATE, "feedback_velocity"): ("joint_vel", ("controller_state", "state")),
 }
 
 
@@ -190,6 +227,50 @@ def _resolve(msg: Any, path: str) -> Any:
     return v
 
 
+def wildcard(paths: Sequence[str]) -> str:
+    """The sequence a ``[*]`` path runs over (``points[*].positions`` -> ``points``), or
+    "" when the paths have no ``[*]``."""
+    for p in paths:
+        head, star, _ = p.partition("[*]")
+        if star:
+            return head
+    return ""
+
+
+def expand_paths(paths: Sequence[str], n: int) -> tuple[str, ...]:
+    """``[*]`` paths for elements 0..n-1, element by element (paths without ``[*]`` once)."""
+    if not wildcard(paths):
+        return tuple(paths)
+    return tuple(p.replace("[*]", f"[{i}]", 1) for i in range(n) for p in paths)
+
+
+def elements_of(msg: Any, paths: Sequence[str]) -> int:
+    """How many elements the ``[*]`` of ``paths`` runs over in ``msg`` (1 without one)."""
+    head = wildcard(paths)
+    return len(_resolve(msg, head)) if head else 1
+
+
+def for_layout(t: MsgType, fld: Field, top: Sequence[str]) -> Field:
+    """``fld`` with its paths renamed for the layout whose top-level fields are ``top`` (a
+    ROS 1 controller state has ``actual``/``desired`` where ROS 2 has ``feedback``/
+    ``reference``)."""
+    for ours, theirs in t.layouts:
+        if ours.rstrip(".") not in top and theirs.rstrip(".") in top:
+            fld = Field(*(tuple(theirs + p[len(ours):] if p.startswith(ours) else p
+                                for p in paths) for paths in fld))
+    return fld
+
+
+def names_of(msg: Any, names_path: str) -> tuple[str, ...]:
+    """The strings at ``names_path`` (comma-separated paths, ``[*]`` allowed), in order."""
+    paths = names_path.split(",")
+    out: list[str] = []
+    for p in expand_paths(paths, elements_of(msg, paths)):
+        v = _resolve(msg, p)
+        out.extend([v] if isinstance(v, str) else map(str, v))
+    return tuple(out)
+
+
 def values_of(msg: Any, field: Field) -> FloatArray:
     """The field's numbers in a decoded message, as one float64 row (empty when absent)."""
     row = _gather(msg, field.paths)
@@ -201,6 +282,10 @@ def values_of(msg: Any, field: Field) -> FloatArray:
 def _gather(msg: Any, paths: Sequence[str]) -> FloatArray:
     if not paths:   # a field without numbers (an episode marker): one constant
         return np.zeros(1)
+    if wildcard(paths):
+        parts = [np.asarray(_resolve(msg, p), dtype=np.float64).ravel()
+                 for p in expand_paths(paths, elements_of(msg, paths))]
+        return np.concatenate(parts) if parts else np.empty(0)
     if len(paths) == 1:
         return np.asarray(_resolve(msg, paths[0]), dtype=np.float64).ravel()
     return np.array([_resolve(msg, p) for p in paths], dtype=np.float64).ravel()
@@ -217,11 +302,13 @@ Factory = Callable[[str], Any]
 
 def build_message(make: Factory, name: str, stamp_ns: int, values: Sequence[float] | FloatArray,
                   *, ros1: bool = False, names: Sequence[str] | None = None,
-                  as_list: bool = False, frame_id: str = "base") -> Any:
+                  as_list: bool = False, frame_id: str = "base",
+                  points_s: Sequence[float] | None = None) -> Any:
     """A message of type ``name`` carrying ``values`` in its default field, built from the
     classes ``make(type_name)`` returns (rosbags' typestore or rclpy's generated classes).
-    PoseStamped/Pose take 3 (position) or 7 (position + xyzw) values; Twist(Stamped) 6;
-    JointState positions; JointTrajectory one point of positions; arrays any number.
+    PoseStamped/Pose/Odometry take 3 (position) or 7 (position + xyzw) values; Twist(Stamped)
+    6; JointState positions; JointTrajectory one point of positions, or with ``points_s``
+    (each point's time_from_start) one row of ``values`` per point; arrays any number.
     ``as_list`` passes sequences as lists of floats (rclpy), else as float64 arrays."""
     v = np.asarray(values, dtype=np.float64).ravel()
 
@@ -238,19 +325,30 @@ def build_message(make: Factory, name: str, stamp_ns: int, values: Sequence[floa
     def joint_names() -> list[str]:
         return list(names) if names is not None else [f"joint_{i}" for i in range(v.size)]
 
-    if name in ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose"):
+    def twist(w: NDArray[Any]) -> Any:
+        V = make("geometry_msgs/msg/Vector3")
+        return make("geometry_msgs/msg/Twist")(
+            linear=V(x=float(w[0]), y=float(w[1]), z=float(w[2])),
+            angular=V(x=float(w[3]), y=float(w[4]), z=float(w[5])))
+
+    if name in ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose", ODOMETRY):
         q = v[3:7] if v.size >= 7 else np.array([0.0, 0.0, 0.0, 1.0])
         pose = make("geometry_msgs/msg/Pose")(
             position=make("geometry_msgs/msg/Point")(x=float(v[0]), y=float(v[1]),
                                                       z=float(v[2])),
             orientation=make("geometry_msgs/msg/Quaternion")(
                 x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+        if name == ODOMETRY:
+            cov = np.zeros(36)
+            return make(name)(
+                header=header(), child_frame_id="base_link",
+                pose=make("geometry_msgs/msg/PoseWithCovariance")(pose=pose,
+                                                                  covariance=seq(cov)),
+                twist=make("geometry_msgs/msg/TwistWithCovariance")(twist=twist(np.zeros(6)),
+                                                                    covariance=seq(cov)))
         return pose if name.endswith("/Pose") else make(name)(header=header(), pose=pose)
     if name in ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist"):
-        V = make("geometry_msgs/msg/Vector3")
-        tw = make("geometry_msgs/msg/Twist")(
-            linear=V(x=float(v[0]), y=float(v[1]), z=float(v[2])),
-            angular=V(x=float(v[3]), y=float(v[4]), z=float(v[5])))
+        tw = twist(v)
         return tw if name.endswith("/Twist") else make(name)(header=header(), twist=tw)
     if name == JOINT_STATE:
         empty = np.empty(0)
@@ -262,12 +360,19 @@ def build_message(make: Factory, name: str, stamp_ns: int, values: Sequence[floa
         return make(name)(layout=layout, data=seq(data) if as_list else data)
     if name in ("std_msgs/msg/Float64", "std_msgs/msg/Float32"):
         return make(name)(data=float(v[0]))
-    if name == "trajectory_msgs/msg/JointTrajectory":
+    if name == JOINT_TRAJECTORY:
         empty = np.empty(0)
-        dur = make("builtin_interfaces/msg/Duration")(sec=0, nanosec=0)
-        pt = make("trajectory_msgs/msg/JointTrajectoryPoint")(
-            positions=seq(v), velocities=seq(empty), accelerations=seq(empty),
-            effort=seq(empty), time_from_start=dur)
-        return make(name)(header=header(), joint_names=joint_names(), points=[pt])
+        offsets = [0.0] if points_s is None else [float(x) for x in points_s]
+        rows = v.reshape(len(offsets), -1)
+        pts = []
+        for off, row in zip(offsets, rows):
+            sec, nsec = divmod(int(round(off * 1e9)), 1_000_000_000)
+            pts.append(make("trajectory_msgs/msg/JointTrajectoryPoint")(
+                positions=seq(row), velocities=seq(empty), accelerations=seq(empty),
+                effort=seq(empty),
+                time_from_start=make("builtin_interfaces/msg/Duration")(sec=sec,
+                                                                        nanosec=nsec)))
+        v = rows[0]
+        return make(name)(header=header(), joint_names=joint_names(), points=pts)
     raise WriterError(f"cannot build messages of type {name}; supported: "
                       f"{', '.join(sorted(MSG_TYPES))}")

@@ -19,7 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ReaderError
-from .msgtypes import MSG_TYPES, Field, header_ns, values_of
+from .msgtypes import (MSG_TYPES, Field, elements_of, expand_paths, header_ns, names_of,
+                       values_of, wildcard)
 
 __all__ = ["RawBatch", "Decoded", "BatchDecoder"]
 
@@ -68,6 +69,7 @@ class Layout:
     leaves: dict[str, Leaf] = field(default_factory=dict)
     lengths: list[int] = field(default_factory=list)            # offsets of u32 lengths
     strings: dict[str, tuple[int, int, tuple[str, ...]]] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)       # elements of each sequence
 
 
 def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
@@ -90,15 +92,17 @@ def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
             raise _Mismatch("short")
         return int.from_bytes(data[pos:pos + 4], "little")
 
-    def string(pos: int) -> tuple[int, str]:
+    def string(pos: int, path: str = "") -> tuple[int, str]:
         pos = align(pos, 4)
         n = u32(pos)
         lay.lengths.append(pos)
         end = pos + 4 + n
         if end > len(data):
             raise _Mismatch("short")
-        text = data[pos + 4:end - (0 if ros1 else 1)]
-        return end, text.decode("utf-8", "replace")
+        text = data[pos + 4:end - (0 if ros1 else 1)].decode("utf-8", "replace")
+        if path:
+            lay.strings[path] = (pos, end, (text,))
+        return end, text
 
     def strings(pos: int, n: int, path: str) -> int:
         start, names = pos, []
@@ -123,7 +127,7 @@ def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
             path = prefix + fname
             if nt == N.BASE:
                 if detail[0] == "string":
-                    pos, _ = string(pos)
+                    pos, _ = string(pos, path)
                 else:
                     pos = numbers(pos, detail[0], -1, path)
             elif nt == N.NAME:
@@ -137,6 +141,7 @@ def _plan(ts: Any, typename: str, raw: NDArray[np.uint8], ros1: bool) -> Layout:
                     pos += 4
                     if length > len(data):
                         raise _Mismatch("count")
+                lay.counts[path] = length
                 if sub[0] == N.BASE and sub[1][0] == "string":
                     pos = strings(pos, length, path)
                 elif sub[0] == N.BASE:
@@ -182,6 +187,7 @@ class Decoded(NamedTuple):
     values: list[FloatArray]
     names: list[tuple[str, ...] | None]
     fallback: int
+    elements: tuple[int, ...] = ()      # per group: elements a ``[*]`` field runs over
 
 
 class BatchDecoder:
@@ -200,7 +206,7 @@ class BatchDecoder:
         self.names_path = MSG_TYPES[typename].names_path if typename in MSG_TYPES else ""
         self._deser = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
 
-    def _one(self, data: bytes) -> tuple[int, FloatArray, tuple[str, ...] | None]:
+    def _one(self, data: bytes) -> tuple[int, FloatArray, tuple[str, ...] | None, int]:
         try:
             msg = self._deser(data, self.typename)
         except self.errors as err:
@@ -210,12 +216,13 @@ class BatchDecoder:
         try:
             ns = header_ns(msg) if self.stamped else 0
             row = values_of(msg, self.field)
-            names = tuple(getattr(msg, self.names_path)) if self.names_path else None
+            names = names_of(msg, self.names_path) if self.names_path else None
+            count = elements_of(msg, self.field.paths)
         except (AttributeError, TypeError, ValueError) as err:
             raise ReaderError(f"a message does not have the layout of {self.typename} "
                               f"({type(err).__name__}: {err}); is the bag's type table "
                               f"damaged?") from err
-        return ns, row, names
+        return ns, row, names, count
 
     def _field_cols(self, mat: NDArray[np.uint8], lay: Layout) -> FloatArray:
         cols = self._paths(mat, lay, self.field.paths)
@@ -227,6 +234,11 @@ class BatchDecoder:
     def _paths(mat: NDArray[np.uint8], lay: Layout, paths: tuple[str, ...]) -> FloatArray:
         if not paths:   # a field without numbers (an episode marker): one constant
             return np.zeros((len(mat), 1))
+        head = wildcard(paths)
+        if head:
+            paths = expand_paths(paths, lay.counts.get(head, 0))
+            if not paths:
+                return np.empty((len(mat), 0))
         parts = []
         for p in paths:
             leaf = lay.leaves.get(p)
@@ -241,6 +253,7 @@ class BatchDecoder:
         rows: list[IntArray] = []
         values: list[FloatArray] = []
         names: list[tuple[str, ...] | None] = []
+        elements: list[int] = []
         slow: list[int] = []
         buf, starts = batch.buf, batch.starts
         order = np.argsort(batch.sizes, kind="stable")
@@ -265,11 +278,9 @@ class BatchDecoder:
             # every length field, the name list and the encapsulation bytes as in row 0
             group_names = None
             spans = [(off, off + 4) for off in lay.lengths]
-            if self.names_path and self.names_path in lay.strings:
-                a, b, group_names = lay.strings[self.names_path]
-                spans.append((a, b))
-            elif self.names_path:
-                group_names = ()
+            if self.names_path:
+                group_names, name_spans = _names(lay, self.names_path)
+                spans.extend(name_spans)
             if not self.ros1:
                 spans.append((0, 2))
             same = np.ones(len(idx), dtype=bool)
@@ -286,7 +297,7 @@ class BatchDecoder:
                     + _columns(m, nsec)[:, 0].astype(np.int64)
                 stamp[keep] = s
             # the first message checked against rosbags' own decoding
-            ns0, row0, names0 = self._one(m[0].tobytes())
+            ns0, row0, names0, count0 = self._one(m[0].tobytes())
             if (self.stamped and ns0 != stamp[keep[0]]) or row0.shape != vals[0].shape \
                     or not np.array_equal(row0, vals[0], equal_nan=True) \
                     or (self.names_path and names0 != group_names):
@@ -295,12 +306,30 @@ class BatchDecoder:
             rows.append(keep)
             values.append(vals)
             names.append(group_names)
+            elements.append(count0)
         if self.one_by_one:
             slow = list(range(n))
         for i in sorted(slow):
-            ns, row, nm = self._one(buf[starts[i]:starts[i] + batch.sizes[i]].tobytes())
+            ns, row, nm, count = self._one(buf[starts[i]:starts[i] + batch.sizes[i]].tobytes())
             stamp[i] = ns
             rows.append(np.array([i], dtype=np.int64))
             values.append(row.reshape(1, -1))
             names.append(nm)
-        return Decoded(stamp, rows, values, names, len(slow))
+            elements.append(count)
+        return Decoded(stamp, rows, values, names, len(slow), tuple(elements))
+
+
+def _names(lay: Layout, names_path: str) -> tuple[tuple[str, ...], list[tuple[int, int]]]:
+    """The strings at ``names_path`` in a planned layout and their byte spans (the rows of a
+    group must repeat them byte for byte); () when the layout has none."""
+    paths = names_path.split(",")
+    head = wildcard(paths)
+    out: list[str] = []
+    spans: list[tuple[int, int]] = []
+    for p in expand_paths(paths, lay.counts.get(head, 0) if head else 1):
+        if p not in lay.strings:
+            return (), spans
+        a, b, texts = lay.strings[p]
+        out.extend(texts)
+        spans.append((a, b))
+    return tuple(out), spans
