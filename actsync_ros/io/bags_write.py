@@ -13,12 +13,13 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from numpy.typing import NDArray
 
 from .errors import WriterError
-from .msgtypes import build_message
+from .msgtypes import CONTROLLER_STATE, TF_MESSAGE, build_message
 
-__all__ = ["CONTAINERS", "BagWriter", "write_bag", "make_message"]
+__all__ = ["CONTAINERS", "BagWriter", "write_bag", "make_message", "CONTROLLER_STATE_MSG"]
 
 #: container name -> (ROS 1?, rosbag2 storage plugin name or None)
 CONTAINERS: dict[str, tuple[bool, str | None]] = {
@@ -29,10 +30,34 @@ CONTAINERS: dict[str, tuple[bool, str | None]] = {
 }
 
 
-def _typestore(ros1: bool) -> Any:
-    from rosbags.typesys import Stores, get_typestore
+#: control_msgs/JointTrajectoryControllerState as each ROS release defines it (neither is in
+#: rosbags' built-in type stores; a bag carries the definition it was written with)
+CONTROLLER_STATE_MSG = {
+    False: """std_msgs/Header header
+string[] joint_names
+trajectory_msgs/JointTrajectoryPoint reference
+trajectory_msgs/JointTrajectoryPoint feedback
+trajectory_msgs/JointTrajectoryPoint error
+trajectory_msgs/JointTrajectoryPoint output
+string[] multi_dof_joint_names
+""",
+    True: """std_msgs/Header header
+string[] joint_names
+trajectory_msgs/JointTrajectoryPoint desired
+trajectory_msgs/JointTrajectoryPoint actual
+trajectory_msgs/JointTrajectoryPoint error
+"""}
 
-    return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
+
+def _typestore(ros1: bool) -> Any:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
+    ts.register(get_types_from_msg(CONTROLLER_STATE_MSG[ros1], CONTROLLER_STATE))
+    if TF_MESSAGE not in ts.types:
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                       TF_MESSAGE))
+    return ts
 
 
 def make_message(ts: Any, msgtype: str, stamp_ns: int, values: Sequence[float] | NDArray[Any],
@@ -99,6 +124,60 @@ class BagWriter:
     def message(self, msgtype: str, stamp_ns: int, values: Sequence[float] | NDArray[Any],
                 names: Sequence[str] | None = None) -> Any:
         return make_message(self.typestore, msgtype, stamp_ns, values, self.ros1, names)
+
+    def _header(self, stamp_ns: int, frame_id: str = "") -> Any:
+        T = self.typestore.types
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        if self.ros1:
+            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame_id)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+    def tf_message(self, transforms: Sequence[tuple[int, str, str, Sequence[float]]]) -> Any:
+        """A tf2_msgs/TFMessage of (stamp ns, parent, child, pose): pose is translation xyz,
+        optionally followed by the rotation quaternion xyzw (identity if absent)."""
+        T = self.typestore.types
+        V, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+        out = []
+        for stamp, parent, child, pose in transforms:
+            p = [float(x) for x in pose]
+            q = p[3:7] if len(p) >= 7 else [0.0, 0.0, 0.0, 1.0]
+            out.append(T["geometry_msgs/msg/TransformStamped"](
+                header=self._header(stamp, parent), child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=V(x=p[0], y=p[1], z=p[2]),
+                    rotation=Q(x=q[0], y=q[1], z=q[2], w=q[3]))))
+        return T[TF_MESSAGE](transforms=out)
+
+    def controller_state(self, stamp_ns: int, names: Sequence[str],
+                         reference: Sequence[float] | NDArray[Any],
+                         feedback: Sequence[float] | NDArray[Any]) -> Any:
+        """A control_msgs JointTrajectoryControllerState in this container's layout (ROS 2
+        reference/feedback/error/output, ROS 1 desired/actual/error)."""
+        T = self.typestore.types
+        z = np.zeros(0)
+
+        def pt(q: Any) -> Any:
+            return T["trajectory_msgs/msg/JointTrajectoryPoint"](
+                positions=np.asarray(q, dtype=np.float64), velocities=z, accelerations=z,
+                effort=z, time_from_start=T["builtin_interfaces/msg/Duration"](sec=0,
+                                                                               nanosec=0))
+        ref, fb = np.asarray(reference, dtype=np.float64), np.asarray(feedback, dtype=np.float64)
+        err = ref - fb if ref.shape == fb.shape else z
+        if self.ros1:
+            return T[CONTROLLER_STATE](header=self._header(stamp_ns), joint_names=list(names),
+                                       desired=pt(ref), actual=pt(fb), error=pt(err))
+        return T[CONTROLLER_STATE](header=self._header(stamp_ns), joint_names=list(names),
+                                   reference=pt(ref), feedback=pt(fb), error=pt(err),
+                                   output=pt(z), multi_dof_joint_names=[])
+
+    def trajectory(self, stamp_ns: int, names: Sequence[str],
+                   points: Sequence[tuple[float, Sequence[float]]]) -> Any:
+        """A trajectory_msgs/JointTrajectory of (time_from_start s, positions) points."""
+        return build_message(lambda name: self.typestore.types[name],
+                             "trajectory_msgs/msg/JointTrajectory", stamp_ns,
+                             np.array([p for _, p in points], dtype=np.float64), ros1=self.ros1,
+                             names=names, points_s=[t for t, _ in points])
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         try:
