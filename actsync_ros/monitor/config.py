@@ -18,7 +18,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from ..core import AuditConfig, ConfigError
-from .messages import MESSAGE_TYPES, field_choices
+from .messages import MESSAGE_TYPES, SHARED_TOPIC_TYPES, field_choices
 
 __all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULTS",
            "SESSION_DEFAULTS", "IGNORED_PARAMETERS", "AUDIT_PARAMETERS", "LIVE_AUDIT"]
@@ -203,7 +203,8 @@ def _check_session(s: SessionConfig) -> None:
         if fld and fld not in field_choices(mtype):
             raise ConfigError(f"parameter {s.name}.{role}_field: {fld!r} is not a field of "
                               f"{mtype}; choose one of {', '.join(field_choices(mtype))}")
-    if s.state_topic == s.command_topic:
+    if s.state_topic == s.command_topic and not (
+            s.state_type == s.command_type and s.state_type in SHARED_TOPIC_TYPES):
         raise ConfigError(f"session {s.name}: state_topic and command_topic are the same topic")
     if s.control_period_s < 0:
         raise ConfigError(f"parameter {s.name}.control_period_s must be >= 0 (0 = infer), "

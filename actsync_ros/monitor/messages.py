@@ -11,9 +11,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..io.msgtypes import FIELD_ALIASES, MSG_TYPES, field_of, values_of
+from ..io.msgtypes import (CONTROLLER_STATE, FIELD_ALIASES, JOINT_TRAJECTORY, MSG_TYPES,
+                           ODOMETRY, TF_MESSAGE, Field, elements_of, field_of, values_of)
 
-__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor"]
+__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "rows_extractor",
+           "SHARED_TOPIC_TYPES"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
@@ -34,7 +36,11 @@ def _kind(name: str) -> MessageKind:
 MESSAGE_TYPES: dict[str, MessageKind] = {n: _kind(n) for n in (
     "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose",
     "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist",
-    "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray")}
+    "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray", ODOMETRY,
+    JOINT_TRAJECTORY, TF_MESSAGE, CONTROLLER_STATE)}
+#: types whose one topic may carry both the state and the commands of a session
+SHARED_TOPIC_TYPES = (CONTROLLER_STATE,)
+Rows = Callable[[Any], list[tuple[float, FloatArray]]]
 
 
 def field_choices(type_name: str) -> tuple[str, ...]:
@@ -48,3 +54,24 @@ def extractor(type_name: str, field: str = "", role: str = "state") -> Extract:
     (as in the bag reader)."""
     _, fld = field_of(type_name, "?", field or None, role)
     return lambda m: values_of(m, fld)
+
+
+def rows_extractor(type_name: str, field: str = "", role: str = "state") -> Rows:
+    """message -> its rows as (offset from the stamp in seconds, numbers): one row at 0 for
+    most types; a trajectory gives one row per point at its ``time_from_start`` (as the bag
+    reader does)."""
+    t = MSG_TYPES[type_name]
+    _, fld = field_of(type_name, "?", field or None, role)
+    if not t.row_time:
+        return lambda m: [(0.0, values_of(m, fld))]
+    timed = Field(t.row_time + fld.paths, t.row_time + fld.fallback if fld.fallback else ())
+
+    def rows(m: Any) -> list[tuple[float, FloatArray]]:
+        n = elements_of(m, timed.paths)
+        row = values_of(m, timed)
+        if n == 0 or row.size % n:
+            return [(0.0, np.empty(0))]
+        pts = row.reshape(n, -1)
+        return [(float(p[0]) + 1e-9 * float(p[1]), p[2:]) for p in pts]
+
+    return rows

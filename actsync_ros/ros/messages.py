@@ -9,10 +9,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..monitor.messages import MESSAGE_TYPES, MessageKind, extractor, field_choices
+from ..core import ConfigError
+from ..monitor.messages import (MESSAGE_TYPES, MessageKind, extractor, field_choices,
+                                rows_extractor)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "ros_class",
-           "extractor", "header_stamp"]
+           "extractor", "rows_extractor", "header_stamp"]
 
 
 def ros_class(type_name: str) -> Any:
@@ -22,8 +24,17 @@ def ros_class(type_name: str) -> Any:
 
 
 def message_class(type_name: str) -> type:
+    """The rclpy class; ConfigError naming the package when its Python package is missing."""
     kind = MESSAGE_TYPES[type_name]
-    return getattr(importlib.import_module(kind.module), kind.cls)  # type: ignore[no-any-return]
+    try:
+        module = importlib.import_module(kind.module)
+    except ImportError:
+        pkg = kind.module.split(".")[0]
+        raise ConfigError(f"message type {type_name} needs the ROS 2 Python package {pkg}, "
+                          f"which is not installed (pip install "
+                          f"ros-jazzy-{pkg.replace('_', '-')}, or source a ROS 2 "
+                          f"installation that has it)") from None
+    return getattr(module, kind.cls)  # type: ignore[no-any-return]
 
 
 def header_stamp(msg: Any) -> float | None:

@@ -28,7 +28,7 @@ from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, p
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
-from .messages import extractor, header_stamp, message_class
+from .messages import header_stamp, message_class, rows_extractor
 from .qos import OUTPUT_QOS, input_qos
 from .shutdown import stop_quietly
 
@@ -90,7 +90,7 @@ class MonitorNode(Node):  # type: ignore[misc]
                      s.command_qos)):
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
-                    self._callback(mon, role, extractor(mtype, fld, role)),
+                    self._callback(mon, role, rows_extractor(mtype, fld, role)),
                     input_qos(qos, self.config.qos_depth)))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
@@ -117,7 +117,7 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if f"{s.name}.{k}" not in given:
                     self.declare_parameter(f"{s.name}.{k}", v)
 
-    def _callback(self, mon: SessionMonitor, role: str, extract: Any) -> Any:
+    def _callback(self, mon: SessionMonitor, role: str, rows: Any) -> Any:
         clock = self.get_clock()
         last_seq = [0]
 
@@ -136,7 +136,9 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if recv <= 0.0:     # use_sim_time before the first /clock message: no time
                     mon.unclocked(role)
                     return
-            mon.ingest(role, stamp, extract(msg), recv, time.monotonic())
+            for offset, x in rows(msg):   # several rows: a trajectory's points
+                mon.ingest(role, None if stamp is None else stamp + offset, x, recv + offset,
+                           time.monotonic())
 
         return on_message
 

@@ -142,16 +142,17 @@ class Running(NamedTuple):
 
 
 @contextlib.contextmanager
-def running_monitor(params: Sequence[Any], helper_name: str) -> Iterator[Running]:
-    """A MonitorNode with ``params`` and a helper node spinning in one executor of their own
-    context; stopped, destroyed and shut down on exit."""
+def running_monitor(params: Sequence[Any], helper_name: str,
+                    args: Sequence[str] | None = None) -> Iterator[Running]:
+    """A MonitorNode with ``params`` (and ROS ``args``, e.g. a params file) and a helper node
+    spinning in one executor of their own context; stopped, destroyed and shut down on exit."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from actsync_ros.ros.monitor import MonitorNode
 
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rclpy.init(context=ctx, args=None if args is None else ["test", *args])
     monitor = MonitorNode(context=ctx, parameter_overrides=list(params))
     helper = rclpy.create_node(helper_name, context=ctx)
     collector = Collector(helper)
