@@ -43,7 +43,7 @@ def test_integer_values_for_float_parameters_are_accepted() -> None:
     ({"max_shift": 2.5}, r"max_shift expects an integer, got 2.5"),
     ({"tau": 1.5}, r"tau expects a finite number >= 0 and < 1, got 1.5"),
     ({"estimator": "magic"}, r"estimator must be one of"),
-    ({"arm.state_type": "nav_msgs/msg/Odometry"}, r"unsupported message type 'nav_msgs/msg/Od"),
+    ({"arm.state_type": "sensor_msgs/msg/Imu"}, r"unsupported message type .sensor_msgs/msg/Imu"),
     ({"arm.state_field": "velocity"}, r"'velocity' is not a field of geometry_msgs/msg/Pose"),
     ({"arm.state_qos": "fast"}, r"arm.state_qos must be sensor_data or reliable"),
     ({"arm.control_period_s": -0.1}, r"control_period_s must be >= 0"),
