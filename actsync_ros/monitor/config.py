@@ -18,7 +18,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from ..core import AuditConfig, ConfigError
-from .messages import MESSAGE_TYPES, SHARED_TOPIC_TYPES, field_choices
+from .messages import BAG_ONLY_TYPES, MESSAGE_TYPES, SHARED_TOPIC_TYPES, field_choices
 
 __all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULTS",
            "SESSION_DEFAULTS", "IGNORED_PARAMETERS", "AUDIT_PARAMETERS", "LIVE_AUDIT"]
@@ -196,6 +196,9 @@ def _check_session(s: SessionConfig) -> None:
         mtype = getattr(s, f"{role}_type")
         if not topic:
             raise ConfigError(f"parameter {s.name}.{role}_topic is empty")
+        if mtype in BAG_ONLY_TYPES:
+            raise ConfigError(f"parameter {s.name}.{role}_type: {mtype}: "
+                              f"{BAG_ONLY_TYPES[mtype]}")
         if mtype not in MESSAGE_TYPES:
             raise ConfigError(f"parameter {s.name}.{role}_type: unsupported message type "
                               f"{mtype!r}; supported: {', '.join(MESSAGE_TYPES)}")

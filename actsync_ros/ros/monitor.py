@@ -48,10 +48,13 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
   sessions                 list of session names, e.g. ["arm"]
   NAME.state_topic         state topic of session NAME, e.g. /arm/eef_pose
   NAME.state_type          geometry_msgs/msg/PoseStamped | sensor_msgs/msg/JointState |
-                           std_msgs/msg/Float64MultiArray
-  NAME.command_topic       command topic, e.g. /arm/cmd
+                           std_msgs/msg/Float64MultiArray | nav_msgs/msg/Odometry |
+                           control_msgs/msg/JointTrajectoryControllerState
+  NAME.command_topic       command topic, e.g. /arm/cmd (may be the state topic for a
+                           controller state: feedback is the state, reference the commands)
   NAME.command_type        geometry_msgs/msg/TwistStamped | std_msgs/msg/Float64MultiArray |
-                           sensor_msgs/msg/JointState
+                           sensor_msgs/msg/JointState | geometry_msgs/msg/Twist (receive
+                           time) | trajectory_msgs/msg/JointTrajectory (every point)
   NAME.control_period_s    control period in seconds (0 = infer from the command stream)
   NAME.state_field, NAME.command_field, NAME.state_qos, NAME.command_qos, NAME.robot
                            optional (see config/monitor.yaml)

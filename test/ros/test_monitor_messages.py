@@ -147,27 +147,36 @@ def test_latency_is_found_live(run, session) -> None:
     assert (d["command_stamp_source"], d["state_stamp_source"]) == (want, "header")
 
 
-@pytest.mark.parametrize("type_name,package", [
-    ("tf2_msgs/msg/TFMessage", "tf2_msgs"),
-    ("control_msgs/msg/JointTrajectoryControllerState", "control_msgs")])
-def test_missing_message_package_is_one_line(tmp_path, type_name, package) -> None:
-    try:
-        __import__(package + ".msg")
-        pytest.skip(f"{package} is installed here")
-    except ImportError:
-        pass
-    state = "/tf:base->tool" if package == "tf2_msgs" else "/ctrl/controller_state"
+def _node_exit(tmp_path: Path, session: str) -> subprocess.CompletedProcess[str]:
     params = tmp_path / "p.yaml"
-    params.write_text(f"""actsync_monitor:
-  ros__parameters:
-    sessions: ["s"]
-    s.state_topic: "{state}"
-    s.state_type: {type_name}
-    s.command_topic: {"/arm/cmd" if package == "tf2_msgs" else state}
-    s.command_type: {"geometry_msgs/msg/TwistStamped" if package == "tf2_msgs" else type_name}
-""")
-    r = subprocess.run([str(BIN / "actsync"), "monitor", "--ros-args", "--params-file",
-                        str(params)], capture_output=True, text=True, timeout=120)
+    params.write_text(f"actsync_monitor:\n  ros__parameters:\n    sessions: [\"s\"]\n{session}")
+    return subprocess.run([str(BIN / "actsync"), "monitor", "--ros-args", "--params-file",
+                           str(params)], capture_output=True, text=True, timeout=120)
+
+
+def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> None:
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and package in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert all(w in lines[0] for w in words), lines[0]
+
+
+def test_controller_state_without_its_package_is_one_line(tmp_path) -> None:
+    try:
+        __import__("control_msgs.msg")
+        pytest.skip("control_msgs is installed here")
+    except ImportError:
+        pass
+    ctrl = "control_msgs/msg/JointTrajectoryControllerState"
+    r = _node_exit(tmp_path, "    s.state_topic: /c/controller_state\n"
+                             f"    s.state_type: {ctrl}\n"
+                             "    s.command_topic: /c/controller_state\n"
+                             f"    s.command_type: {ctrl}\n")
+    _one_line(r, "control_msgs", "not installed")
+
+
+def test_tf_state_live_says_to_use_bags(tmp_path) -> None:
+    r = _node_exit(tmp_path, "    s.state_topic: /tf\n    s.state_type: tf2_msgs/msg/TFMessage\n"
+                             "    s.command_topic: /arm/cmd\n"
+                             "    s.command_type: geometry_msgs/msg/TwistStamped\n")
+    _one_line(r, "tf2_msgs/msg/TFMessage", "--state-topic /tf:BASE->TIP")
