@@ -4,8 +4,13 @@
 # --state-topic / --action-topic override `state` / `action` (both accept TOPIC or TOPIC:FIELD;
 # --state-topic also takes several topics separated by commas).
 # Every key is optional; without `state`/`action` the topics are picked by message type when
-# that is unambiguous (PoseStamped, else JointState, else Float64MultiArray for the state;
-# TwistStamped or JointTrajectory, else Float64MultiArray for the commands).
+# that is unambiguous (PoseStamped, else JointState, else Odometry, else Float64MultiArray for
+# the state; TwistStamped or JointTrajectory, else Twist, else Float64MultiArray for the
+# commands; a bag whose only state is one control_msgs JointTrajectoryControllerState topic
+# takes its feedback as the state and its reference as the commands).
+# Other state streams: nav_msgs/Odometry (position | orientation | pose | twist), a TF chain
+# (topic: /tf, field: BASE->TIP, or BASE->TIP:pose; /tf_static is read too), a controller
+# state (field: feedback; its `reference` field as the action).
 bags:
   state:                          # one or more state streams, resampled onto the command grid
     - topic: /arm/eef_pose        # geometry_msgs/PoseStamped: position | orientation | pose
@@ -17,8 +22,9 @@ bags:
   action:                         # the command stream; its median interval is the period
     topic: /arm/cmd               # TwistStamped: linear+angular | linear | angular
     field: linear+angular         # Float64MultiArray: data; JointState: position_or_velocity |
-                                  # position | velocity; JointTrajectory (first point):
-                                  # positions | velocities | accelerations
+                                  # position | velocity; JointTrajectory (every point at
+                                  # stamp + time_from_start): positions | velocities |
+                                  # accelerations; Twist (unstamped: log time): as above
   gripper:                        # optional separate gripper command, appended to the action
     topic: /arm/gripper_cmd       # std_msgs/Float64 or any command type above
   sim_state_topic: null           # Float64MultiArray of the flattened MuJoCo state -> `states`
