@@ -66,6 +66,27 @@ def _serialized(tpl, stamps_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
     return m
 
 
+def _until_size(writers: dict, size_mb: float, setup, one_round) -> None:
+    """Open the writers, ``setup(c, writer)`` each, call ``one_round()`` until the first bag
+    reaches ``size_mb``, close them (a failure closes them without keeping the bags)."""
+    first = next(iter(writers))
+    try:
+        for c, w in writers.items():
+            w.__enter__()
+            setup(c, w)
+        while True:
+            one_round()
+            tmp = writers[first]._tmp  # noqa: SLF001 - the bag being written
+            if tmp is not None and _size(tmp) >= size_mb * 1e6:
+                break
+    except BaseException:
+        for w in writers.values():
+            w.__exit__(RuntimeError, None, None)
+        raise
+    for w in writers.values():
+        w.__exit__(None, None, None)
+
+
 def write_bench_bags(paths: dict[str, Path], size_mb: float, latency_frames: int = 3,
                      seed: int = 0) -> dict:
     """The same recording into each container; stops when the first reaches ``size_mb``.
@@ -76,49 +97,42 @@ def write_bench_bags(paths: dict[str, Path], size_mb: float, latency_frames: int
     rng = np.random.default_rng(seed)
     period, sub, t0 = 0.05, 50, 100.0
     writers = {c: BagWriter(p, c) for c, p in paths.items()}
-    n_state = n_cmd = 0
-    try:
-        tpls = {}
+    n = {"state": 0, "cmd": 0, "t0": t0}
+    tpls = {}
+
+    def setup(c: str, w) -> None:
+        w.add_topic(STATE, JOINTS)
+        w.add_topic(CMD, TWIST)
+        tpls[c] = (_template(w, JOINTS, 7), _template(w, TWIST, 6))
+
+    def one_round() -> None:
+        k = int(rng.integers(140, 180))
+        a = np.zeros((k, 6))
+        for j in range(1, k):
+            a[j] = 0.85 * a[j - 1] + 0.25 * rng.normal(size=6)
+        a = np.clip(a, -1, 1)
+        q0 = rng.uniform(-0.5, 0.5, 7)
+        dq = 0.02 / sub * np.tanh(1.5 * a[:, [0, 1, 2, 3, 4, 5, 0]])
+        steps = np.repeat(dq, sub, axis=0) + rng.normal(0, 1e-6, (k * sub, 7))
+        q = q0 + np.cumsum(steps, axis=0) - steps
+        t = n["t0"]
+        ts = np.rint((t + np.arange(k * sub) * period / sub) * 1e9).astype(np.int64)
+        tc = np.rint((t + (np.arange(k) + latency_frames) * period) * 1e9).astype(np.int64)
+        order = np.argsort(np.r_[ts, tc], kind="stable")
         for c, w in writers.items():
-            w.__enter__()
-            w.add_topic(STATE, JOINTS)
-            w.add_topic(CMD, TWIST)
-            tpls[c] = (_template(w, JOINTS, 7), _template(w, TWIST, 6))
-        first = next(iter(paths))
-        while True:
-            n = int(rng.integers(140, 180))
-            a = np.zeros((n, 6))
-            for j in range(1, n):
-                a[j] = 0.85 * a[j - 1] + 0.25 * rng.normal(size=6)
-            a = np.clip(a, -1, 1)
-            q0 = rng.uniform(-0.5, 0.5, 7)
-            dq = 0.02 / sub * np.tanh(1.5 * a[:, [0, 1, 2, 3, 4, 5, 0]])
-            steps = np.repeat(dq, sub, axis=0) + rng.normal(0, 1e-6, (n * sub, 7))
-            q = q0 + np.cumsum(steps, axis=0) - steps
-            ts = np.rint((t0 + np.arange(n * sub) * period / sub) * 1e9).astype(np.int64)
-            tc = np.rint((t0 + (np.arange(n) + latency_frames) * period) * 1e9).astype(np.int64)
-            order = np.argsort(np.r_[ts, tc], kind="stable")
-            for c, w in writers.items():
-                ms = _serialized(tpls[c][0], ts, q)
-                mc = _serialized(tpls[c][1], tc, a)
-                rows = [(STATE, int(ts[i]), ms[i]) for i in range(len(ts))] + \
-                       [(CMD, int(tc[i]), mc[i]) for i in range(len(tc))]
-                for k in order:
-                    topic, ns, m = rows[k]
-                    w.write_raw(topic, ns, m.tobytes())
-            n_cmd += n
-            n_state += n * sub
-            t0 += n * period + 1.0
-            tmp = writers[first]._tmp  # noqa: SLF001 - the bag being written
-            if tmp is not None and _size(tmp) >= size_mb * 1e6:
-                break
-    except BaseException:
-        for w in writers.values():
-            w.__exit__(RuntimeError, None, None)
-        raise
-    for w in writers.values():
-        w.__exit__(None, None, None)
-    return {"state_messages": n_state, "command_messages": n_cmd,
+            ms = _serialized(tpls[c][0], ts, q)
+            mc = _serialized(tpls[c][1], tc, a)
+            rows = [(STATE, int(ts[i]), ms[i]) for i in range(len(ts))] + \
+                   [(CMD, int(tc[i]), mc[i]) for i in range(len(tc))]
+            for i in order:
+                topic, ns, m = rows[i]
+                w.write_raw(topic, ns, m.tobytes())
+        n["cmd"] += k
+        n["state"] += k * sub
+        n["t0"] = t + k * period + 1.0
+
+    _until_size(writers, size_mb, setup, one_round)
+    return {"state_messages": n["state"], "command_messages": n["cmd"],
             "bytes": {c: _size(p) for c, p in paths.items()}}
 
 
@@ -177,104 +191,99 @@ def write_message_bags(setup: str, paths: dict[str, Path], size_mb: float, late:
     topics = SETUPS[setup][0]
     writers = {c: BagWriter(p, c) for c, p in paths.items()}
     counts = dict.fromkeys(topics, 0)
-    try:
-        tpls: dict[str, dict[str, tuple]] = {}
+    tpls: dict[str, dict[str, tuple]] = {}
+    first = next(iter(paths))
+    state = {"t0": t0}
+
+    def setup_one(c: str, w) -> None:
+        for t, typ in topics.items():
+            w.add_topic(t, typ)
+        z6, z7 = np.zeros(6), np.zeros(7)
+        tp = {}
+        if setup == "odometry":
+            tp["/odom"] = _patcher(w, w.message("nav_msgs/msg/Odometry", 1, np.zeros(3)))
+            tp["/cmd_vel"] = _patcher(w, w.message("geometry_msgs/msg/Twist", 0, z6))
+        elif setup == "tf":
+            tp["/tf"] = _patcher(w, w.tf_message([(1, "link", "wrist", [0, 0, 0]),
+                                                  (1, "wrist", "tool", [0, 0, 0.05])]))
+            tp["/arm/cmd"] = _patcher(w, w.message(TWIST, 1, z6))
+            w.write("/tf_static", int(t0 * 1e9) - 1,
+                    w.tf_message([(int(t0 * 1e9), "base", "link", [0.1, 0.0, 0.2])]))
+        elif setup == "controller_state":
+            tp["/arm_controller/controller_state"] = _patcher(
+                w, w.controller_state(1, NAMES, z7, z7))
+        else:
+            tp[STATE] = _patcher(w, w.message(JOINTS, 1, z7, names=NAMES))
+            tp["/arm/joint_trajectory"] = _patcher(
+                w, w.trajectory(1, NAMES, [(i * period, z7) for i in range(5)]))
+        tpls[c] = tp
+
+    def one_round() -> None:
+        t0 = state["t0"]
+        n = int(rng.integers(140, 180)) // 5 * 5
+        a = np.zeros((n, 7))
+        for j in range(1, n):
+            a[j] = 0.85 * a[j - 1] + 0.25 * rng.normal(size=7)
+        a = np.clip(a, -1, 1)
+        x = np.repeat(0.02 / sub * np.tanh(1.5 * a), sub, axis=0)
+        x = rng.uniform(-0.5, 0.5, 7) + np.cumsum(x, axis=0) - x
+        ts = np.rint((t0 + np.arange(n * sub) * period / sub) * 1e9).astype(np.int64)
+        tk = np.rint((t0 + np.arange(n) * period) * 1e9).astype(np.int64)
+        tc = tk + int(late * period * 1e9)
         for c, w in writers.items():
-            w.__enter__()
-            for t, typ in topics.items():
-                w.add_topic(t, typ)
-            z6, z7 = np.zeros(6), np.zeros(7)
-            tp = {}
+            tp = tpls[c]
+            rows: list[tuple[int, str, np.ndarray]] = []
             if setup == "odometry":
-                tp["/odom"] = _patcher(w, w.message("nav_msgs/msg/Odometry", 1, np.zeros(3)))
-                tp["/cmd_vel"] = _patcher(w, w.message("geometry_msgs/msg/Twist", 0, z6))
+                ms = _patched(tp["/odom"], {**_stamp_cols("header.stamp", ts), **{
+                    f"pose.pose.position.{k}": x[:, i] for i, k in enumerate("xyz")}})
+                mc = _patched(tp["/cmd_vel"], {
+                    f"{g}.{k}": a[:, 3 * gi + i] for gi, g in enumerate(("linear",
+                                                                          "angular"))
+                    for i, k in enumerate("xyz")})
+                rows = [(int(t), "/odom", m) for t, m in zip(ts, ms)] + \
+                    [(int(t), "/cmd_vel", m) for t, m in zip(tc, mc)]
             elif setup == "tf":
-                tp["/tf"] = _patcher(w, w.tf_message([(1, "link", "wrist", [0, 0, 0]),
-                                                      (1, "wrist", "tool", [0, 0, 0.05])]))
-                tp["/arm/cmd"] = _patcher(w, w.message(TWIST, 1, z6))
-                w.write("/tf_static", int(t0 * 1e9) - 1,
-                        w.tf_message([(int(t0 * 1e9), "base", "link", [0.1, 0.0, 0.2])]))
+                cols = {**_stamp_cols("transforms[0].header.stamp", ts),
+                        **_stamp_cols("transforms[1].header.stamp", ts),
+                        **{f"transforms[0].transform.translation.{k}": x[:, i]
+                           for i, k in enumerate("xyz")}}
+                ms = _patched(tp["/tf"], cols)
+                mc = _patched(tp["/arm/cmd"], {**_stamp_cols("header.stamp", tc), **{
+                    f"twist.{g}.{k}": a[:, 3 * gi + i] for gi, g in enumerate(("linear",
+                                                                               "angular"))
+                    for i, k in enumerate("xyz")}})
+                rows = [(int(t), "/tf", m) for t, m in zip(ts, ms)] + \
+                    [(int(t), "/arm/cmd", m) for t, m in zip(tc, mc)]
             elif setup == "controller_state":
-                tp["/arm_controller/controller_state"] = _patcher(
-                    w, w.controller_state(1, NAMES, z7, z7))
+                ref = "desired" if w.ros1 else "reference"
+                fb = "actual" if w.ros1 else "feedback"
+                xs = x[::sub][late:]
+                m = _patched(tp["/arm_controller/controller_state"], {
+                    **_stamp_cols("header.stamp", tk[late:]),
+                    **{f"{ref}.positions#{j}": a[:n - late, j] for j in range(7)},
+                    **{f"{fb}.positions#{j}": xs[:, j] for j in range(7)}})
+                rows = [(int(t), "/arm_controller/controller_state", r)
+                        for t, r in zip(tk[late:], m)]
             else:
-                tp[STATE] = _patcher(w, w.message(JOINTS, 1, z7, names=NAMES))
-                tp["/arm/joint_trajectory"] = _patcher(
-                    w, w.trajectory(1, NAMES, [(i * period, z7) for i in range(5)]))
-            tpls[c] = tp
-        first = next(iter(paths))
-        while True:
-            n = int(rng.integers(140, 180)) // 5 * 5
-            a = np.zeros((n, 7))
-            for j in range(1, n):
-                a[j] = 0.85 * a[j - 1] + 0.25 * rng.normal(size=7)
-            a = np.clip(a, -1, 1)
-            x = np.repeat(0.02 / sub * np.tanh(1.5 * a), sub, axis=0)
-            x = rng.uniform(-0.5, 0.5, 7) + np.cumsum(x, axis=0) - x
-            ts = np.rint((t0 + np.arange(n * sub) * period / sub) * 1e9).astype(np.int64)
-            tk = np.rint((t0 + np.arange(n) * period) * 1e9).astype(np.int64)
-            tc = tk + int(late * period * 1e9)
-            for c, w in writers.items():
-                tp = tpls[c]
-                rows: list[tuple[int, str, np.ndarray]] = []
-                if setup == "odometry":
-                    ms = _patched(tp["/odom"], {**_stamp_cols("header.stamp", ts), **{
-                        f"pose.pose.position.{k}": x[:, i] for i, k in enumerate("xyz")}})
-                    mc = _patched(tp["/cmd_vel"], {
-                        f"{g}.{k}": a[:, 3 * gi + i] for gi, g in enumerate(("linear",
-                                                                              "angular"))
-                        for i, k in enumerate("xyz")})
-                    rows = [(int(t), "/odom", m) for t, m in zip(ts, ms)] + \
-                        [(int(t), "/cmd_vel", m) for t, m in zip(tc, mc)]
-                elif setup == "tf":
-                    cols = {**_stamp_cols("transforms[0].header.stamp", ts),
-                            **_stamp_cols("transforms[1].header.stamp", ts),
-                            **{f"transforms[0].transform.translation.{k}": x[:, i]
-                               for i, k in enumerate("xyz")}}
-                    ms = _patched(tp["/tf"], cols)
-                    mc = _patched(tp["/arm/cmd"], {**_stamp_cols("header.stamp", tc), **{
-                        f"twist.{g}.{k}": a[:, 3 * gi + i] for gi, g in enumerate(("linear",
-                                                                                   "angular"))
-                        for i, k in enumerate("xyz")}})
-                    rows = [(int(t), "/tf", m) for t, m in zip(ts, ms)] + \
-                        [(int(t), "/arm/cmd", m) for t, m in zip(tc, mc)]
-                elif setup == "controller_state":
-                    ref = "desired" if w.ros1 else "reference"
-                    fb = "actual" if w.ros1 else "feedback"
-                    xs = x[::sub][late:]
-                    m = _patched(tp["/arm_controller/controller_state"], {
-                        **_stamp_cols("header.stamp", tk[late:]),
-                        **{f"{ref}.positions#{j}": a[:n - late, j] for j in range(7)},
-                        **{f"{fb}.positions#{j}": xs[:, j] for j in range(7)}})
-                    rows = [(int(t), "/arm_controller/controller_state", r)
-                            for t, r in zip(tk[late:], m)]
-                else:
-                    ms = _patched(tp[STATE], {**_stamp_cols("header.stamp", ts),
-                                              **{f"position#{j}": x[:, j] for j in range(7)}})
-                    k5 = np.arange(0, n, 5)
-                    cols = _stamp_cols("header.stamp", tc[k5])
-                    for i in range(5):
-                        cols.update({f"points[{i}].positions#{j}": a[k5 + i, j]
-                                     for j in range(7)})
-                    mc = _patched(tp["/arm/joint_trajectory"], cols)
-                    rows = [(int(t), STATE, m) for t, m in zip(ts, ms)] + \
-                        [(int(t), "/arm/joint_trajectory", m) for t, m in zip(tc[k5], mc)]
-                rows.sort(key=lambda r: r[0])
-                for ns, topic, m in rows:
-                    w.write_raw(topic, ns, m.tobytes())
-                if c == first:
-                    for _, topic, _ in rows:
-                        counts[topic] += 1
-            t0 += n * period + 1.0
-            tmp = writers[first]._tmp  # noqa: SLF001 - the bag being written
-            if tmp is not None and _size(tmp) >= size_mb * 1e6:
-                break
-    except BaseException:
-        for w in writers.values():
-            w.__exit__(RuntimeError, None, None)
-        raise
-    for w in writers.values():
-        w.__exit__(None, None, None)
+                ms = _patched(tp[STATE], {**_stamp_cols("header.stamp", ts),
+                                          **{f"position#{j}": x[:, j] for j in range(7)}})
+                k5 = np.arange(0, n, 5)
+                cols = _stamp_cols("header.stamp", tc[k5])
+                for i in range(5):
+                    cols.update({f"points[{i}].positions#{j}": a[k5 + i, j]
+                                 for j in range(7)})
+                mc = _patched(tp["/arm/joint_trajectory"], cols)
+                rows = [(int(t), STATE, m) for t, m in zip(ts, ms)] + \
+                    [(int(t), "/arm/joint_trajectory", m) for t, m in zip(tc[k5], mc)]
+            rows.sort(key=lambda r: r[0])
+            for ns, topic, m in rows:
+                w.write_raw(topic, ns, m.tobytes())
+            if c == first:
+                for _, topic, _ in rows:
+                    counts[topic] += 1
+        state["t0"] = t0 + n * period + 1.0
+
+    _until_size(writers, size_mb, setup_one, one_round)
     return {"messages": counts, "bytes": {c: _size(p) for c, p in paths.items()}}
 
 
