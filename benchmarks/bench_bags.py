@@ -336,6 +336,19 @@ def _child(kind: str, bag: Path, setup: str = "") -> dict:
     return json.loads(out.stdout)
 
 
+def _machine() -> dict:
+    return {"python": platform.python_version(), "cpus": os.cpu_count(),
+            "load_average": [round(x, 2) for x in os.getloadavg()],
+            "note": "each measurement in its own process; one run"}
+
+
+def _emit(out: dict, path: Path | None) -> None:
+    text = json.dumps(out, indent=2) + "\n"
+    if path:
+        path.write_text(text)
+    print(text)
+
+
 def run_messages(args: argparse.Namespace) -> int:
     """``--messages``: each robot kind's recording in each container, raw read vs load."""
     work = Path(tempfile.mkdtemp(prefix="bench_bags.", dir=args.dir))
@@ -362,14 +375,8 @@ def run_messages(args: argparse.Namespace) -> int:
                           for k in results},
                "kinds": {"raw": "rosbags AnyReader.messages, no deserialization",
                          "load": "actsync read_bag (batch decoding, grid, episodes) + audit"},
-               "results": results, "target": {"load_vs_raw": 1.0},
-               "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                           "load_average": [round(x, 2) for x in os.getloadavg()],
-                           "note": "each measurement in its own process; one run"}}
-        text = json.dumps(out, indent=2) + "\n"
-        if args.out:
-            args.out.write_text(text)
-        print(text)
+               "results": results, "target": {"load_vs_raw": 1.0}, "machine": _machine()}
+        _emit(out, args.out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
@@ -436,14 +443,9 @@ def main() -> int:
             "big_mcap": {"bytes": info_big["bytes"]["mcap"],
                          "state_messages": info_big["state_messages"], **rb},
             "targets": {"load_vs_raw": 0.5, "peak_rss_mb": 450},
-            "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                        "load_average": [round(x, 2) for x in os.getloadavg()],
-                        "note": "each measurement in its own process; one run"},
+            "machine": _machine(),
         }
-        text = json.dumps(out, indent=2) + "\n"
-        if args.out:
-            args.out.write_text(text)
-        print(text)
+        _emit(out, args.out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
