@@ -922,10 +922,14 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
     total = sum(topics[t][1] for t in by_topic)
     origin = bag.start_ns
     errors = read_errors()
+    shared: dict[tuple[str, str, bool], dict[str, Any]] = {}
     for s in sinks:  # a marker of a type without header only needs its log times
         if s.role != "marker" or s.header:
+            # sinks of one topic (a controller state's feedback and reference) group each
+            # batch once
+            memo = shared.setdefault((s.topic, s.msgtype, s.header), {})
             s.decoder = BatchDecoder(bag.typestore, s.msgtype, s.fld, bag.backend.ros1,
-                                     s.header, errors, one_by_one=reference)
+                                     s.header, errors, one_by_one=reference, shared=memo)
     # messages against the index's count, their rate, and the bytes read so far; shown only
     # on a terminal and only once a read has taken two seconds
     bar = tqdm(total=total, unit="msg", unit_scale=True, desc=f"reading {path.name}",

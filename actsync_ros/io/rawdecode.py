@@ -195,7 +195,7 @@ class BatchDecoder:
 
     def __init__(self, typestore: Any, typename: str, fld: Field, ros1: bool,
                  stamped: bool, errors: tuple[type[BaseException], ...],
-                 one_by_one: bool = False) -> None:
+                 one_by_one: bool = False, shared: dict[str, Any] | None = None) -> None:
         self.ts = typestore
         self.typename = typename
         self.field = fld
@@ -205,6 +205,7 @@ class BatchDecoder:
         self.one_by_one = one_by_one    # the reference: every message through rosbags
         self.names_path = MSG_TYPES[typename].names_path if typename in MSG_TYPES else ""
         self._deser = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
+        self.shared = shared            # one slot: the last batch's groups (see _groups)
 
     def _one(self, data: bytes) -> tuple[int, FloatArray, tuple[str, ...] | None, int]:
         try:
@@ -247,13 +248,15 @@ class BatchDecoder:
             parts.append(_columns(mat, leaf))
         return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
-    def decode(self, batch: RawBatch) -> Decoded:
+    def _groups(self, batch: RawBatch) -> tuple[list[_Group], list[int]]:
+        """The batch's messages grouped by layout (each group checked to repeat its first
+        message's lengths, names and encapsulation) and the messages that fit none. Decoders
+        of one topic and type that share ``shared`` work this out once per batch."""
+        memo = self.shared
+        if memo is not None and memo.get("batch") is batch:
+            return memo["groups"], memo["slow"]
         n = len(batch.log_ns)
-        stamp = np.zeros(n, dtype=np.int64)
-        rows: list[IntArray] = []
-        values: list[FloatArray] = []
-        names: list[tuple[str, ...] | None] = []
-        elements: list[int] = []
+        groups: list[_Group] = []
         slow: list[int] = []
         buf, starts = batch.buf, batch.starts
         order = np.argsort(batch.sizes, kind="stable")
@@ -286,16 +289,33 @@ class BatchDecoder:
             same = np.ones(len(idx), dtype=bool)
             for a, b in _merged(spans):   # a few contiguous slabs, no gathered columns
                 same &= (mat[:, a:b] == mat[0, a:b]).all(axis=1)
-            keep = idx[same]
             slow.extend(idx[~same].tolist())
             m = mat[same]
-            vals = self._field_cols(m, lay)
+            stamp = None
             if self.stamped:
                 sec = lay.leaves["header.stamp.sec"]
                 nsec = lay.leaves["header.stamp.nanosec"]
-                s = _columns(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
+                stamp = _columns(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
                     + _columns(m, nsec)[:, 0].astype(np.int64)
-                stamp[keep] = s
+            groups.append(_Group(idx[same], m, lay, group_names, stamp))
+        if memo is not None:
+            memo.update(batch=batch, groups=groups, slow=slow)
+        return groups, slow
+
+    def decode(self, batch: RawBatch) -> Decoded:
+        n = len(batch.log_ns)
+        stamp = np.zeros(n, dtype=np.int64)
+        rows: list[IntArray] = []
+        values: list[FloatArray] = []
+        names: list[tuple[str, ...] | None] = []
+        elements: list[int] = []
+        buf, starts = batch.buf, batch.starts
+        groups, slow = self._groups(batch)
+        slow = list(slow)
+        for keep, m, lay, group_names, st in groups:
+            vals = self._field_cols(m, lay)
+            if st is not None:
+                stamp[keep] = st
             # the first message checked against rosbags' own decoding
             ns0, row0, names0, count0 = self._one(m[0].tobytes())
             if (self.stamped and ns0 != stamp[keep[0]]) or row0.shape != vals[0].shape \
@@ -317,6 +337,17 @@ class BatchDecoder:
             names.append(nm)
             elements.append(count)
         return Decoded(stamp, rows, values, names, len(slow), tuple(elements))
+
+
+class _Group(NamedTuple):
+    """Messages of one layout: their indices, bytes (one row each), layout, name list and
+    header stamps (None without a header)."""
+
+    rows: IntArray
+    mat: NDArray[np.uint8]
+    layout: Layout
+    names: tuple[str, ...] | None
+    stamp_ns: IntArray | None
 
 
 def _names(lay: Layout, names_path: str) -> tuple[tuple[str, ...], list[tuple[int, int]]]:
