@@ -32,7 +32,7 @@ from .msgtypes import (COMMAND_TYPES, CONTROLLER_STATE, JOINT_FIELDS, JOINT_STAT
                        field_of, for_layout)
 from .tfchain import (TF_FIELDS, TF_STATIC_TOPIC, TF_TOPIC, TfEdges, TfSpec, compose,
                       parse_tf_spec, tf_key)
-from .rawdecode import BatchDecoder, RawBatch
+from .rawdecode import BatchDecoder, Decoded, RawBatch
 from .errors import ReaderError
 from .grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, Cleaner, EpisodeSpan, GridPlan, GridPolicy,
                    Sampler, StreamCounts, Subgrid, cut_blocks, fast_enough, grid_rows,
@@ -574,7 +574,7 @@ class _Sink:
         b.extend((ns[ok] - origin) * 1e-9, x[ok])
         return dec.fallback
 
-    def _add_points(self, batch: RawBatch, dec: Any, origin: int) -> int:
+    def _add_points(self, batch: RawBatch, dec: Decoded, origin: int) -> int:
         """Trajectories: each point a row at the stamp plus its time_from_start; a point at
         or after the next trajectory's stamp is replaced by that trajectory (dropped)."""
         start = np.where(dec.stamp_ns != 0, dec.stamp_ns, batch.log_ns) if self.header \
