@@ -206,6 +206,12 @@ def test_tool_pose_from_a_three_hop_tf_chain(tmp_path, container):
     pose = read_bag(bag, state_topic="/tf:base->tool:pose", action_topic="/arm/cmd")
     q = pose.episodes[0].states["tool_pose"][0, 3:]
     assert np.allclose(np.abs(q), np.abs(_rz(np.pi / 2)), atol=1e-9)
+    # the chain walked backwards: the base in the tool's frame
+    back = read_bag(bag, state_topic="/tf:tool->base", action_topic="/arm/cmd")
+    assert back.meta["bags"][0]["tf"]["base_pos"]["chain"] == [
+        "wrist->tool (inverted)", "link->wrist (inverted)", "base->link (inverted) (static)"]
+    got = back.episodes[0].states["base_pos"][0]
+    assert np.allclose(got, [-p[0], 0.1 - p[1], -p[2] - 0.25], atol=1e-3)
 
 
 def read_bag_origin(bag: Path) -> float:
