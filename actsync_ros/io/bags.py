@@ -527,14 +527,17 @@ class _Sink:
     row_time: bool = False              # one row per element (trajectory points), each at
     #                                     the stamp plus its time_from_start
     info: dict[str, Any] | None = None  # what the bag record says of this stream
+    _pending: tuple[NDArray[np.int64], FloatArray, int] | None = None  # the batch's last
+    #                                     trajectory, until the next one's stamp is known
 
     def reset(self) -> None:
         """Everything read so far dropped (the read starts again on the generic path)."""
         self.buf.close()
-        self.buf, self.names = _Growing(self.buf.spill), None
+        self.buf, self.names, self._pending = _Growing(self.buf.spill), None, None
 
     def finish(self, path: Path) -> None:
         """Called once every message is in (streams built from several messages)."""
+        self._flush_points(np.iinfo(np.int64).max)
 
     def add(self, batch: RawBatch, origin: int) -> int:
         """Decode one batch into the buffer; returns how many messages needed rosbags."""
@@ -601,10 +604,21 @@ class _Sink:
         m, t, x = np.concatenate(msg_of), np.concatenate(t_of), np.concatenate(rows_x)
         order = np.lexsort((t, m))
         m, t, x = m[order], t[order], x[order]
+        self._flush_points(int(start[m[0]]))   # the last trajectory of the batch before
         nxt = np.append(start[1:], np.iinfo(np.int64).max)[m]
-        keep = t < nxt
+        last = m == m[-1]      # its successor may be in the next batch: held until then
+        keep = (t < nxt) & ~last
         b.extend((t[keep] - origin) * 1e-9, x[keep])
+        self._pending = (t[last], x[last], origin)
         return dec.fallback
+
+    def _flush_points(self, before_ns: int) -> None:
+        """The held points of the last trajectory so far, up to ``before_ns``."""
+        if self._pending is not None:
+            t, x, origin = self._pending
+            self._pending = None
+            k = t < before_ns
+            self.buf.extend((t[k] - origin) * 1e-9, x[k])
 
     def _by_name(self, names: tuple[str, ...], vals: FloatArray) -> FloatArray:
         """JointState values in the order of the topic's first name list: messages that list

@@ -137,9 +137,11 @@ def controller_bag(path: Path, container: str, lag: int, bad_every: int = 0) -> 
     return path
 
 
-def trajectory_bag(path: Path, container: str, late: int, per_msg: int = 5) -> Path:
+def trajectory_bag(path: Path, container: str, late: int, per_msg: int = 5,
+                   every: int = 5) -> Path:
     """JointState at SUB x the command rate; the targets sent as trajectories of
-    ``per_msg`` points, one message every ``per_msg`` periods, stamped `late` periods late."""
+    ``per_msg`` points, one message every ``every`` periods, stamped `late` periods late (with
+    ``per_msg > every`` each trajectory's last points are replaced by the next one's)."""
     with BagWriter(path, container) as w:
         w.add_topic("/joint_states", JOINTS)
         w.add_topic("/arm_controller/joint_trajectory", TRAJ)
@@ -147,7 +149,7 @@ def trajectory_bag(path: Path, container: str, late: int, per_msg: int = 5) -> P
         for tc, a, ts, q, _ in target_plant(6):
             msgs += [(t, "/joint_states", w.message(JOINTS, ns(t), v, names=ARM))
                      for t, v in zip(ts, q)]
-            for k in range(0, len(tc) - per_msg + 1, per_msg):
+            for k in range(0, len(tc) - per_msg + 1, every):
                 t = tc[k] + late * PERIOD
                 pts = [(i * PERIOD, a[k + i]) for i in range(per_msg)]
                 msgs.append((t, "/arm_controller/joint_trajectory", w.trajectory(ns(t), ARM, pts)))
@@ -270,6 +272,18 @@ def test_multi_point_trajectories_become_a_stream_of_targets(tmp_path, container
     assert rec["period_s"] == pytest.approx(PERIOD)
     rep = audit(corpus, action_model="target").to_dict()   # absolute joint targets
     assert rep["shift"] == 2 and abs(rep["shift_subframe"] - 2) <= 0.1
+
+
+def test_a_newer_trajectory_replaces_the_rest_of_the_older_one(tmp_path):
+    """Trajectories of 8 points every 5 periods: points 5..7 of each are replaced by the next
+    trajectory, whose points hold other targets; what is kept is one target per tick."""
+    bag = trajectory_bag(tmp_path / "t", "mcap", 2, per_msg=8, every=5)
+    corpus = read_bag(bag)
+    st = corpus.meta["bags"][0]["streams"]["/arm_controller/joint_trajectory"]
+    ticks = sum(len(range(0, len(tc) - 8 + 1, 5)) * 5 + 3 for tc, *_ in target_plant(6))
+    assert st["kept"] == st["received"] == ticks
+    assert corpus.meta["bags"][0]["period_s"] == pytest.approx(PERIOD)
+    assert audit(corpus, action_model="target").shift == 2
 
 
 @pytest.mark.parametrize("make", [odom_bag, tf_bag, controller_bag, trajectory_bag])
