@@ -23,13 +23,14 @@ from numpy.typing import NDArray
 
 from ..core.channels import channel_kind, format_dims
 from ..core.corpus import Corpus, Episode
+from ..core.joints import in_order, named_corpus
 from ..core.errors import ConfigError
 from .bags_mcap import MCAP_MAGIC, check_mcap
 from .bag_sources import (NotFast, generic_batches, mcap_batches, ros1_batches,
                           sqlite_batches)
-from .msgtypes import (COMMAND_TYPES, CONTROLLER_STATE, JOINT_FIELDS, JOINT_STATE, MSG_TYPES,
-                       ODOMETRY, SCALAR_TYPES, STATE_TYPES, TF_MESSAGE, Field, feature_name,
-                       field_of, for_layout)
+from .msgtypes import (COMMAND_TYPES, CONTROLLER_STATE, MSG_TYPES, SCALAR_TYPES, STATE_TYPES,
+                       TF_MESSAGE, ODOMETRY, Field, fell_back, feature_name, field_of,
+                       for_layout, timed_field)
 from .tfchain import (TF_FIELDS, TF_STATIC_TOPIC, TF_TOPIC, TfEdges, TfSpec, compose,
                       parse_tf_spec, tf_key)
 from .rawdecode import BatchDecoder, Decoded, RawBatch
@@ -522,6 +523,7 @@ class _Sink:
     buf: _Growing = field(default_factory=_Growing)
     joint_names: bool = False           # JointState: check the name list of each message
     names: tuple[str, ...] | None = None  # the first message's joint names
+    velocity: bool = False              # the values are the field's fallback (velocities)
     decoder: BatchDecoder | None = None
     extra_topics: tuple[str, ...] = ()  # further topics read into this sink (/tf_static)
     row_time: bool = False              # one row per element (trajectory points), each at
@@ -623,13 +625,14 @@ class _Sink:
     def _by_name(self, names: tuple[str, ...], vals: FloatArray) -> FloatArray:
         """JointState values in the order of the topic's first name list: messages that list
         the same joints in another order are reordered; other joints make them malformed."""
-        ref = self.names
-        if ref is None or names == ref or not names:
-            return vals
-        if len(names) != len(ref) or set(names) != set(ref) or vals.shape[1] != len(names):
-            return np.empty((len(vals), 0))
-        pos = {nm: i for i, nm in enumerate(names)}
-        return vals[:, [pos[nm] for nm in ref]]
+        return vals if self.names is None else in_order(names, self.names, vals)
+
+    def dim_names(self) -> tuple[str, ...] | None:
+        """What each value is: the joints the messages name, else the table's field names
+        (``position.x``, ``linear.x``), else None."""
+        if self.joint_names:
+            return self.names or None
+        return self.fld.names or None
 
 
 @dataclass
@@ -789,6 +792,7 @@ def read_bag(path: Path | str, state_topic: str | None = None,
             _fill(bag, sinks, path, reference=decode == "rosbags", progress=progress)
             for s in sinks:
                 s.finish(path)
+            _velocity_commands(bag, sinks)
         except BaseException:
             for s in sinks:
                 s.buf.close()
@@ -825,10 +829,10 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path,
         rows = bool(t is not None and t.row_time and role != "marker")
         if rows:
             assert t is not None
-            ex = Field(t.row_time + ex.paths, t.row_time + ex.fallback if ex.fallback else ())
+            ex = timed_field(t, ex)
         return _Sink(role, topic, key, ex, hdr, typ, used, _Growing(role in _ROLES_SAMPLED),
-                     joint_names=(typ == JOINT_STATE and used in JOINT_FIELDS)
-                     or typ == CONTROLLER_STATE, row_time=rows)
+                     joint_names=typ in MSG_TYPES and bool(MSG_TYPES[typ].names_path),
+                     row_time=rows)
 
     tf = [s for s in state if _is_tf(s)]
     for s in tf:
@@ -920,6 +924,16 @@ def _default_streams(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path
     if action is None:
         action = Stream(_pick(topics, "command", path, [s.topic for s in state]))
     return state, action
+
+
+def _velocity_commands(bag: OpenBag, sinks: list[_Sink]) -> None:
+    """A command field with a fallback (JointState ``position``, else ``velocity``) is a
+    velocity command when its first message has no positions but velocities."""
+    for s in sinks:
+        if s.role == "action" and s.fld.fallback and s.buf.received:
+            for _, _, msg in bag.messages([s.topic]):
+                s.velocity = fell_back(msg, s.fld)
+                break
 
 
 def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
@@ -1083,14 +1097,24 @@ def _assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str
     if env_args is not None:
         meta["env_args"] = env_args
     keys = tuple(s.key for s in state_sinks)
-    act = next(s for s in sinks if s.role == "action")
-    if act.msgtype == CONTROLLER_STATE and [s.topic for s in state_sinks] == [act.topic] \
-            and act.names:  # the controller's target and feedback of the same joints
-        meta["state_names"] = meta["action_names"] = list(act.names)
-    hint = _channels_hint(sinks, small, episodes, keys)
+    corpus = _named(Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta),
+                    sinks)
+    hint = _channels_hint(sinks, small, corpus.episodes, keys)
     if hint is not None:
-        meta["channels"] = hint
-    return Corpus(tuple(episodes), keys, stats.get("period_s"), (str(path),), meta)
+        corpus = replace(corpus, meta={**corpus.meta, "channels": hint})
+    return corpus
+
+
+def _named(corpus: Corpus, sinks: list[_Sink]) -> Corpus:
+    """The commands' dimensions matched by name to the first named state stream's
+    (``core/joints.py``): JointState joint names, else the table's field names. The match is
+    reported (``joints``) when both streams name joints."""
+    act = next(s for s in sinks if s.role == "action")
+    state = next((s for s in sinks if s.role == "state" and s.dim_names()), None)
+    if state is None:
+        return named_corpus(corpus, "", None, None, velocity=act.velocity)
+    return named_corpus(corpus, state.key, act.dim_names(), state.dim_names(),
+                        joints=act.joint_names and state.joint_names, velocity=act.velocity)
 
 
 def _time_source(s: _Sink) -> str:

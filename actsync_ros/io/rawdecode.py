@@ -217,7 +217,7 @@ class BatchDecoder:
         try:
             ns = header_ns(msg) if self.stamped else 0
             row = values_of(msg, self.field)
-            names = names_of(msg, self.names_path) if self.names_path else None
+            names = names_of(msg, self.typename) if self.names_path else None
             count = elements_of(msg, self.field.paths)
         except (AttributeError, TypeError, ValueError) as err:
             raise ReaderError(f"a message does not have the layout of {self.typename} "

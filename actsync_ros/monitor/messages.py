@@ -12,10 +12,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..io.msgtypes import (CONTROLLER_STATE, FIELD_ALIASES, JOINT_TRAJECTORY, MSG_TYPES,
-                           ODOMETRY, TF_MESSAGE, Field, elements_of, field_of, values_of)
+                           ODOMETRY, TF_MESSAGE, elements_of, fell_back, field_of, names_of,
+                           timed_field, values_of)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "rows_extractor",
-           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES"]
+           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES", "names_reader", "fallback_reader"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
@@ -68,7 +69,7 @@ def rows_extractor(type_name: str, field: str = "", role: str = "state") -> Rows
     _, fld = field_of(type_name, "?", field or None, role)
     if not t.row_time:
         return lambda m: [(0.0, values_of(m, fld))]
-    timed = Field(t.row_time + fld.paths, t.row_time + fld.fallback if fld.fallback else ())
+    timed = timed_field(t, fld)
 
     def rows(m: Any) -> list[tuple[float, FloatArray]]:
         n = elements_of(m, timed.paths)
@@ -79,3 +80,21 @@ def rows_extractor(type_name: str, field: str = "", role: str = "state") -> Rows
         return [(float(p[0]) + 1e-9 * float(p[1]), p[2:]) for p in pts]
 
     return rows
+
+
+def names_reader(type_name: str) -> Callable[[Any], tuple[str, ...] | None]:
+    """message -> the names it gives its values (JointState ``name``); None for a type that
+    names none."""
+    if not MSG_TYPES[type_name].names_path:
+        return lambda m: None
+    return lambda m: names_of(m, type_name)
+
+
+def fallback_reader(type_name: str, field: str = "", role: str = "state"
+                    ) -> Callable[[Any], bool]:
+    """message -> whether its values are the field's fallback (a JointState command with
+    velocities and no positions: a velocity command)."""
+    _, fld = field_of(type_name, "?", field or None, role)
+    if not fld.fallback:
+        return lambda m: False
+    return lambda m: fell_back(m, fld)

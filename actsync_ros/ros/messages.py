@@ -10,11 +10,11 @@ import importlib
 from typing import Any
 
 from ..core import ConfigError
-from ..monitor.messages import (MESSAGE_TYPES, MessageKind, extractor, field_choices,
-                                rows_extractor)
+from ..monitor.messages import (MESSAGE_TYPES, MessageKind, extractor, fallback_reader,
+                                field_choices, names_reader, rows_extractor)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "ros_class",
-           "extractor", "rows_extractor", "header_stamp"]
+           "extractor", "rows_extractor", "names_reader", "fallback_reader", "header_stamp"]
 
 
 def ros_class(type_name: str) -> Any:
