@@ -16,7 +16,8 @@ from ..io.msgtypes import (CONTROLLER_STATE, FIELD_ALIASES, JOINT_TRAJECTORY, MS
                            timed_field, values_of)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "rows_extractor",
-           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES", "names_reader", "fallback_reader"]
+           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES", "names_reader", "fallback_reader",
+           "PointQueue", "has_points"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
@@ -80,6 +81,26 @@ def rows_extractor(type_name: str, field: str = "", role: str = "state") -> Rows
         return [(float(p[0]) + 1e-9 * float(p[1]), p[2:]) for p in pts]
 
     return rows
+
+
+def has_points(type_name: str) -> bool:
+    """Whether a message of ``type_name`` carries several timed rows (a trajectory)."""
+    return bool(MSG_TYPES[type_name].row_time)
+
+
+class PointQueue:
+    """Trajectory points live, as the bag reader takes them: each trajectory's points are
+    held until the next trajectory arrives, and those at or after its start are replaced by
+    it. ``push(start, points)`` gives the points that are final now."""
+
+    def __init__(self) -> None:
+        self._held: list[Any] = []
+
+    def push(self, start: float, points: list[Any]) -> list[Any]:
+        """``points``: tuples whose first item is the point's time."""
+        out = [p for p in self._held if p[0] < start]
+        self._held = list(points)
+        return out
 
 
 def names_reader(type_name: str) -> Callable[[Any], tuple[str, ...] | None]:

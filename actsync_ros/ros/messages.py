@@ -10,11 +10,13 @@ import importlib
 from typing import Any
 
 from ..core import ConfigError
-from ..monitor.messages import (MESSAGE_TYPES, MessageKind, extractor, fallback_reader,
-                                field_choices, names_reader, rows_extractor)
+from ..monitor.messages import (MESSAGE_TYPES, MessageKind, PointQueue, extractor,
+                                fallback_reader, field_choices, has_points, names_reader,
+                                rows_extractor)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "message_class", "ros_class",
-           "extractor", "rows_extractor", "names_reader", "fallback_reader", "header_stamp"]
+           "extractor", "rows_extractor", "names_reader", "fallback_reader", "header_stamp",
+           "PointQueue", "has_points"]
 
 
 def ros_class(type_name: str) -> Any:

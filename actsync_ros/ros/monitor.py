@@ -28,8 +28,8 @@ from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, p
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
-from .messages import (fallback_reader, header_stamp, message_class, names_reader,
-                       rows_extractor)
+from .messages import (PointQueue, fallback_reader, has_points, header_stamp, message_class,
+                       names_reader, rows_extractor)
 from .qos import OUTPUT_QOS, input_qos
 from .shutdown import stop_quietly
 
@@ -95,7 +95,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
                     self._callback(mon, role, rows_extractor(mtype, fld, role),
-                                   names_reader(mtype), fallback_reader(mtype, fld, role)),
+                                   names_reader(mtype), fallback_reader(mtype, fld, role),
+                                   PointQueue() if has_points(mtype) else None),
                     input_qos(qos, self.config.qos_depth)))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
@@ -123,7 +124,7 @@ class MonitorNode(Node):  # type: ignore[misc]
                     self.declare_parameter(f"{s.name}.{k}", v)
 
     def _callback(self, mon: SessionMonitor, role: str, rows: Any, names: Any,
-                  fallback: Any) -> Any:
+                  fallback: Any, points: PointQueue | None = None) -> Any:
         clock = self.get_clock()
         last_seq = [0]
 
@@ -143,9 +144,13 @@ class MonitorNode(Node):  # type: ignore[misc]
                     mon.unclocked(role)
                     return
             nm, fb = names(msg), fallback(msg)
-            for offset, x in rows(msg):   # several rows: a trajectory's points
-                mon.ingest(role, None if stamp is None else stamp + offset, x, recv + offset,
-                           time.monotonic(), nm, fb)
+            start = recv if stamp is None else stamp
+            final = [(start + off, None if stamp is None else stamp + off, recv + off, x, nm, fb)
+                     for off, x in rows(msg)]
+            if points is not None:   # a trajectory: its points once the next one is in
+                final = points.push(start, final)
+            for _, st, r, x, n, f in final:
+                mon.ingest(role, st, x, r, time.monotonic(), n, f)
 
         return on_message
 
