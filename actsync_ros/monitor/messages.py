@@ -11,10 +11,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..io.msgtypes import FIELD_ALIASES, MSG_TYPES, fell_back, field_of, names_of, values_of
+from ..io.msgtypes import (CONTROLLER_STATE, FIELD_ALIASES, JOINT_TRAJECTORY, MSG_TYPES,
+                           ODOMETRY, TF_MESSAGE, elements_of, fell_back, field_of, names_of,
+                           timed_field, values_of)
 
-__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "names_reader",
-           "fallback_reader"]
+__all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "rows_extractor",
+           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES", "names_reader", "fallback_reader",
+           "PointQueue", "has_points"]
 
 FloatArray = NDArray[np.float64]
 Extract = Callable[[Any], FloatArray]
@@ -35,7 +38,15 @@ def _kind(name: str) -> MessageKind:
 MESSAGE_TYPES: dict[str, MessageKind] = {n: _kind(n) for n in (
     "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose",
     "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist",
-    "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray")}
+    "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray", ODOMETRY,
+    JOINT_TRAJECTORY, CONTROLLER_STATE)}
+#: types read from bags only, with what to do live instead
+BAG_ONLY_TYPES = {TF_MESSAGE: "a TF chain is composed from bags only (actsync audit BAG "
+                              "--state-topic /tf:BASE->TIP); live, subscribe to a pose topic "
+                              "of the tool (geometry_msgs/msg/PoseStamped)"}
+#: types whose one topic may carry both the state and the commands of a session
+SHARED_TOPIC_TYPES = (CONTROLLER_STATE,)
+Rows = Callable[[Any], list[tuple[float, FloatArray]]]
 
 
 def field_choices(type_name: str) -> tuple[str, ...]:
@@ -49,6 +60,47 @@ def extractor(type_name: str, field: str = "", role: str = "state") -> Extract:
     (as in the bag reader)."""
     _, fld = field_of(type_name, "?", field or None, role)
     return lambda m: values_of(m, fld)
+
+
+def rows_extractor(type_name: str, field: str = "", role: str = "state") -> Rows:
+    """message -> its rows as (offset from the stamp in seconds, numbers): one row at 0 for
+    most types; a trajectory gives one row per point at its ``time_from_start`` (as the bag
+    reader does)."""
+    t = MSG_TYPES[type_name]
+    _, fld = field_of(type_name, "?", field or None, role)
+    if not t.row_time:
+        return lambda m: [(0.0, values_of(m, fld))]
+    timed = timed_field(t, fld)
+
+    def rows(m: Any) -> list[tuple[float, FloatArray]]:
+        n = elements_of(m, timed.paths)
+        row = values_of(m, timed)
+        if n == 0 or row.size % n:
+            return [(0.0, np.empty(0))]
+        pts = row.reshape(n, -1)
+        return [(float(p[0]) + 1e-9 * float(p[1]), p[2:]) for p in pts]
+
+    return rows
+
+
+def has_points(type_name: str) -> bool:
+    """Whether a message of ``type_name`` carries several timed rows (a trajectory)."""
+    return bool(MSG_TYPES[type_name].row_time)
+
+
+class PointQueue:
+    """Trajectory points live, as the bag reader takes them: each trajectory's points are
+    held until the next trajectory arrives, and those at or after its start are replaced by
+    it. ``push(start, points)`` gives the points that are final now."""
+
+    def __init__(self) -> None:
+        self._held: list[Any] = []
+
+    def push(self, start: float, points: list[Any]) -> list[Any]:
+        """``points``: tuples whose first item is the point's time."""
+        out = [p for p in self._held if p[0] < start]
+        self._held = list(points)
+        return out
 
 
 def names_reader(type_name: str) -> Callable[[Any], tuple[str, ...] | None]:

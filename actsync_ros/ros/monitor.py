@@ -28,8 +28,8 @@ from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, p
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
-from .messages import (extractor, fallback_reader, header_stamp, message_class,
-                       names_reader)
+from .messages import (PointQueue, fallback_reader, has_points, header_stamp, message_class,
+                       names_reader, rows_extractor)
 from .qos import OUTPUT_QOS, input_qos
 from .shutdown import stop_quietly
 
@@ -49,10 +49,13 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
   sessions                 list of session names, e.g. ["arm"]
   NAME.state_topic         state topic of session NAME, e.g. /arm/eef_pose
   NAME.state_type          geometry_msgs/msg/PoseStamped | sensor_msgs/msg/JointState |
-                           std_msgs/msg/Float64MultiArray
-  NAME.command_topic       command topic, e.g. /arm/cmd
+                           std_msgs/msg/Float64MultiArray | nav_msgs/msg/Odometry |
+                           control_msgs/msg/JointTrajectoryControllerState
+  NAME.command_topic       command topic, e.g. /arm/cmd (may be the state topic for a
+                           controller state: feedback is the state, reference the commands)
   NAME.command_type        geometry_msgs/msg/TwistStamped | std_msgs/msg/Float64MultiArray |
-                           sensor_msgs/msg/JointState
+                           sensor_msgs/msg/JointState | geometry_msgs/msg/Twist (receive
+                           time) | trajectory_msgs/msg/JointTrajectory (every point)
   NAME.control_period_s    control period in seconds (0 = infer from the command stream)
   NAME.state_field, NAME.command_field, NAME.state_qos, NAME.command_qos, NAME.robot
                            optional (see config/monitor.yaml)
@@ -91,8 +94,9 @@ class MonitorNode(Node):  # type: ignore[misc]
                      s.command_qos)):
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
-                    self._callback(mon, role, extractor(mtype, fld, role),
-                                   names_reader(mtype), fallback_reader(mtype, fld, role)),
+                    self._callback(mon, role, rows_extractor(mtype, fld, role),
+                                   names_reader(mtype), fallback_reader(mtype, fld, role),
+                                   PointQueue() if has_points(mtype) else None),
                     input_qos(qos, self.config.qos_depth)))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
@@ -119,8 +123,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if f"{s.name}.{k}" not in given:
                     self.declare_parameter(f"{s.name}.{k}", v)
 
-    def _callback(self, mon: SessionMonitor, role: str, extract: Any, names: Any,
-                  fallback: Any) -> Any:
+    def _callback(self, mon: SessionMonitor, role: str, rows: Any, names: Any,
+                  fallback: Any, points: PointQueue | None = None) -> Any:
         clock = self.get_clock()
         last_seq = [0]
 
@@ -139,8 +143,14 @@ class MonitorNode(Node):  # type: ignore[misc]
                 if recv <= 0.0:     # use_sim_time before the first /clock message: no time
                     mon.unclocked(role)
                     return
-            mon.ingest(role, stamp, extract(msg), recv, time.monotonic(), names(msg),
-                       fallback(msg))
+            nm, fb = names(msg), fallback(msg)
+            start = recv if stamp is None else stamp
+            final = [(start + off, None if stamp is None else stamp + off, recv + off, x, nm, fb)
+                     for off, x in rows(msg)]
+            if points is not None:   # a trajectory: its points once the next one is in
+                final = points.push(start, final)
+            for _, st, r, x, n, f in final:
+                mon.ingest(role, st, x, r, time.monotonic(), n, f)
 
         return on_message
 
