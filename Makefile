@@ -1,30 +1,44 @@
 # actsync_ros: `make demo` sets everything up and runs the main job on the bundled sample;
-# `make test` runs the test suite. Both create or reuse the virtual environment in .venv.
+# `make test` runs the test suite. Both create or reuse the virtual environment in .venv:
+# the demo installs only the light set (requirements-core.txt: the audit and every offline
+# reader), the tests everything (requirements.txt: ROS 2, simulator, learning, Ray, tests).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+CORE_STAMP := $(VENV)/.actsync-core
 STAMP := $(VENV)/.actsync-installed
+PIP := $(PY) -m pip install --quiet --disable-pip-version-check
 
 .PHONY: demo test fuzz venv lint bench clean browser
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py package.xml
+# the light set and the project itself (editable); what `make demo` needs
+$(CORE_STAMP): requirements-core.txt setup.py package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps robomimic==0.3.0
+	$(PIP) -r requirements-core.txt
+	@$(PIP) --no-deps --no-build-isolation -e . > $(VENV)/install-editable.log 2>&1 || \
+		{ cat $(VENV)/install-editable.log; exit 1; }
+	@touch $(CORE_STAMP)
+
+# everything, into the same .venv
+$(STAMP): requirements.txt requirements-core.txt setup.py package.xml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) -r requirements.txt
+	$(PIP) --no-deps robomimic==0.3.0
 	@# the `datasets` client LeRobot loads with (test/io/test_lerobot_client.py); --no-deps: its
 	@# own pins (fsspec, huggingface-hub) conflict with ours, and these are all it imports here
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps datasets==4.8.5 \
+	$(PIP) --no-deps datasets==4.8.5 \
 		huggingface-hub==0.35.3 pandas==2.3.3 pytz==2025.2 dill==0.4.0 multiprocess==0.70.18 \
 		xxhash==3.6.0 requests==2.32.5 urllib3==2.5.0 certifi==2025.10.5 idna==3.11 \
 		charset-normalizer==3.4.4 httpx==0.28.1 httpcore==1.0.9 h11==0.16.0 anyio==4.11.0 \
 		sniffio==1.3.1
-	@$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e . \
-		> $(VENV)/install-editable.log 2>&1 || { cat $(VENV)/install-editable.log; exit 1; }
-	@touch $(STAMP)
+	@$(PIP) --no-deps --no-build-isolation -e . > $(VENV)/install-editable.log 2>&1 || \
+		{ cat $(VENV)/install-editable.log; exit 1; }
+	@touch $(CORE_STAMP) $(STAMP)
 
-demo: $(STAMP)
+# a .venv that `make test` has filled needs nothing more for the demo
+demo: $(if $(wildcard $(STAMP)),$(STAMP),$(CORE_STAMP))
 	@bash scripts/demo.sh
 
 test: $(STAMP) browser

@@ -18,6 +18,12 @@
   <exec_depend>python3-sklearn</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- No rosdep key exists for the other offline readers' dependencies: mcap, pyarrow,
+       lz4, zstandard, apsw, backports.zstd and threadpoolctl come from pip, pinned in
+       requirements-core.txt (`pip install -r requirements-core.txt`, or `pip install .`,
+       which installs them all). python3-rosbags-pip is rosdep's pip key for rosbags. -->
 
   <test_depend>python3-pytest</test_depend>
 

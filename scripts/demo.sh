@@ -24,3 +24,5 @@ step $ACTSYNC repair "$OUT/shifted.hdf5" "$OUT/repaired.hdf5" --shift -4 --force
 step $ACTSYNC audit "$OUT/repaired.hdf5"
 printf '\nFiles are in %s/. For a larger corpus the audit decides repair by itself:\n' "$OUT"
 printf '  actsync generate --task Lift --demos 200 -o out/gen/lift200.hdf5  (about 5 minutes)\n'
+printf '(generate needs the sim extra: `make test` installs every extra into .venv, or\n'
+printf " .venv/bin/pip install -e '.[sim]')\n"

@@ -9,6 +9,7 @@ from ..core.report import with_engine
 from .common import (add_audit_options, add_engine_options, add_input_options,
                      add_overwrite_option, audit_config, baseline_refusal, check_paths,
                      engine_options, info, load_inputs, reader_settings, refusal, write_json)
+from .gate import add_gate_options, finish, gate_options
 
 __all__ = ["register"]
 
@@ -16,7 +17,9 @@ EXIT_REFUSED = 3
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    check_paths(args, args.inputs, writes=[args.json, args.html])
+    gate = gate_options(args)
+    summary = None if gate.append else gate.summary  # the step summary is appended to
+    check_paths(args, args.inputs, writes=[args.json, args.html, summary])
     cfg = audit_config(args)
     opts = engine_options(args)
     if (opts.engine, opts.workers, opts.cache_dir, opts.skip_bad) == ("local", 1, None, False):
@@ -41,11 +44,10 @@ def cmd_audit(args: argparse.Namespace) -> int:
         write_html(report.to_dict(), Path(args.html))
     if args.json is not None:
         write_json(report.to_dict(), args.json)
-        if args.json == "-":
-            return 0
-    print("actsync audit: " + ", ".join(args.inputs))
-    print(report.summary())
-    return 0
+    if args.json != "-" and gate.summary != "-":
+        print("actsync audit: " + ", ".join(args.inputs))
+        print(report.summary())
+    return finish(gate, report)
 
 
 def cmd_repair(args: argparse.Namespace) -> int:
@@ -53,6 +55,9 @@ def cmd_repair(args: argparse.Namespace) -> int:
     from ..core.errors import CoreError
     from ..io import WriterError
 
+    from ..io.hf_cache import resolve_input
+
+    args.input = resolve_input(args.input)  # hf://datasets/ORG/NAME: the local copy
     src, dst = Path(args.input), Path(args.output)
     check_paths(args, [args.input], **_outputs(src, args.output))
     by_parts = args.per_segment or args.per_session or args.per_channel or args.subframe
@@ -185,6 +190,9 @@ def _write_relabelled(src: Path, dst: Path, shift: int, prov: dict[str, object],
 
 
 def cmd_corrupt(args: argparse.Namespace) -> int:
+    from ..io.hf_cache import resolve_input
+
+    args.input = resolve_input(args.input)
     check_paths(args, [args.input], **_outputs(Path(args.input), args.output))
     _write_relabelled(Path(args.input), Path(args.output), args.shift,
                       {"operation": "corrupt", "label_shift": args.shift}, args)
@@ -201,6 +209,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--html", metavar="PATH",
                    help="also write the report as a self-contained HTML page")
     add_overwrite_option(p, "the --json file")
+    add_gate_options(p)
     add_audit_options(p)
     add_input_options(p)
     add_engine_options(p)

@@ -7,6 +7,11 @@ __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from .extras import add_placeholder, missing_extras
+
+    if missing_extras("dashboard"):  # its options live beside the node, which needs ROS
+        add_placeholder(sub, "dashboard", "serve the live monitor's sessions as a web page")
+        return
     from ..ros.dashboard import add_arguments
 
     p = sub.add_parser(

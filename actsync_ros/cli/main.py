@@ -36,6 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv:  # a command whose extra is missing says so before its arguments are judged
+        missing = _missing_extra(argv[0])
+        if missing is not None:
+            return missing
     if argv[:1] == ["monitor"]:  # ROS arguments are not ours to parse
         try:
             from ..ros.monitor import main as monitor_main
@@ -49,6 +53,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from ..io.interrupt import Interrupted
 
         return _interrupted(Interrupted(2))
+    if getattr(args, "engine", None) == "ray":
+        missing = _missing_extra(args.command, "ray")
+        if missing is not None:
+            return missing
     from ..io.interrupt import InterruptGuard, Interrupted, raise_if_interrupted
 
     guard = InterruptGuard()
@@ -71,6 +79,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return status
     except KeyboardInterrupt:  # after the guard gave SIGINT back: the run had finished
         return _interrupted(Interrupted(2))
+
+
+def _missing_extra(command: str, engine: str | None = None) -> int | None:
+    """Exit 2 with one line naming the extra to install when ``command`` needs one that is
+    missing; None when everything it needs is there."""
+    from .extras import missing_extra_message, missing_extras
+
+    missing = missing_extras(command, engine)
+    if not missing:
+        return None
+    print(missing_extra_message(command, missing, engine), file=sys.stderr)
+    return EXIT_USAGE
 
 
 def _interrupted(err: Interrupted) -> int:

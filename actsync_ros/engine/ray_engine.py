@@ -43,8 +43,8 @@ class RayEngine:
         try:
             import ray
         except ImportError as err:
-            raise ConfigError(f"--engine ray needs the ray package ({err}); install the "
-                              f"pinned one: pip install -r requirements.txt") from err
+            raise ConfigError(f"--engine ray needs the ray extra ({err}): pip install "
+                              f"'actsync_ros[ray]'") from err
         self._ray: Any = ray
         if address:
             _check_reachable(address)

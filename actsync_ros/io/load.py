@@ -43,8 +43,8 @@ def _read_bag(path: Path, **kw: Any) -> Corpus:
     try:
         from .bags import read_bag
     except ImportError as err:
-        raise ReaderError(f"{path}: bag support is not available ({err}); install rosbags "
-                          f"and mcap-ros2-support") from err
+        raise ReaderError(f"{path}: bag support is not available ({err}); reinstall "
+                          f"actsync_ros (pip install actsync_ros brings rosbags)") from err
     return read_bag(path, state_topic=kw.get("state_topic"), action_topic=kw.get("action_topic"),
                     session=kw.get("session"), config=kw.get("bag_config"),
                     progress=kw.get("progress", True))
@@ -148,9 +148,13 @@ def session_names(inputs: Sequence[str | Path]) -> tuple[list[str], list[bool]]:
 
 
 def _input_path(raw: object) -> Path:
+    """An input as a path; ``hf://datasets/ORG/NAME`` is found in the local Hugging Face
+    cache (``io.hf_cache``)."""
     if not isinstance(raw, (str, Path)) or not str(raw):
         raise ReaderError(f"an input must be a file or directory path, got {raw!r:.60}")
-    return Path(raw)
+    from .hf_cache import resolve_input
+
+    return Path(resolve_input(raw) if isinstance(raw, str) else raw)
 
 
 def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,

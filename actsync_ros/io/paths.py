@@ -92,8 +92,13 @@ class _Reads:
         self.paths: dict[Path, str] = {}
         self.inodes: dict[tuple[int, int], str] = {}
         self.dirs: dict[Path, str] = {}
+        from .hf_cache import is_hf_uri, resolve_hf
+
         for raw in reads:
             if raw is None or str(raw) == "-":
+                continue
+            if is_hf_uri(raw):  # the dataset's directory in the local cache
+                self._add(resolve_hf(str(raw)), str(raw))
                 continue
             self._add(Path(raw), str(raw))
 

@@ -17,5 +17,5 @@ def require(module: str, extra: str) -> object:
     try:
         return importlib.import_module(module)
     except ImportError as err:
-        raise LearnError(f"{module} is needed for {extra}; install it "
-                         f"(pip install -r requirements.txt)") from err
+        raise LearnError(f"{module} is needed for {extra}; install the learn extra: "
+                         f"pip install 'actsync_ros[learn]'") from err

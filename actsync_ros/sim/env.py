@@ -44,8 +44,8 @@ def import_robosuite() -> Any:
     try:
         import robosuite
     except ImportError as err:
-        raise SimError(f"robosuite is not available ({err}); install robosuite==1.5.2 "
-                       f"mujoco==3.3.7") from err
+        raise SimError(f"robosuite is not available ({err}); install the sim extra: "
+                       f"pip install 'actsync_ros[sim]'") from err
     return robosuite
 
 

@@ -235,7 +235,7 @@ def _read_raw_input(path: Path, session: str | None = None) -> Corpus:
         return read_raw_robosuite(path, session=session)
     except ImportError as err:  # robosuite or mujoco missing
         raise ReaderError(f"{path}: raw robosuite demos need the simulator adapter "
-                          f"(install robosuite==1.5.2 mujoco==3.3.7): {err}") from err
+                          f"(pip install 'actsync_ros[sim]'): {err}") from err
 
 
 register_reader("robosuite-raw", _read_raw_input)
