@@ -47,12 +47,14 @@ def repair_commands(report: AuditReport, inputs: Sequence[str],
     for src, fmt in zip(inputs, formats):
         q = shlex.quote(src)
         if fmt in _BAGS:  # a bag is not rewritten: convert it to RoboMimic HDF5, repaired
-            dst = shlex.quote(_out_path(src, fmt))
             if explicit:
-                out.append(f"actsync convert {q} -o {dst} && actsync repair {dst} "
-                           f"{shlex.quote(_out_path(dst, 'robomimic'))}{flags}")
+                p = Path(src.rstrip("/"))
+                mid = str(p.with_name(p.stem + ".hdf5"))
+                out.append(f"actsync convert {q} -o {shlex.quote(mid)} && actsync repair "
+                           f"{shlex.quote(mid)} {shlex.quote(_out_path(mid, fmt))}{flags}")
             else:
-                out.append(f"actsync convert {q} -o {dst} --repair")
+                out.append(f"actsync convert {q} -o {shlex.quote(_out_path(src, fmt))} "
+                           f"--repair")
         else:
             out.append(f"actsync repair {q} {shlex.quote(_out_path(src, fmt))}{flags}")
     return out

@@ -118,3 +118,22 @@ def test_step_summary_is_appended_to_and_other_files_are_not_replaced(shifted, t
 def test_json_and_summary_cannot_both_take_stdout():
     r = run_cli("audit", str(LIFT), "--json", "-", "--summary-md", "-")
     assert r.returncode == 2 and "both write to stdout" in r.stderr and r.stdout == ""
+
+
+def test_summary_of_a_bag_converts_then_repairs_and_the_commands_work(tmp_path):
+    from test.io.test_bags import POSE, TWIST, synth, write
+
+    st, cm = synth(seed=1, latency_s=0.15)
+    bag = write(tmp_path / "teleop.mcap", "bare-mcap",
+                {"/arm/eef_pose": (POSE, st, True), "/arm/cmd": (TWIST, cm, True)})
+    r = run_cli("audit", str(bag), "--summary-md", "-", "--fail-on", "warn")
+    assert r.returncode == 4 and "| shift | +3 frames (+150 ms) |" in r.stdout
+    cmd = r.stdout.split("```\n")[1].strip()
+    assert cmd == (f"actsync convert {bag} -o {tmp_path / 'teleop.hdf5'} && actsync repair "
+                   f"{tmp_path / 'teleop.hdf5'} {tmp_path / 'teleop_repaired.hdf5'} "
+                   f"--shift 3 --force")
+    for part in cmd.split(" && "):
+        done = run_cli(*shlex.split(part)[1:])
+        assert done.returncode == 0, done.stderr
+    after = run_cli("audit", str(tmp_path / "teleop_repaired.hdf5"), "--json", "-")
+    assert json.loads(after.stdout)["shift"] == 0
