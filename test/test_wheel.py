@@ -115,6 +115,13 @@ def test_wheel_declares_the_readers_and_each_extra_with_the_pins_of_requirements
         assert pins[re.sub(r"[-_.]+", "-", n).lower()] == v, n
     heavy = {"torch", "robosuite", "mujoco", "ray", "ros-jazzy-rclpy", "matplotlib"}
     assert not heavy & set(base) and not heavy & set(core)
+    # the guard's table names extras the wheel has, for commands the CLI has
+    from actsync_ros.cli.extras import COMMAND_EXTRAS, EXTRA_MODULES
+    from actsync_ros.cli.main import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    assert set(COMMAND_EXTRAS) <= set(commands)
+    assert {x for v in COMMAND_EXTRAS.values() for x in v} <= set(EXTRA_MODULES) <= extras
 
 
 def test_fresh_venv_without_extras_audits_every_offline_format(venv, tmp_path):
