@@ -7,7 +7,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CORE_STAMP := $(VENV)/.actsync-core
 STAMP := $(VENV)/.actsync-installed
-PIP := $(PY) -m pip install --quiet --disable-pip-version-check
+# --no-compile: byte-compiling every installed module is most of an install's CPU time; Python
+# compiles what is imported on first use instead
+PIP := $(PY) -m pip install --quiet --disable-pip-version-check --no-compile
 
 .PHONY: demo test fuzz venv lint bench clean browser
 
