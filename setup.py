@@ -83,9 +83,10 @@ setup(
     entry_points={
         "console_scripts": [
             "actsync = actsync_ros.cli.main:main",
-            "monitor = actsync_ros.ros.monitor:main",
-            "sim_teleop = actsync_ros.ros.sim_teleop:main",
-            "dashboard = actsync_ros.ros.dashboard:main",
+            # the ROS executables (ros2 run actsync_ros ...); each names its missing extra
+            "monitor = actsync_ros.cli.main:monitor_script",
+            "sim_teleop = actsync_ros.cli.main:sim_teleop_script",
+            "dashboard = actsync_ros.cli.main:dashboard_script",
         ],
     },
 )

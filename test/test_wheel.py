@@ -67,14 +67,15 @@ def venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("venv") / "v"
     subprocess.run([sys.executable, "-m", "venv", str(root)], check=True, timeout=300)
     r = subprocess.run([str(root / "bin" / "python"), "-m", "pip", "install", "--quiet",
-                        "--disable-pip-version-check", str(wheel)], capture_output=True,
-                       text=True, timeout=900)
+                        "--disable-pip-version-check", "--no-compile", str(wheel)],
+                       capture_output=True, text=True, timeout=900, env=_env())
     assert r.returncode == 0, r.stderr[-3000:]
     return root
 
 
 def _env() -> dict[str, str]:
-    """The user's environment: nothing of this checkout on the import path."""
+    """The user's environment: nothing of this checkout on the import path (where pip would
+    also take a source tree's egg-info for the installed project)."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYTHONWARNINGS"] = "ignore"
     return env
@@ -172,9 +173,17 @@ def test_fresh_venv_without_extras_audits_every_offline_format(venv, tmp_path):
     (["sim-teleop", "--help"], "ros and sim extras"),
     (["generate", "--task", "Lift", "--demos", "1", "-o", "g.hdf5"], "sim extra"),
     (["audit", "x.hdf5", "--engine", "ray"], "ray extra"),
+    # the ROS executables (ros2 run actsync_ros ...)
+    (["/monitor", "--ros-args", "-p", "window_s:=5.0"], "ros extra"),
+    (["/dashboard", "--port", "0"], "dashboard extra"),
+    (["/sim_teleop"], "ros and sim extras"),
 ])
 def test_a_missing_extra_is_one_line_naming_it(venv, tmp_path, argv, extra):
-    r = _actsync(venv, tmp_path, *argv)
+    if argv[0].startswith("/"):
+        r = subprocess.run([str(venv / "bin" / argv[0][1:]), *argv[1:]], capture_output=True,
+                           text=True, timeout=300, cwd=tmp_path, env=_env())
+    else:
+        r = _actsync(venv, tmp_path, *argv)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and f"needs the {extra}: pip install 'actsync_ros[" in lines[0]

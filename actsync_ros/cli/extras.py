@@ -62,9 +62,9 @@ def missing_extra_message(command: str, missing: Sequence[str],
 
 
 def add_placeholder(sub: argparse._SubParsersAction,  # type: ignore[type-arg]
-                    name: str, help: str) -> None:
+                    name: str, text: str) -> None:
     """Register ``name`` without its options, whose module cannot be imported until its extra
     is installed: any arguments parse, and ``actsync`` then names the missing extra."""
-    p = sub.add_parser(name, help=f"{help} (needs the {'/'.join(COMMAND_EXTRAS[name])} extra)",
+    p = sub.add_parser(name, help=f"{text} (needs the {'/'.join(COMMAND_EXTRAS[name])} extra)",
                        add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)

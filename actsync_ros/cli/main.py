@@ -11,7 +11,7 @@ from .. import __version__
 if TYPE_CHECKING:
     from ..io.interrupt import Interrupted
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "monitor_script", "sim_teleop_script", "dashboard_script"]
 
 EXIT_USAGE = 2
 
@@ -79,6 +79,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         return status
     except KeyboardInterrupt:  # after the guard gave SIGINT back: the run had finished
         return _interrupted(Interrupted(2))
+
+
+def monitor_script() -> int:
+    """Console script ``monitor`` (``ros2 run actsync_ros monitor``)."""
+    return _script("monitor", "monitor")
+
+
+def sim_teleop_script() -> int:
+    """Console script ``sim_teleop``."""
+    return _script("sim-teleop", "sim_teleop")
+
+
+def dashboard_script() -> int:
+    """Console script ``dashboard``."""
+    return _script("dashboard", "dashboard")
+
+
+def _script(command: str, module: str) -> int:
+    """A ROS console script: its ``main`` in ``actsync_ros.ros``, once its extras are here."""
+    missing = _missing_extra(command)
+    if missing is not None:
+        return missing
+    import importlib
+
+    return int(importlib.import_module(f"..ros.{module}", __package__).main() or 0)
 
 
 def _missing_extra(command: str, engine: str | None = None) -> int | None:
