@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Any, NamedTuple, get_args
+from typing import TYPE_CHECKING, NamedTuple, get_args
+
+if TYPE_CHECKING:
+    from ..core.report import AuditReport
 
 __all__ = ["add_gate_options", "gate_options", "Gate", "finish", "EXIT_FAIL_ON"]
 
@@ -47,7 +50,7 @@ def gate_options(args: argparse.Namespace) -> Gate:
     return Gate(frozenset(names), dest, append)
 
 
-def finish(gate: Gate, report: Any) -> int:
+def finish(gate: Gate, report: AuditReport) -> int:
     """Write the summary and give the exit status the gate decides (0 or 4)."""
     if gate.summary is not None:
         from ..eval.summary_md import render_summary, write_summary
