@@ -147,3 +147,16 @@ def test_resolving_and_reading_opens_no_socket(tmp_path, datasets, monkeypatch):
     monkeypatch.setattr(socket, "create_connection", refuse)
     corpus = load(URI)
     assert corpus.n_episodes == 25 and corpus.period_s == pytest.approx(0.05)
+
+
+def test_repair_takes_the_uri_and_writes_a_dataset_beside_it(tmp_path, datasets):
+    env = {"HF_LEROBOT_HOME": str(tmp_path / "lr")}
+    _copy(datasets[2], tmp_path / "lr" / "lab" / "lift")
+    full = {k: v for k, v in os.environ.items() if not k.startswith("HF_")}
+    full.update(env, PYTHONWARNINGS="ignore")
+    out = tmp_path / "fixed"
+    r = subprocess.run([sys.executable, "-m", "actsync_ros", "repair", URI, str(out),
+                        "--shift", "-2", "--force"], capture_output=True, text=True,
+                       timeout=120, cwd=ROOT, env=full)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(_audit(str(out), env, "--json", "-").stdout)["shift"] == 0
