@@ -3,8 +3,8 @@
 It follows `core.audit.audit` step by step (validation, the action model, the sessions, the
 decision ladder) with the per-shift fit computed by `core.stats.fit_sharded`. Corpora the
 map-reduce does not cover (baseline estimators, named dimension groups, too few episodes
-to split, nothing usable) are gathered and audited by `core.audit.audit` itself; the
-shards are still read in parallel and cached.
+to split, nothing usable, a state dimension that echoes a command) are gathered and audited
+by `core.audit.audit` itself; the shards are still read in parallel and cached.
 """
 from __future__ import annotations
 
@@ -18,16 +18,19 @@ import numpy as np
 
 from ..core.action_models import action_groups, resolve_max_shift
 from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, report_of
-from ..core.evidence import subframe
+from ..core.evidence import EpisodeLosses, subframe
+from ..core.finegrid import fine_fits, fine_width
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
+from ..core.echo import Echo, find_echoes
 from ..core.errors import CorpusError
 from ..core.report import AuditReport, SessionEstimate
 from ..core.search import select_shift
 from ..core.stats import fit_sharded
 from ..io.errors import ReaderError
-from .shards import LoadJob, ShardInfo, ShardLost, session_estimate, validate_shard
+from .shards import (LoadJob, ShardInfo, ShardLost, at_fine_column, session_estimate,
+                     validate_shard)
 
 __all__ = ["EngineOptions", "audit_inputs", "engine_summary"]
 
@@ -185,7 +188,8 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
     n_total = sum(s.info.n_episodes for s in used)
     gather = (summary is None or cfg.estimator != "ridge" or n_total < max(cfg.min_episodes, 2)
               or bool(action_groups(cast(Corpus, summary), cfg.channels))
-              or _may_group_by_lag(cast(Corpus, summary), cfg))
+              or _may_group_by_lag(cast(Corpus, summary), cfg)
+              or _echoed(engine, used, cfg))
     if gather:
         report = _gathered(engine, shards, keys, period, inputs, meta, config)
     else:
@@ -196,6 +200,22 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
                 f"input_meta.skipped); the decision covers the other {len(shards)}")
         report = dataclasses.replace(report, reasons=(*report.reasons, note))
     return report
+
+
+def shard_echoes(corpus: Corpus, max_shift: int) -> tuple[Echo, ...]:
+    """`core.echo.find_echoes` on one shard (none for a shard the search refuses: its
+    refusal comes from `validate_shard`)."""
+    try:
+        return find_echoes(corpus, max_shift)
+    except CorpusError:
+        return ()
+
+
+def _echoed(engine: Any, shards: list[_Shard], cfg: AuditConfig) -> bool:
+    """Whether any shard holds a state dimension that copies a command: such a corpus is
+    gathered, so that the in-memory audit leaves the echo out of the fit and names it."""
+    run = _Runner(engine, shards, [(i, None) for i in range(len(shards))])
+    return any(run(shard_echoes, [(cfg.max_shift,)] * len(shards)))
 
 
 def _gathered(engine: Any, shards: list[_Shard], keys: tuple[str, ...], period: float | None,
@@ -270,11 +290,34 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
     # change-point search needs every episode's evidence and refits of its parts, which
     # this engine does not compute: its report has one segment (docs/scale.md).
     sub = (None if est is None or est.evidence is None
-           else subframe(est.shifts, est.shift, est.evidence, seed=cfg.seed))
+           else subframe(est.shifts, est.shift, est.evidence, _fine(whole, cfg, est),
+                         seed=cfg.seed))
     return report_of(est, sessions, corpus, cfg, inputs=summary.inputs,
                      n_episodes=summary.n_episodes,
                      n_samples=sum(sum(s.info.n_steps) for s in shards),
                      period_s=summary.period_s, meta=meta, subframe=sub)
+
+
+class _FineRunner:
+    """A runner over the shards' states re-gridded ``j / n_sub`` of a period later."""
+
+    def __init__(self, run: _Runner, j: int) -> None:
+        self.run, self.j, self.n_eps = run, j, run.n_eps
+
+    def __call__(self, fn: Any, args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        return self.run(at_fine_column, [(self.j, fn, *a) for a in args])
+
+
+def _fine(run: _Runner, cfg: AuditConfig, est: Estimate
+          ) -> list[tuple[float, EpisodeLosses]] | None:
+    """`core.audit._fine_fits` shard by shard: the same fractions of a frame, where every
+    shard has the same finer grid."""
+    widths = set(run(fine_width, [()] * len(run.parts)))
+    n_sub = widths.pop() if len(widths) == 1 else None
+    if n_sub is None:
+        return None
+    return fine_fits(est, cfg, n_sub, lambda j, c: _fit(_FineRunner(run, j), c,
+                                                        est.action_model))
 
 
 def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:
