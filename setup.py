@@ -12,7 +12,8 @@ HERE = Path(__file__).resolve().parent
 CORE = ["numpy", "scipy", "scikit-learn", "threadpoolctl", "h5py", "pyyaml", "rosbags",
         "apsw", "backports.zstd", "lz4", "mcap", "zstandard", "pyarrow", "tqdm"]
 _ROS = ["ros-jazzy-rclpy", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs",
-        "ros-jazzy-geometry-msgs", "ros-jazzy-diagnostic-msgs"]
+        "ros-jazzy-geometry-msgs", "ros-jazzy-diagnostic-msgs",
+        "ros-jazzy-nav-msgs", "ros-jazzy-trajectory-msgs"]
 #: the adapters' extras (the commands that need each one name it when it is missing)
 EXTRAS = {
     "ros": _ROS,                                    # actsync monitor, the node
