@@ -4,7 +4,8 @@
   message index locate every message of the wanted channels; a chunk is decompressed once and
   its messages are sliced out with numpy, without a record-by-record walk. Chunks without a
   wanted channel are not read at all.
-- sqlite3 (ROS 2 bags): one query per file for the wanted topics, fetched in blocks.
+- sqlite3 (ROS 2 bags): per file, blocks of the wanted topics' rows in time order, each
+  read by SQLite into one blob of message bytes and one table of times and lengths.
 - Anything else (ROS 1 bags, MCAP without an index, compressed sqlite3 bags, messages whose
   order across chunks needs a merge): rosbags' reader, its raw messages grouped in batches.
 
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import struct
 import zlib
-from itertools import islice
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -167,10 +167,30 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
     return RawBatch(topic, log_ns, arr, starts, sizes)
 
 
+#: bytes of messages per sqlite3 block (each block's row count is sized from the last one's)
+SQLITE_BLOCK_BYTES = 64 << 20
+#: per message of a block: log time, row id, length (hex from SQL, big-endian)
+_ROW = np.dtype([("t", ">i8"), ("id", ">i8"), ("n", ">u4")])
+
+
+def _sqlite_block_query(ids: Sequence[int]) -> str:
+    """One block of the wanted topics' rows in rosbags' order (log time, then row id, as the
+    timestamp index yields them) after row (t, id), as two values per topic: its messages'
+    bytes back to back, and per message its log time, id and length as fixed-width hex."""
+    cols = [f"CAST(group_concat(data, '') FILTER (WHERE topic_id = {int(i)}) AS BLOB), "
+            f"group_concat(printf('%016x%016x%08x', timestamp, id, length(data)), '') "
+            f"FILTER (WHERE topic_id = {int(i)})" for i in ids]
+    return (f"SELECT count(*), {', '.join(cols)} FROM (SELECT timestamp, id, topic_id, data "
+            f"FROM messages WHERE topic_id IN ({','.join(str(int(i)) for i in ids)}) "
+            f"AND timestamp >= ? AND (timestamp > ? OR id > ?) ORDER BY timestamp, id LIMIT ?)")
+
+
 def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[RawBatch]:
     """Batches of the wanted topics (name -> type) from the .db3 files of a ROS 2 bag, in
-    file order; a topic whose table row names another type holds none of them (as rosbags)."""
-    import apsw  # what rosbags reads sqlite3 bags with (faster rows than sqlite3)
+    file order; a topic whose table row names another type holds none of them (as rosbags).
+    SQLite reads each block of rows into one blob of message bytes per topic and one table of
+    their times and lengths; numpy cuts them into batches, with no Python work per row."""
+    import apsw  # what rosbags reads sqlite3 bags with
 
     for f in files:
         con = apsw.Connection(f"file:{f}?mode=ro&immutable=1",
@@ -181,27 +201,45 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
                    if nm in topics and typ == topics[nm]}
             if not ids:
                 continue
-            # one scan in time order for all wanted topics (as rosbags reads it), split here
-            cur = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id "
-                              f"IN ({','.join('?' * len(ids))}) ORDER BY timestamp",
-                              tuple(ids))
+            enc = con.execute("PRAGMA encoding").fetchall()
+            if not enc or enc[0][0] != "UTF-8":   # blobs read as text would be converted
+                raise NotFast("sqlite3 database not in UTF-8")
+            query = _sqlite_block_query(list(ids))
+            last, rows = (-(2 ** 63), -(2 ** 63)), 1024
             while True:
-                block = list(islice(cur, BATCH))
-                if not block:
+                n, *cols = next(con.execute(query, (last[0], last[0], last[1], rows)))
+                if not n:
                     break
-                tids, stamps, datas = zip(*block)
-                if len(ids) == 1:
-                    yield RawBatch.from_messages(next(iter(ids.values())), stamps, datas)
-                    continue
-                tid = np.fromiter(tids, dtype=np.int64, count=len(tids))
-                ns = np.fromiter(stamps, dtype=np.int64, count=len(stamps))
-                for i, topic in ids.items():  # each topic's bytes back to back
-                    mine = np.flatnonzero(tid == i)
-                    if len(mine):
-                        yield RawBatch.from_messages(topic, ns[mine],
-                                                     [datas[k] for k in mine.tolist()])
+                nbytes = 0
+                for topic, blob, table in zip(ids.values(), cols[::2], cols[1::2]):
+                    if table is None:
+                        continue
+                    batch, end = _sqlite_batch(topic, blob or b"", table)
+                    last = max(last, end)
+                    nbytes += len(batch.buf)
+                    yield batch
+                if n < rows:
+                    break
+                rows = int(np.clip(SQLITE_BLOCK_BYTES * n // max(nbytes, 1), 1024, BATCH))
         finally:
             con.close()
+
+
+def _sqlite_batch(topic: str, blob: bytes, table: str) -> tuple[RawBatch, tuple[int, int]]:
+    """One topic's part of a block, checked to be in (log time, row id) order, and its last
+    row's (log time, id)."""
+    meta = np.frombuffer(bytes.fromhex(table), dtype=_ROW)
+    sizes = meta["n"].astype(np.int64)
+    if int(sizes.sum()) != len(blob):   # message data stored as text, not blobs
+        raise NotFast("sqlite3 message data not stored as blobs")
+    log_ns, rid = meta["t"].astype(np.int64), meta["id"].astype(np.int64)
+    dt = np.diff(log_ns)
+    if (dt < 0).any() or (np.diff(rid)[dt == 0] <= 0).any():
+        raise NotFast("sqlite3 rows not in time order")
+    starts = np.zeros(len(meta), dtype=np.int64)
+    np.cumsum(sizes[:-1], out=starts[1:])
+    batch = RawBatch(topic, log_ns, np.frombuffer(blob, dtype=np.uint8), starts, sizes)
+    return batch, (int(log_ns[-1]), int(rid[-1]))
 
 
 def generic_batches(messages: Iterator[tuple[str, int, bytes]]) -> Iterator[RawBatch]:

@@ -406,7 +406,7 @@ def _bag_metadata(path: Path) -> dict[str, Any] | None:
     import yaml
 
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except (OSError, ValueError, yaml.YAMLError):
         return None  # the generic reader says what is wrong with it
     info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None

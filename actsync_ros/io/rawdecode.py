@@ -289,15 +289,18 @@ class BatchDecoder:
             same = np.ones(len(idx), dtype=bool)
             for a, b in _merged(spans):   # a few contiguous slabs, no gathered columns
                 same &= (mat[:, a:b] == mat[0, a:b]).all(axis=1)
-            slow.extend(idx[~same].tolist())
-            m = mat[same]
+            if same.all():
+                m = mat
+            else:
+                slow.extend(idx[~same].tolist())
+                m = mat[same]
             stamp = None
             if self.stamped:
                 sec = lay.leaves["header.stamp.sec"]
                 nsec = lay.leaves["header.stamp.nanosec"]
                 stamp = _columns(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
                     + _columns(m, nsec)[:, 0].astype(np.int64)
-            groups.append(_Group(idx[same], m, lay, group_names, stamp))
+            groups.append(_Group(idx if m is mat else idx[same], m, lay, group_names, stamp))
         if memo is not None:
             memo.update(batch=batch, groups=groups, slow=slow)
         return groups, slow
