@@ -169,17 +169,15 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
 
 #: bytes of messages per sqlite3 block (each block's row count is sized from the last one's)
 SQLITE_BLOCK_BYTES = 64 << 20
-#: per message of a block: log time, row id, length (hex from SQL, big-endian)
-_ROW = np.dtype([("t", ">i8"), ("id", ">i8"), ("n", ">u4")])
 
 
 def _sqlite_block_query(ids: Sequence[int]) -> str:
     """One block of the wanted topics' rows in rosbags' order (log time, then row id, as the
-    timestamp index yields them) after row (t, id), as two values per topic: its messages'
-    bytes back to back, and per message its log time, id and length as fixed-width hex."""
+    timestamp index yields them) after row (t, id), as four values per topic: its messages'
+    bytes back to back, and their log times, row ids and lengths as decimal lists."""
     cols = [f"CAST(group_concat(data, '') FILTER (WHERE topic_id = {int(i)}) AS BLOB), "
-            f"group_concat(printf('%016x%016x%08x', timestamp, id, length(data)), '') "
-            f"FILTER (WHERE topic_id = {int(i)})" for i in ids]
+            + ", ".join(f"group_concat({c}) FILTER (WHERE topic_id = {int(i)})"
+                        for c in ("timestamp", "id", "length(data)")) for i in ids]
     return (f"SELECT count(*), {', '.join(cols)} FROM (SELECT timestamp, id, topic_id, data "
             f"FROM messages WHERE topic_id IN ({','.join(str(int(i)) for i in ids)}) "
             f"AND timestamp >= ? AND (timestamp > ? OR id > ?) ORDER BY timestamp, id LIMIT ?)")
@@ -211,10 +209,11 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
                 if not n:
                     break
                 nbytes = 0
-                for topic, blob, table in zip(ids.values(), cols[::2], cols[1::2]):
-                    if table is None:
+                for k, topic in enumerate(ids.values()):
+                    blob, *lists = cols[4 * k:4 * k + 4]
+                    if lists[0] is None:
                         continue
-                    batch, end = _sqlite_batch(topic, blob or b"", table)
+                    batch, end = _sqlite_batch(topic, blob or b"", lists)
                     last = max(last, end)
                     nbytes += len(batch.buf)
                     yield batch
@@ -225,18 +224,20 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
             con.close()
 
 
-def _sqlite_batch(topic: str, blob: bytes, table: str) -> tuple[RawBatch, tuple[int, int]]:
+def _sqlite_batch(topic: str, blob: bytes, lists: Sequence[str]
+                  ) -> tuple[RawBatch, tuple[int, int]]:
     """One topic's part of a block, checked to be in (log time, row id) order, and its last
     row's (log time, id)."""
-    meta = np.frombuffer(bytes.fromhex(table), dtype=_ROW)
-    sizes = meta["n"].astype(np.int64)
+    log_ns, rid, sizes = (np.fromstring(v, dtype=np.int64, sep=",") for v in lists)
+    n = lists[1].count(",") + 1   # row ids are never NULL
+    if not len(log_ns) == len(rid) == len(sizes) == n:
+        raise ReaderError("a sqlite3 bag has messages without a time, id or data")
     if int(sizes.sum()) != len(blob):   # message data stored as text, not blobs
         raise NotFast("sqlite3 message data not stored as blobs")
-    log_ns, rid = meta["t"].astype(np.int64), meta["id"].astype(np.int64)
     dt = np.diff(log_ns)
     if (dt < 0).any() or (np.diff(rid)[dt == 0] <= 0).any():
         raise NotFast("sqlite3 rows not in time order")
-    starts = np.zeros(len(meta), dtype=np.int64)
+    starts = np.zeros(n, dtype=np.int64)
     np.cumsum(sizes[:-1], out=starts[1:])
     batch = RawBatch(topic, log_ns, np.frombuffer(blob, dtype=np.uint8), starts, sizes)
     return batch, (int(log_ns[-1]), int(rid[-1]))

@@ -177,6 +177,16 @@ def _columns(mat: NDArray[np.uint8], leaf: Leaf) -> FloatArray:
     return block.view(dt).astype(np.float64).reshape(len(mat), n)
 
 
+def _same_as_first(block: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Per row: its bytes equal row 0's; compared as the widest words the width divides
+    into (one comparison per row for a length field, not four and a reduction)."""
+    width = block.shape[1]
+    word = next(w for w in (8, 4, 2, 1) if width % w == 0)
+    words = block.view(f"<u{word}") if word > 1 else block
+    eq: NDArray[np.bool_] = words == words[0]
+    return eq[:, 0] if eq.shape[1] == 1 else eq.all(axis=1)
+
+
 class Decoded(NamedTuple):
     """One batch decoded: per message its stamp (header, 0 if none) and its value row in a
     group matrix; ``rows[k]`` are the message indices of group ``k``, ``values[k]`` their
@@ -288,7 +298,7 @@ class BatchDecoder:
                 spans.append((0, 2))
             same = np.ones(len(idx), dtype=bool)
             for a, b in _merged(spans):   # a few contiguous slabs, no gathered columns
-                same &= (mat[:, a:b] == mat[0, a:b]).all(axis=1)
+                same &= _same_as_first(mat[:, a:b])
             if same.all():
                 m = mat
             else:

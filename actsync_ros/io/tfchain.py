@@ -129,11 +129,18 @@ class TfEdges:
         t, x = np.concatenate(s.t), np.concatenate(s.x)
         ok = np.isfinite(t) & np.isfinite(x).all(axis=1)
         t, x = t[ok], x[ok]
-        order = np.argsort(t, kind="stable")
-        t, x = t[order], x[order]
+        step = np.diff(t)
+        if (step < 0).any():   # arrival order is almost always time order
+            order = np.argsort(t, kind="stable")
+            t, x = t[order], x[order]
+            step = np.diff(t)
         keep = np.ones(len(t), dtype=bool)
-        keep[1:] = np.diff(t) > 0
+        keep[1:] = step > 0
         return t[keep], x[keep]
+
+
+#: a pose per sample, as seven columns: translation xyz, rotation quaternion xyzw
+Pose = list[FloatArray]
 
 
 def compose(edges: TfEdges, chain: Chain, where: str) -> tuple[FloatArray, FloatArray]:
@@ -150,58 +157,66 @@ def compose(edges: TfEdges, chain: Chain, where: str) -> tuple[FloatArray, Float
     for e in moving:
         te = data[e][0]
         t = t[(t >= te[0]) & (t <= te[-1])]
-    pose = np.zeros((len(t), 7))
-    pose[:, 6] = 1.0
+    pose: Pose | None = None     # the base's own pose: none to multiply by
     for e, inv in chain.steps:
         te, xe = data[e]
         if len(te) == 0:
             raise ReaderError(f"{where}: the transform {e.parent}->{e.child} has no finite "
                               f"sample")
-        x = _at(te, xe, t) if e in moving else np.repeat(xe[-1:], len(t), axis=0)
-        pose = _mul(pose, _inverse(x) if inv else x)
-    return t, pose
+        x = _at(te, xe, t) if e in moving else [np.full(len(t), v) for v in xe[-1]]
+        if inv:
+            x = _inverse(x)
+        pose = x if pose is None else _mul(pose, x)
+    assert pose is not None
+    return t, np.stack(pose, axis=1)
 
 
-def _at(te: FloatArray, xe: FloatArray, t: FloatArray) -> FloatArray:
+def _at(te: FloatArray, xe: FloatArray, t: FloatArray) -> Pose:
     """Linear in translation, normalised linear (sign-aligned) in rotation."""
-    out = np.empty((len(t), 7))
-    for j in range(3):
-        out[:, j] = np.interp(t, te, xe[:, j])
+    out = [np.interp(t, te, xe[:, j]) for j in range(3)]
     q = xe[:, 3:7].copy()
     flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0   # keep neighbours in one hemisphere
     sign = np.concatenate([[1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)])
     q *= sign[:, None]
-    for j in range(4):
-        out[:, 3 + j] = np.interp(t, te, q[:, j])
-    out[:, 3:7] /= np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
-    return out
+    return out + _unit([np.interp(t, te, q[:, j]) for j in range(4)])
 
 
-def _qmul(a: FloatArray, b: FloatArray) -> FloatArray:
-    ax, ay, az, aw = a.T
-    bx, by, bz, bw = b.T
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=1)
+def _unit(q: Pose) -> Pose:
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return [c / n for c in q]
 
 
-def _rotate(q: FloatArray, v: FloatArray) -> FloatArray:
-    u, w = q[:, :3], q[:, 3:4]
-    c = np.cross(u, v)
-    return v + 2.0 * (w * c + np.cross(u, c))
+def _qmul(a: Pose, b: Pose) -> Pose:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return [aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz]
 
 
-def _mul(a: FloatArray, b: FloatArray) -> FloatArray:
+def _cross(u: Pose, v: Pose) -> Pose:
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def _rotate(q: Pose, v: Pose) -> Pose:
+    u, w = q[:3], q[3]
+    c = _cross(u, v)
+    cc = _cross(u, c)
+    return [v[j] + 2.0 * (w * c[j] + cc[j]) for j in range(3)]
+
+
+def _mul(a: Pose, b: Pose) -> Pose:
     """Pose a then pose b (b expressed in a's child frame)."""
-    qa = a[:, 3:7] / np.linalg.norm(a[:, 3:7], axis=1, keepdims=True)
-    return np.concatenate([a[:, :3] + _rotate(qa, b[:, :3]), _qmul(qa, b[:, 3:7])], axis=1)
+    qa = _unit(a[3:7])
+    r = _rotate(qa, b[:3])
+    return [a[j] + r[j] for j in range(3)] + _qmul(qa, b[3:7])
 
 
-def _inverse(x: FloatArray) -> FloatArray:
-    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
-    qi = q * np.array([-1.0, -1.0, -1.0, 1.0])
-    return np.concatenate([-_rotate(qi, x[:, :3]), qi], axis=1)
+def _inverse(x: Pose) -> Pose:
+    q = _unit(x[3:7])
+    qi = [-q[0], -q[1], -q[2], q[3]]
+    return [-c for c in _rotate(qi, x[:3])] + qi
 
 
 def tf_key(spec: TfSpec, given: str | None) -> str:
