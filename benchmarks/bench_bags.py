@@ -370,8 +370,7 @@ def run_messages(args: argparse.Namespace) -> int:
                 print(setup, c, json.dumps(results[setup][c]), file=sys.stderr)
                 shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
         out = {"benchmark": "bench_bags --messages",
-               "command": f"python benchmarks/bench_bags.py --messages --size-mb "
-                          f"{args.size_mb:g}",
+               "command": " ".join(["python", "benchmarks/bench_bags.py", *sys.argv[1:]]),
                "setups": {k: {"topics": SETUPS[k][0], "flags": SETUPS[k][1]}
                           for k in results},
                "kinds": {"raw": "rosbags AnyReader.messages, no deserialization",
