@@ -22,6 +22,7 @@ audit:
   repair_min_episodes: 100  # fewer episodes: inspect instead of repair
   action_model: auto        # auto | delta | target (absolute position targets, e.g. LeRobot)
   max_shift_s: 0.5          # search range in seconds when the period is known (max_shift overrides)
+  max_shift_cap_s: 2.0      # widen it up to this (estimate on the edge, or weak coupling); null: fixed
   expected_shift: null      # target data: declared offset in frames (decisions relative to it)
   expected_shift_s: null    # ... or in seconds
   channels: null            # "arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos": groups of

@@ -46,3 +46,28 @@ def target_episodes(n: int, lengths: tuple[int, int], seed: int = 0
         S.append(s)
         A.append(a)
     return S, A
+
+
+def slow_arm_episodes(n: int, delay: int, seed: int = 0, dim: int = 7
+                      ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(states, actions) of ``n`` episodes at 30 fps of a slow position-controlled arm: the
+    absolute targets are a smooth random walk with teleop jitter, and each joint moves a
+    fixed share of the way toward the target it got ``delay`` frames ago, at most a few
+    milliradians a frame (a first-order, rate-limited response), plus measurement noise."""
+    rng = np.random.default_rng(seed)
+    S, A = [], []
+    for _ in range(n):
+        T = int(rng.integers(300, 420))
+        m = T + delay
+        vel = np.zeros((m, dim))
+        for t in range(1, m):
+            vel[t] = 0.95 * vel[t - 1] + 0.001 * rng.normal(size=dim)
+        a = np.cumsum(vel, axis=0) + 0.004 * rng.normal(size=(m, dim))
+        s = np.zeros((m, dim))
+        s[0] = a[0]
+        for t in range(m - 1):
+            s[t + 1] = s[t] + np.clip(0.08 * (a[max(0, t - delay)] - s[t]), -0.004, 0.004)
+        s += rng.normal(0, 4e-4, s.shape)
+        S.append(s[delay:].astype(np.float32))
+        A.append(a[delay:].astype(np.float32))
+    return S, A

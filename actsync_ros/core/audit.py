@@ -19,12 +19,12 @@ from .corpus import Corpus, Episode
 from .design import build_design
 from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
-from .evidence import EpisodeLosses, Subframe, episode_costs, subframe, vertex
+from .evidence import EpisodeLosses, Subframe, episode_costs, pick_counts, subframe, vertex
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
-from .search import select_shift
+from .search import Search, peak, peak_confidence, select_shift, widen_steps
 from .segments import MIN_RUN, Run, best_split, find_runs
 
-__all__ = ["audit", "estimate", "Estimate", "decide"]
+__all__ = ["audit", "estimate", "Estimate", "decide", "estimate_of", "on_edge", "search"]
 
 
 class Estimate(NamedTuple):
@@ -37,6 +37,11 @@ class Estimate(NamedTuple):
     action_model: str = "delta"
     model_reason: str = ""
     evidence: EpisodeLosses | None = None     # per-episode losses (ridge), for the intervals
+    explained: float | None = None            # held-out gain over the arm's own motion alone
+                                              # (the model with the previous state change as
+                                              # covariate), what ``auto`` ranks models by
+    confidence_paper: float | None = None     # the paper's relative gap to the second best
+    peak: tuple[int, int] | None = None       # the estimate's own peak [lo, hi] (search.py)
 
 
 def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
@@ -65,27 +70,29 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
         why = why if not ok else f"estimator {config.estimator} has only the delta model"
         return fit("delta")._replace(
             action_model="delta", model_reason=f"auto: delta ({why})")
-    first = fit("target")
-    if first.confidence >= config.tau and (first.coupling or 0.0) >= config.min_coupling:
-        c = first.coupling or 0.0
-        return first._replace(
-            action_model="target",
-            model_reason=(f"auto: target ({why}; the target model alone is confident: "
-                          f"coupling {c:.3f}, confidence {first.confidence:.3f})"))
-    fits = {"target": first, "delta": fit("delta")}
+    fits = {"target": fit("target"), "delta": fit("delta")}
+
+    def explained(m: str) -> float | None:
+        e = fits[m]
+        return e.explained if e.explained is not None else e.coupling
 
     def usable(m: str) -> bool:
-        c = fits[m].coupling
-        return c is not None and c >= config.min_coupling
+        x = explained(m)
+        return x is not None and x >= config.min_coupling
 
-    # Same named dims: a position target per joint. Of the models that explain the held-out
-    # state change (coupling), the sharper one (confidence) wins; target on a tie.
-    rank = {m: (usable(m), fits[m].confidence) for m in fits}
+    # Same named dims: a position target per joint. The model whose actions explain more of
+    # the held-out state change beyond the arm's own motion wins; confidence decides only
+    # between models that both explain enough (usable) and explain it equally; target on a
+    # tie. (Coupling against a baseline without that motion flatters the delta model on
+    # absolute targets: its actions-only part gains 0.25-0.32 over the mean on G1's arms and
+    # a slow 30 fps arm, where its momentum model gains under 0.01.)
+    rank = {m: (usable(m), round(explained(m) or -1.0, 3),
+                fits[m].confidence if usable(m) else 0.0) for m in fits}
     pick = "target" if rank["target"] >= rank["delta"] else "delta"
 
     def fmt(m: str) -> str:
-        c = fits[m].coupling
-        return (f"{m} coupling {'n/a' if c is None else f'{c:.3f}'} confidence "
+        x = explained(m)
+        return (f"{m} coupling {'n/a' if x is None else f'{x:.3f}'} confidence "
                 f"{fits[m].confidence:.3f}")
 
     return fits[pick]._replace(
@@ -102,21 +109,42 @@ def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
     # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
     with threadpool_limits(limits=1, user_api="blas"):
         est.fit(design, config.max_shift)
-    sel = select_shift(est.shifts_, est.scores_)
     n_pairs = int((design.pair_mask(0) & design.motion_mask(config.motion_percentile)).sum())
+    return estimate_of(est, n_pairs, config.seed)
+
+
+def estimate_of(est: Any, n_pairs: int, seed: int | None) -> Estimate:
+    """The `Estimate` of a fitted estimator (``shifts_``, ``scores_``, ``baseline_``; the ridge
+    fit's ``components_``, ``component_baselines_`` and ``episode_losses_`` when it has them):
+    the pick, both confidences (`core/search.py`) and the coupling."""
+    sel = select_shift(est.shifts_, est.scores_)
     if sel is None:
         return Estimate(est.shifts_, est.scores_, 0, 0.0, None, n_pairs)
-    coupling = None
+    coupling = explained = None
     comps = getattr(est, "components_", None)
     if comps is not None:  # several models: the best coupling any of them shows at the estimate
         j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
-        gains = [1.0 - c[j] / b for c, b in zip(comps, est.component_baselines_)  # type: ignore[attr-defined]
-                 if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
-        coupling = float(max(gains)) if gains else None
+        gains = [float(1.0 - c[j] / b) if np.isfinite(c[j]) and np.isfinite(b) and b > 0
+                 else None for c, b in zip(comps, est.component_baselines_)]
+        coupling = max((g for g in gains if g is not None), default=None)
+        explained = gains[0] if gains else None
     elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
         coupling = float(1.0 - sel.best / est.baseline_)
-    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, n_pairs,
-                    evidence=getattr(est, "episode_losses_", None))
+    evidence = getattr(est, "episode_losses_", None)
+    confidence, lo, hi = sel.confidence, sel.shift, sel.shift
+    if evidence is not None:
+        lo, hi = peak(est.shifts_, sel.shift, pick_counts(est.shifts_, evidence, seed=seed))
+        confidence = peak_confidence(est.shifts_, est.scores_, sel.shift, lo, hi)
+    return Estimate(est.shifts_, est.scores_, sel.shift, confidence, coupling, n_pairs,
+                    evidence=evidence, explained=explained, confidence_paper=sel.confidence,
+                    peak=(lo, hi))
+
+
+def on_edge(est: Estimate, max_shift: int) -> bool:
+    """Whether the estimate, or the peak around it, reaches the edge of the range ±K."""
+    lo, hi = est.peak or (est.shift, est.shift)
+    return bool(np.isfinite(est.scores).any()) and (min(lo, est.shift) <= -max_shift
+                                                   or max(hi, est.shift) >= max_shift)
 
 
 def _fmt_shift(s: SessionEstimate) -> str:
@@ -146,6 +174,11 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
                      and (s.confidence or 0) >= config.abstain_confidence]
         return "abstain", ["sessions disagree: " + ", ".join(_fmt_shift(s) for s in confident)
                            + "; audit and repair each session separately"]
+    if on_edge(est, config.max_shift):
+        sec = (f" ({config.max_shift * corpus.period_s:.2f} s)" if corpus.period_s else "")
+        return "abstain", [f"estimate {est.shift:+d} (range ±{config.max_shift}{sec}) at the "
+                           f"search edge: widen with --max-shift-s (or --max-shift), or "
+                           f"inspect the logs"]
     if len(runs) > 1:
         return "inspect", [_changed(runs, corpus)]
     if est.coupling is not None and est.coupling < config.min_coupling:
@@ -155,9 +188,6 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
     if est.confidence < config.abstain_confidence:
         return "abstain", [f"confidence {est.confidence:.3f} below "
                            f"{config.abstain_confidence:.2f}: no shift stands out"]
-    if abs(est.shift) >= config.max_shift:
-        return "abstain", [f"estimate {est.shift:+d} lies on the search boundary "
-                           f"±{config.max_shift}; widen --max-shift or inspect the logs"]
     if est.action_model == "target":
         expected = expected_frames(config, corpus.period_s)
         if expected is None:
@@ -256,8 +286,11 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
                                                            else round(r.shift_subframe, 3)),
                       "shift_s": r.shift_s,
                       "confidence": round(float(r.confidence), 6), "decision": r.decision,
+                      "confidence_paper": (None if r.confidence_paper is None
+                                           else round(float(r.confidence_paper), 6)),
                       "coupling": None if r.coupling is None else round(float(r.coupling), 6),
-                      "action_model": r.action_model, "reasons": list(r.reasons)}
+                      "action_model": r.action_model, "reasons": list(r.reasons),
+                      "search": None if r.search is None else r.search.to_dict()}
                      for g, r in zip(groups, reports))
     top = reports[0]
     extras = dict(top.extras)
@@ -286,14 +319,8 @@ def _conditioned_estimate(corpus: Corpus, cfg: AuditConfig) -> Estimate | None:
         est.fit(build_design(corpus), cfg.max_shift)
     why = ("gripper channel: state-conditioned model (the command interacting with the "
            "gripper state and its previous change)")
-    sel = select_shift(est.shifts_, est.scores_)
-    if sel is None:
-        return Estimate(est.shifts_, est.scores_, 0, 0.0, None, est.n_informative_,
-                        action_model="conditioned", model_reason=why)
-    base = est.baseline_
-    coupling = (float(1.0 - sel.best / base) if base is not None and base > 0 else None)
-    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling,
-                    est.n_informative_, action_model="conditioned", model_reason=why)
+    return estimate_of(est, est.n_informative_, cfg.seed)._replace(
+        action_model="conditioned", model_reason=why)
 
 
 def _audit_conditioned(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
@@ -430,7 +457,9 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)
     corpus.validate(cfg.max_shift)
-    est = estimate(corpus, cfg)
+    shortest = min((e.n_deltas for e in corpus.episodes), default=0)
+    est, cfg, searched = search(cfg, corpus.period_s, shortest,
+                                lambda c: estimate(corpus, c))
     if est is not None:  # sessions are audited with the model chosen for the whole corpus
         cfg = dataclasses.replace(cfg, action_model=est.action_model)
 
@@ -438,7 +467,41 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     detail, runs = _latency(corpus, cfg, est)
     return report_of(est, sessions, corpus, cfg, inputs=corpus.inputs,
                      n_episodes=corpus.n_episodes, n_samples=corpus.n_samples,
-                     period_s=corpus.period_s, meta=corpus.meta, subframe=detail, runs=runs)
+                     period_s=corpus.period_s, meta=corpus.meta, subframe=detail, runs=runs,
+                     search=searched)
+
+
+def search(cfg: AuditConfig, period_s: float | None, shortest: int,
+           estimate_at: Callable[[AuditConfig], Estimate | None]
+           ) -> tuple[Estimate | None, AuditConfig, Search]:
+    """The estimate over the configured range (``cfg.max_shift``), widened while it is not
+    settled: while the estimate lies on the edge of the range, or the actions explain too
+    little of the state change (below ``min_coupling``) anywhere in it. The range doubles up
+    to ``max_shift_cap_s`` (and to half the shortest episode, ``shortest`` state changes);
+    without a cap, or a known period and a range in seconds, it stays as configured.
+    ``estimate_at(cfg)`` scores every shift of ``cfg.max_shift``. Returns the estimate, the
+    configuration with the range it comes from, and the search (`core/search.py`)."""
+    k0 = cfg.max_shift
+    est = estimate_at(cfg)
+    cap = k0
+    if (cfg.max_shift_cap_s is not None and cfg.max_shift_s is not None
+            and period_s is not None and period_s > 0):
+        cap = max(k0, min(int(round(cfg.max_shift_cap_s / period_s)), shortest // 2))
+    for k in widen_steps(k0, cap):
+        if est is None or not _unsettled(est, cfg):
+            break
+        cfg = dataclasses.replace(cfg, max_shift=k)
+        est = estimate_at(cfg)
+    edge = est is not None and on_edge(est, cfg.max_shift)
+    return est, cfg, Search(k0, cfg.max_shift, cfg.max_shift != k0, edge)
+
+
+def _unsettled(est: Estimate, cfg: AuditConfig) -> bool:
+    """On the edge of the range searched, or weakly coupled at its best shift."""
+    if on_edge(est, cfg.max_shift):
+        return True
+    x = est.explained if est.explained is not None else est.coupling
+    return x is not None and x < cfg.min_coupling
 
 
 def _session_estimates(corpus: Corpus, est: Estimate | None,
@@ -550,12 +613,14 @@ def _fine_fits(corpus: Corpus, cfg: AuditConfig, est: Estimate
 def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Corpus,
               cfg: AuditConfig, *, inputs: tuple[str, ...], n_episodes: int, n_samples: int,
               period_s: float | None, meta: Mapping[str, Any] | None,
-              subframe: Subframe | None = None, runs: Sequence[Any] = ()) -> AuditReport:
+              subframe: Subframe | None = None, runs: Sequence[Any] = (),
+              search: Search | None = None) -> AuditReport:
     """The decision on an estimate and its per-session estimates, as a report (the sizes
     given apart from ``corpus``: the sharded engine never holds the whole corpus).
     ``subframe`` and ``runs`` (`_latency`) add the sub-frame estimate and the runs of
     constant shift; without them the sub-frame estimate is the parabola vertex of the
-    score curve, with no interval."""
+    score curve, with no interval. ``search``: how far the search looked (default: the
+    configured range, not widened)."""
     confident = {s.shift for s in sessions
                  if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
     agree = len(confident) <= 1
@@ -565,6 +630,8 @@ def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Cor
         v = vertex(est.shifts.astype(np.float64), est.scores)
         subframe = Subframe(v, None, None, "parabola through the control-rate scores", 0.0)
     segments = _segments(runs, est, corpus, decision, period_s)
+    if search is None and est is not None:
+        search = Search(cfg.max_shift, cfg.max_shift, False, on_edge(est, cfg.max_shift))
     scores: tuple[ShiftScore, ...]
     if est is None:
         scores = tuple(ShiftScore(int(r), None) for r in range(-cfg.max_shift, cfg.max_shift + 1))
@@ -576,6 +643,8 @@ def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Cor
         n_episodes=n_episodes, n_samples=n_samples, period_s=period_s,
         shift=0 if est is None else est.shift,
         confidence=0.0 if est is None else est.confidence,
+        confidence_paper=None if est is None else est.confidence_paper,
+        search=search,
         decision=decision, reasons=tuple(reasons), scores=scores, sessions=tuple(sessions),
         sessions_agree=agree, coupling=None if est is None else est.coupling,
         n_pairs=0 if est is None else est.n_pairs, tau=cfg.tau,

@@ -116,6 +116,9 @@ class AuditConfig:
     action_model: str = "auto"          # auto | delta | target (see core/action_models.py)
     max_shift_s: float | None = 0.5     # search range in seconds when the period is known;
                                         # an explicit max_shift (frames) overrides it
+    max_shift_cap_s: float | None = 2.0  # widen that range, when the estimate lies on its
+                                        # edge or the coupling is weak, up to this many
+                                        # seconds; None (or a range given): fixed range
     expected_shift: int | None = None   # target data: the declared offset (frames) ...
     expected_shift_s: float | None = None  # ... or in seconds; decisions become relative to it
     # channels: groups of action dims audited apart (core/channels.py)
@@ -157,6 +160,8 @@ class AuditConfig:
                  for k, v in values.items()}
         if "max_shift" in clean and "max_shift_s" not in clean:
             clean["max_shift_s"] = None  # frames given: they override the range in seconds
+        if ("max_shift" in clean or "max_shift_s" in clean) and "max_shift_cap_s" not in clean:
+            clean["max_shift_cap_s"] = None  # a range given is the range searched
         return dataclasses.replace(base or cls(), **clean)  # type: ignore[arg-type]
 
     def estimator_params(self) -> dict[str, object]:
@@ -196,6 +201,7 @@ _RULES: dict[str, Rule] = {
     "repair_min_episodes": Rule("int", 0),
     "action_model": Rule("str", choices=("auto", "delta", "target")),
     "max_shift_s": Rule("float", 0, 3600, lo_open=True, optional=True),
+    "max_shift_cap_s": Rule("float", 0, 3600, lo_open=True, optional=True),
     "expected_shift": Rule("int", -100_000, 100_000, optional=True),
     "expected_shift_s": Rule("float", -3600, 3600, optional=True),
     "channels": Rule("str", optional=True),

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["EpisodeLosses", "Subframe", "held_out_curves", "combine", "vertex", "subframe",
-           "episode_costs", "RESOLUTION", "N_RESAMPLES"]
+           "pick_counts", "episode_costs", "RESOLUTION", "N_RESAMPLES"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -148,6 +148,20 @@ def _resample_weights(held_out: NDArray[np.bool_], n: int, seed: int | None) -> 
     return w
 
 
+def _resampled_picks(shifts: IntArray, curves: FloatArray) -> IntArray:
+    """Per resample (B x C x S component curves), the index of the shift it picks (-1: none)."""
+    return _picks(shifts.astype(np.float64), combine(curves))
+
+
+def pick_counts(shifts: IntArray, el: EpisodeLosses, n_resamples: int = N_RESAMPLES,
+                seed: int | None = 0) -> IntArray:
+    """Per shift, how many of ``n_resamples`` resamples of the held-out episodes pick it (the
+    same resamples as `subframe`'s interval)."""
+    w = _resample_weights(el.held_out, n_resamples, seed)
+    picks = _resampled_picks(shifts, held_out_curves(el, w))
+    return np.bincount(picks[picks >= 0], minlength=len(shifts)).astype(np.int64)
+
+
 def subframe(shifts: IntArray, shift: int, el: EpisodeLosses,
              fine: list[tuple[float, EpisodeLosses]] | None = None,
              n_resamples: int = N_RESAMPLES, seed: int | None = 0) -> Subframe:
@@ -159,8 +173,7 @@ def subframe(shifts: IntArray, shift: int, el: EpisodeLosses,
     w = _resample_weights(el.held_out, n_resamples, seed)
     full = el.held_out.astype(np.float64)[None, :]
     base = held_out_curves(el, w)                                     # B x C x S
-    ints = combine(base)                                              # B x S
-    picks = _picks(shifts.astype(np.float64), ints)
+    picks = _resampled_picks(shifts, base)
     stability = (float(np.mean((picks >= 0) & (shifts[np.maximum(picks, 0)] == shift)))
                  if len(picks) else None)
     if fine:

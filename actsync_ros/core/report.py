@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
 
+from .search import Search
+
 __all__ = ["Decision", "ShiftScore", "SessionEstimate", "AuditReport", "SCHEMA", "with_engine"]
 
 SCHEMA = "actsync.audit/1"
@@ -52,6 +54,8 @@ class AuditReport:
     stability: float | None = None                # share of resamples whose integer pick is shift
     subframe: dict[str, Any] = field(default_factory=dict)  # how shift_subframe was found
     segments: tuple[dict[str, Any], ...] = ()     # runs of constant shift, collection order
+    confidence_paper: float | None = None         # the paper's gap to the second-best shift
+    search: Search | None = None                  # how far the shift search looked
 
     @property
     def repair_shift(self) -> int:
@@ -83,6 +87,7 @@ class AuditReport:
             "shift": int(self.shift),
             "shift_s": self.shift_s,
             "confidence": num(self.confidence),
+            "confidence_paper": num(self.confidence_paper),
             "decision": self.decision,
             "reasons": list(self.reasons),
             "scores": [{"shift": s.shift, "score": num(s.score, 9)} for s in self.scores],
@@ -105,6 +110,7 @@ class AuditReport:
         if self.subframe:
             out["subframe"] = dict(self.subframe)
         out["segments"] = [dict(s) for s in self.segments]
+        out["search"] = None if self.search is None else self.search.to_dict()
         if self.channels:
             out["channels"] = [dict(c) for c in self.channels]
         out.update(self.extras)
@@ -116,9 +122,13 @@ class AuditReport:
         sec = f" ({self.shift_s:+.3f} s)" if self.shift_s is not None else ""
         lines = [
             f"{self.n_episodes} episodes, {self.n_samples} steps{per}; "
-            f"estimator {self.estimator}, shifts searched -{self.max_shift}..{self.max_shift}",
+            f"estimator {self.estimator}, shifts searched -{self.max_shift}..{self.max_shift}"
+            + (f" (widened from ±{self.search.initial_max_shift})"
+               if self.search is not None and self.search.widened else ""),
             f"estimated repair shift {self.shift:+d} frames{sec}, "
-            f"confidence {self.confidence:.3f}",
+            f"confidence {self.confidence:.3f}"
+            + ("" if self.confidence_paper is None
+               else f" (paper's gap to the second best {self.confidence_paper:.3f})"),
         ]
         if self.shift_subframe is not None:
             iv = ("" if self.shift_interval is None else

@@ -1,4 +1,20 @@
-"""Pick the best shift from a score curve and measure how sure that pick is."""
+"""Pick the best shift from a score curve, measure how sure that pick is, and say how far the
+search looked.
+
+Two confidences:
+
+- the paper's (`Selection.confidence`, reported as ``confidence_paper``): the relative gap
+  (s2 - s1) / s2 between the best score and the second best, wherever that lies;
+- the gate's (`peak_confidence`, reported as ``confidence``): the same gap, taken to the best
+  score *outside the estimate's own peak*, on each side of it, the smaller of the two. The
+  peak is the run of adjacent shifts around the estimate that resamples of the held-out
+  episodes also pick (`evidence.pick_counts`). On a sharp minimum no resample leaves the
+  estimate, the peak is the estimate alone and the two confidences agree; on a broad minimum
+  (a slow arm at a high frame rate) the estimate's neighbours, which the held-out data cannot
+  tell apart from it, no longer count as rivals. A minimum whose peak reaches the edge of the
+  range has no rival on one side and gets 0: a curve that keeps falling toward the edge (what
+  actions unrelated to the motion tend to give) is not evidence of a shift.
+"""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -6,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Selection", "select_shift"]
+__all__ = ["Selection", "Search", "select_shift", "peak", "peak_confidence", "widen_steps"]
 
 
 class Selection(NamedTuple):
@@ -14,6 +30,21 @@ class Selection(NamedTuple):
     confidence: float
     best: float
     second: float | None
+
+
+class Search(NamedTuple):
+    """How far the shift search looked (frames): the range it started with, the one the
+    estimate comes from, whether it was widened, and whether the estimate lies on its edge."""
+
+    initial_max_shift: int
+    max_shift: int
+    widened: bool
+    at_edge: bool
+
+    def to_dict(self) -> dict[str, int | bool]:
+        return {"initial_max_shift": int(self.initial_max_shift),
+                "max_shift": int(self.max_shift), "widened": bool(self.widened),
+                "at_edge": bool(self.at_edge)}
 
 
 def select_shift(shifts: NDArray[np.int64], scores: NDArray[np.float64]) -> Selection | None:
@@ -32,3 +63,47 @@ def select_shift(shifts: NDArray[np.int64], scores: NDArray[np.float64]) -> Sele
     s2 = float(scores[order[1]])
     conf = (s2 - s1) / s2 if s2 > 0 else 0.0
     return Selection(int(shifts[j1]), float(max(conf, 0.0)), s1, s2)
+
+
+def peak(shifts: NDArray[np.int64], shift: int, picked: NDArray[np.int64]) -> tuple[int, int]:
+    """[lo, hi]: the run of adjacent shifts around ``shift`` that resamples picked
+    (``picked``: per shift, how many resamples chose it); ``shift`` alone when none did."""
+    at = np.flatnonzero(shifts == shift)
+    if at.size == 0:
+        return shift, shift
+    lo = hi = int(at[0])
+    while lo > 0 and picked[lo - 1] > 0:
+        lo -= 1
+    while hi < len(shifts) - 1 and picked[hi + 1] > 0:
+        hi += 1
+    return int(shifts[lo]), int(shifts[hi])
+
+
+def peak_confidence(shifts: NDArray[np.int64], scores: NDArray[np.float64], shift: int,
+                    lo: int, hi: int) -> float:
+    """min over both sides of the peak [lo, hi] of (s_side - s1) / s_side: s1 the score at
+    ``shift``, s_side the lowest finite score beyond the peak on that side. 0 when a side has
+    no scored shift beyond the peak (a minimum that runs into the edge of the range is not a
+    peak). With the peak the estimate alone, this is the paper's gap to the second best."""
+    at = np.flatnonzero(shifts == shift)
+    if at.size == 0 or not np.isfinite(scores[at[0]]):
+        return 0.0
+    s1 = float(scores[at[0]])
+    gaps = []
+    for side in (shifts < lo, shifts > hi):
+        ok = side & np.isfinite(scores)
+        if not ok.any():
+            return 0.0
+        s_side = float(scores[ok].min())
+        gaps.append((s_side - s1) / s_side if s_side > 0 else 0.0)
+    return float(max(min(gaps), 0.0))
+
+
+def widen_steps(initial: int, cap: int) -> list[int]:
+    """The ranges a widening search tries after ``initial``: doubling, the last one ``cap``."""
+    out: list[int] = []
+    k = initial
+    while k < cap:
+        k = min(2 * k, cap)
+        out.append(k)
+    return out

@@ -17,14 +17,14 @@ from typing import Any, cast
 import numpy as np
 
 from ..core.action_models import action_groups, resolve_max_shift
-from ..core.audit import Estimate, _may_group_by_lag, audit, choose_model, report_of
+from ..core.audit import (Estimate, _may_group_by_lag, audit, choose_model, estimate_of,
+                          report_of, search)
 from ..core.evidence import subframe
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus, Episode
 from ..core.design import shift_grid
 from ..core.errors import CorpusError
 from ..core.report import AuditReport, SessionEstimate
-from ..core.search import select_shift
 from ..core.stats import fit_sharded
 from ..io.errors import ReaderError
 from .shards import LoadJob, ShardInfo, ShardLost, session_estimate, validate_shard
@@ -231,7 +231,17 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
         if p is not None:
             raise CorpusError(p)
     corpus = cast(Corpus, summary)
-    est = _estimate(whole, corpus, cfg)
+    shortest = min((n - 1 for s in shards for n in s.info.n_steps), default=0)
+    k0 = cfg.max_shift
+
+    def estimate_at(c: AuditConfig) -> Estimate | None:
+        if c.max_shift != k0:
+            for p in whole(validate_shard, [(c.max_shift,)] * len(shards)):
+                if p is not None:
+                    raise CorpusError(p)
+        return _estimate(whole, corpus, c)
+
+    est, cfg, searched = search(cfg, summary.period_s, shortest, estimate_at)
     if est is not None:
         cfg = dataclasses.replace(cfg, action_model=est.action_model)
     order: dict[str, list[tuple[int, int]]] = {}
@@ -274,7 +284,7 @@ def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summ
     return report_of(est, sessions, corpus, cfg, inputs=summary.inputs,
                      n_episodes=summary.n_episodes,
                      n_samples=sum(sum(s.info.n_steps) for s in shards),
-                     period_s=summary.period_s, meta=meta, subframe=sub)
+                     period_s=summary.period_s, meta=meta, subframe=sub, search=searched)
 
 
 def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | None:
@@ -291,12 +301,4 @@ def _fit(run: _Runner, config: AuditConfig, model: str) -> Estimate:
     if model == "target":
         params["action_model"] = "target"
     est = fit_sharded(run, run.n_eps, shift_grid(config.max_shift), params)
-    sel = select_shift(est.shifts_, est.scores_)
-    if sel is None:
-        return Estimate(est.shifts_, est.scores_, 0, 0.0, None, est.n_pairs)
-    j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
-    gains = [1.0 - c[j] / b for c, b in zip(est.components_, est.component_baselines_)
-             if np.isfinite(c[j]) and np.isfinite(b) and b > 0]
-    coupling = float(max(gains)) if gains else None
-    return Estimate(est.shifts_, est.scores_, sel.shift, sel.confidence, coupling, est.n_pairs,
-                    evidence=est.episode_losses_)
+    return estimate_of(est, est.n_pairs, config.seed)

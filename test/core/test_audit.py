@@ -69,7 +69,7 @@ def test_small_corpus_is_inspect_or_warn_never_repair(clean_corpus):
 def test_estimate_on_search_boundary_abstains(clean_corpus):
     report = audit(label_shift(clean_corpus, 4), max_shift=4)
     assert report.shift == -4 and report.decision == "abstain"
-    assert "boundary" in report.reasons[0]
+    assert "at the search edge" in report.reasons[0] and "--max-shift-s" in report.reasons[0]
 
 
 def test_single_episode_abstains_for_too_little_data(clean_corpus):

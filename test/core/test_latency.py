@@ -76,10 +76,11 @@ def test_a_corpus_below_half_the_coupling_floor_is_not_searched_for_runs(monkeyp
     eps = [type(e)(states=e.states, actions=rng.permutation(e.actions), episode_id=e.episode_id)
            for e in c.episodes]  # actions unrelated to the motion
     c = c.with_episodes(eps)
-    ungated = audit(c, min_coupling=0.0)
+    # a fixed range: widened, the search would look further for the coupling it lacks
+    ungated = audit(c, min_coupling=0.0, max_shift=10)
     assert calls, "without a floor the flat curve sets off the change-point search"
     calls.clear()
-    r = audit(c)
+    r = audit(c, max_shift=10)
     assert r.coupling is not None and r.coupling < 0.025 and r.decision == "abstain"
     assert not calls      # the training rows' per-episode losses were never computed
     assert [s["shift"] for s in r.segments] == [r.shift] == [ungated.shift]
