@@ -84,8 +84,8 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
     # the held-out state change beyond the arm's own motion wins; confidence decides only
     # between models that both explain enough (usable) and explain it equally; target on a
     # tie. (Coupling against a baseline without that motion flatters the delta model on
-    # absolute targets: its actions-only part gains 0.25-0.32 over the mean on G1's arms and
-    # a slow 30 fps arm, where its momentum model gains under 0.01.)
+    # absolute targets: its actions-only part gains 0.25-0.34 over the mean on G1's arms and
+    # on a slow 30 fps arm, where its momentum model gains under 0.02.)
     rank = {m: (usable(m), round(explained(m) or -1.0, 3),
                 fits[m].confidence if usable(m) else 0.0) for m in fits}
     pick = "target" if rank["target"] >= rank["delta"] else "delta"
@@ -192,7 +192,10 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
         expected = expected_frames(config, corpus.period_s)
         if expected is None:
             return _target_without_expected(est, corpus, config)
-        d, rel = _relative_decision(est._replace(shift=est.shift - expected), corpus, config)
+        lo, hi = est.peak or (est.shift, est.shift)
+        d, rel = _relative_decision(est._replace(shift=est.shift - expected,
+                                                 peak=(lo - expected, hi - expected)),
+                                    corpus, config)
         return d, [f"relative to the expected shift {expected:+d} (estimate {est.shift:+d}): "
                    + r for r in rel] if rel else []
     low_data = n < config.low_data_episodes
