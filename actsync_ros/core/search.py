@@ -7,8 +7,8 @@ Two confidences:
   (s2 - s1) / s2 between the best score and the second best, wherever that lies;
 - the gate's (`peak_confidence`, reported as ``confidence``): the same gap, taken to the best
   score *outside the estimate's own peak*, on each side of it, the smaller of the two. The
-  peak is the run of adjacent shifts around the estimate that resamples of the held-out
-  episodes also pick (`evidence.pick_counts`). On a sharp minimum no resample leaves the
+  peak is the 95 % range of the shifts that resamples of the held-out episodes pick
+  (`evidence.pick_counts`), holding the estimate. On a sharp minimum no resample leaves the
   estimate, the peak is the estimate alone and the two confidences agree; on a broad minimum
   (a slow arm at a high frame rate) the estimate's neighbours, which the held-out data cannot
   tell apart from it, no longer count as rivals. A minimum whose peak reaches the edge of the
@@ -66,17 +66,19 @@ def select_shift(shifts: NDArray[np.int64], scores: NDArray[np.float64]) -> Sele
 
 
 def peak(shifts: NDArray[np.int64], shift: int, picked: NDArray[np.int64]) -> tuple[int, int]:
-    """[lo, hi]: the run of adjacent shifts around ``shift`` that resamples picked
-    (``picked``: per shift, how many resamples chose it); ``shift`` alone when none did."""
-    at = np.flatnonzero(shifts == shift)
-    if at.size == 0:
+    """[lo, hi]: the 95 % range of the shifts that resamples picked (``picked``: per shift, how
+    many resamples chose it; 2.5 % left out on each side), stretched to hold ``shift``;
+    ``shift`` alone when no resample picked anything. A second mode that resamples pick
+    belongs to the peak: it is a rival the held-out data cannot rule out."""
+    total = int(picked.sum())
+    if total == 0:
         return shift, shift
-    lo = hi = int(at[0])
-    while lo > 0 and picked[lo - 1] > 0:
-        lo -= 1
-    while hi < len(shifts) - 1 and picked[hi + 1] > 0:
-        hi += 1
-    return int(shifts[lo]), int(shifts[hi])
+    cut = 0.025 * total
+    below = np.cumsum(picked)                       # picks at or left of each shift
+    above = np.cumsum(picked[::-1])[::-1]           # picks at or right of each shift
+    lo = int(shifts[int(np.flatnonzero(below > cut)[0])])
+    hi = int(shifts[int(np.flatnonzero(above > cut)[-1])])
+    return min(lo, shift), max(hi, shift)
 
 
 def peak_confidence(shifts: NDArray[np.int64], scores: NDArray[np.float64], shift: int,

@@ -40,7 +40,7 @@ def test_a_sharp_minimum_keeps_the_papers_gap():
 def test_a_broad_minimum_is_measured_against_the_shifts_beyond_its_peak():
     shifts = np.arange(-6, 7)
     scores = np.array([2.0, 1.9, 1.8, 1.5, 1.02, 1.01, 1.0, 1.01, 1.02, 1.5, 1.8, 1.9, 2.0])
-    picked = np.array([0, 0, 0, 0, 3, 40, 110, 40, 7, 0, 0, 0, 0])
+    picked = np.array([0, 0, 0, 0, 10, 40, 100, 40, 10, 0, 0, 0, 0])
     paper = select_shift(shifts, scores)
     assert paper is not None and paper.confidence < 0.01   # the runner-up is a neighbour
     lo, hi = peak(shifts, 0, picked)
@@ -118,3 +118,13 @@ def test_auto_ranks_models_by_what_they_explain_beyond_the_arms_own_motion(slow_
     assert delta.coupling is not None and r.coupling is not None
     assert delta.coupling > r.coupling
     assert r.action_model == "target" and r.action_model_reason.startswith("auto: target")
+
+
+def test_a_second_mode_that_resamples_pick_belongs_to_the_peak():
+    shifts = np.arange(-6, 7)
+    scores = np.array([1.01, 1.05, 1.3, 1.4, 1.1, 1.02, 1.0, 1.02, 1.2, 1.5, 1.8, 1.9, 2.0])
+    picked = np.array([30, 0, 0, 0, 0, 20, 130, 20, 0, 0, 0, 0, 0])  # 15 % pick the edge
+    assert peak(shifts, 0, picked) == (-6, 1)
+    assert peak_confidence(shifts, scores, 0, *peak(shifts, 0, picked)) == 0.0
+    few = np.array([3, 0, 0, 0, 0, 20, 157, 20, 0, 0, 0, 0, 0])      # 1.5 %: left out
+    assert peak(shifts, 0, few) == (-1, 1)
