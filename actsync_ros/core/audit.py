@@ -133,8 +133,9 @@ def estimate_of(est: Any, n_pairs: int, seed: int | None) -> Estimate:
     evidence = getattr(est, "episode_losses_", None)
     confidence, lo, hi = sel.confidence, sel.shift, sel.shift
     if evidence is not None:
-        lo, hi = peak(est.shifts_, sel.shift, pick_counts(est.shifts_, evidence, seed=seed))
-        confidence = peak_confidence(est.shifts_, est.scores_, sel.shift, lo, hi)
+        picked = pick_counts(est.shifts_, evidence, seed=seed)
+        lo, hi = peak(est.shifts_, sel.shift, picked)
+        confidence = peak_confidence(est.shifts_, est.scores_, sel.shift, picked)
     return Estimate(est.shifts_, est.scores_, sel.shift, confidence, coupling, n_pairs,
                     evidence=evidence, explained=explained, confidence_paper=sel.confidence,
                     peak=(lo, hi))

@@ -6,14 +6,15 @@ Two confidences:
 - the paper's (`Selection.confidence`, reported as ``confidence_paper``): the relative gap
   (s2 - s1) / s2 between the best score and the second best, wherever that lies;
 - the gate's (`peak_confidence`, reported as ``confidence``): the same gap, taken to the best
-  score *outside the estimate's own peak*, on each side of it, the smaller of the two. The
-  peak is the 95 % range of the shifts that resamples of the held-out episodes pick
-  (`evidence.pick_counts`), holding the estimate. On a sharp minimum no resample leaves the
-  estimate, the peak is the estimate alone and the two confidences agree; on a broad minimum
-  (a slow arm at a high frame rate) the estimate's neighbours, which the held-out data cannot
-  tell apart from it, no longer count as rivals. A minimum whose peak reaches the edge of the
-  range has no rival on one side and gets 0: a curve that keeps falling toward the edge (what
-  actions unrelated to the motion tend to give) is not evidence of a shift.
+  score *outside the estimate's own peak*, on each side of it, and to any second mode inside
+  it, the smallest of these. The peak is the 95 % range of the shifts that resamples of the
+  held-out episodes pick (`evidence.pick_counts`), holding the estimate. On a sharp minimum
+  no resample leaves the estimate, the peak is the estimate alone and the two confidences
+  agree; on a broad minimum (a slow arm at a high frame rate) the estimate's neighbours,
+  which the held-out data cannot tell apart from it, no longer count as rivals. A peak that
+  reaches the edge of the range has no rival on one side and gets 0: a curve that keeps
+  falling toward the edge (what actions unrelated to the motion tend to give) is not
+  evidence of a shift.
 """
 from __future__ import annotations
 
@@ -65,15 +66,18 @@ def select_shift(shifts: NDArray[np.int64], scores: NDArray[np.float64]) -> Sele
     return Selection(int(shifts[j1]), float(max(conf, 0.0)), s1, s2)
 
 
+def _cut(picked: NDArray[np.int64]) -> float:
+    """Picks below this count are left out (2.5 % of the resamples on each side)."""
+    return 0.025 * float(picked.sum())
+
+
 def peak(shifts: NDArray[np.int64], shift: int, picked: NDArray[np.int64]) -> tuple[int, int]:
     """[lo, hi]: the 95 % range of the shifts that resamples picked (``picked``: per shift, how
     many resamples chose it; 2.5 % left out on each side), stretched to hold ``shift``;
-    ``shift`` alone when no resample picked anything. A second mode that resamples pick
-    belongs to the peak: it is a rival the held-out data cannot rule out."""
-    total = int(picked.sum())
-    if total == 0:
+    ``shift`` alone when no resample picked anything."""
+    if int(picked.sum()) == 0:
         return shift, shift
-    cut = 0.025 * total
+    cut = _cut(picked)
     below = np.cumsum(picked)                       # picks at or left of each shift
     above = np.cumsum(picked[::-1])[::-1]           # picks at or right of each shift
     lo = int(shifts[int(np.flatnonzero(below > cut)[0])])
@@ -81,23 +85,34 @@ def peak(shifts: NDArray[np.int64], shift: int, picked: NDArray[np.int64]) -> tu
     return min(lo, shift), max(hi, shift)
 
 
+def _gap(s1: float, s: float) -> float:
+    return (s - s1) / s if s > 0 else 0.0
+
+
 def peak_confidence(shifts: NDArray[np.int64], scores: NDArray[np.float64], shift: int,
-                    lo: int, hi: int) -> float:
-    """min over both sides of the peak [lo, hi] of (s_side - s1) / s_side: s1 the score at
-    ``shift``, s_side the lowest finite score beyond the peak on that side. 0 when a side has
-    no scored shift beyond the peak (a minimum that runs into the edge of the range is not a
-    peak). With the peak the estimate alone, this is the paper's gap to the second best."""
+                    picked: NDArray[np.int64]) -> float:
+    """The gate's confidence: (s_r - s1) / s_r for the strongest rival r, s1 the score at
+    ``shift``. Rivals: on each side of the peak (`peak`), the lowest finite score beyond it,
+    and within it every other local minimum of the curve that resamples pick (a second mode
+    the held-out data cannot rule out; a neighbour of the estimate never is one). 0 when a
+    side has no scored shift beyond the peak (a minimum that runs into the edge of the range
+    is not a peak). With no resample leaving the estimate, this is the paper's gap to the
+    second best."""
     at = np.flatnonzero(shifts == shift)
     if at.size == 0 or not np.isfinite(scores[at[0]]):
         return 0.0
     s1 = float(scores[at[0]])
+    lo, hi = peak(shifts, shift, picked)
+    finite = np.isfinite(scores)
     gaps = []
     for side in (shifts < lo, shifts > hi):
-        ok = side & np.isfinite(scores)
-        if not ok.any():
+        if not (side & finite).any():
             return 0.0
-        s_side = float(scores[ok].min())
-        gaps.append((s_side - s1) / s_side if s_side > 0 else 0.0)
+        gaps.append(_gap(s1, float(scores[side & finite].min())))
+    padded = np.concatenate([[np.inf], np.where(finite, scores, np.inf), [np.inf]])
+    local = (padded[1:-1] < padded[:-2]) & (padded[1:-1] < padded[2:])
+    mode = local & finite & (picked >= max(_cut(picked), 1)) & (shifts != shift)
+    gaps += [_gap(s1, float(x)) for x in scores[mode]]
     return float(max(min(gaps), 0.0))
 
 

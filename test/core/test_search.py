@@ -34,7 +34,8 @@ def test_a_sharp_minimum_keeps_the_papers_gap():
     paper = select_shift(shifts, scores)
     assert paper is not None and paper.confidence == pytest.approx(0.75)
     assert peak(shifts, 0, np.zeros(11, dtype=np.int64)) == (0, 0)
-    assert peak_confidence(shifts, scores, 0, 0, 0) == pytest.approx(paper.confidence)
+    assert peak_confidence(shifts, scores, 0, np.zeros(11, dtype=np.int64)) == pytest.approx(
+        paper.confidence)
 
 
 def test_a_broad_minimum_is_measured_against_the_shifts_beyond_its_peak():
@@ -45,14 +46,14 @@ def test_a_broad_minimum_is_measured_against_the_shifts_beyond_its_peak():
     assert paper is not None and paper.confidence < 0.01   # the runner-up is a neighbour
     lo, hi = peak(shifts, 0, picked)
     assert (lo, hi) == (-2, 2)
-    assert peak_confidence(shifts, scores, 0, lo, hi) == pytest.approx(1 - 1.0 / 1.5)
+    assert peak_confidence(shifts, scores, 0, picked) == pytest.approx(1 - 1.0 / 1.5)
 
 
 def test_a_peak_that_reaches_the_edge_has_no_confidence():
     shifts = np.arange(-4, 5)
     scores = np.array([1.0, 1.5, 2, 2, 2, 2, 2, 2, 2])
-    assert peak_confidence(shifts, scores, -4, -4, -4) == 0.0
-    assert peak_confidence(shifts, scores, -3, -4, -3) == 0.0
+    assert peak_confidence(shifts, scores, -4, np.zeros(9, dtype=np.int64)) == 0.0
+    assert peak_confidence(shifts, scores, -3, np.array([50, 150, 0, 0, 0, 0, 0, 0, 0])) == 0.0
 
 
 def test_the_range_doubles_up_to_its_cap():
@@ -125,6 +126,14 @@ def test_a_second_mode_that_resamples_pick_belongs_to_the_peak():
     scores = np.array([1.01, 1.05, 1.3, 1.4, 1.1, 1.02, 1.0, 1.02, 1.2, 1.5, 1.8, 1.9, 2.0])
     picked = np.array([30, 0, 0, 0, 0, 20, 130, 20, 0, 0, 0, 0, 0])  # 15 % pick the edge
     assert peak(shifts, 0, picked) == (-6, 1)
-    assert peak_confidence(shifts, scores, 0, *peak(shifts, 0, picked)) == 0.0
+    assert peak_confidence(shifts, scores, 0, picked) == 0.0
     few = np.array([3, 0, 0, 0, 0, 20, 157, 20, 0, 0, 0, 0, 0])      # 1.5 %: left out
     assert peak(shifts, 0, few) == (-1, 1)
+
+
+def test_a_second_mode_inside_the_peak_is_a_rival():
+    shifts = np.arange(-6, 7)
+    scores = np.array([1.5, 1.4, 1.3, 1.2, 1.1, 1.03, 1.0, 1.1, 1.2, 1.02, 1.3, 1.6, 1.7])
+    picked = np.array([0, 0, 0, 0, 0, 10, 120, 10, 10, 50, 0, 0, 0])
+    assert peak(shifts, 0, picked) == (-1, 3)
+    assert peak_confidence(shifts, scores, 0, picked) == pytest.approx(1 - 1.0 / 1.02)
