@@ -554,7 +554,13 @@ def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
         except CorpusError:
             e = None
         fits[(a, b)] = e
-        return None if e is None else (e.shift, e.confidence)
+        if e is None:
+            return None
+        # A change needs each run sharp on its own (the paper's gap as well as the gate's):
+        # two runs whose best shifts sit in one broad peak are not evidence of a change (a
+        # delay jittered within episodes split 19 of 108 corpora on the gate's alone, 2 before).
+        return e.shift, min(e.confidence, e.confidence if e.confidence_paper is None
+                            else e.confidence_paper)
 
     # Had every run of a change passed the coupling floor on its own, the whole corpus would
     # show at least about half of it at the longer run's shift; below that, one side of any
