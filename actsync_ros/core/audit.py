@@ -15,11 +15,15 @@ from .action_models import (ACTION_MODELS, ActionGroup, action_groups, expected_
 from .channels import GRIPPER
 from .conditioned import ConditionedEstimator
 from .config import AuditConfig
-from .corpus import Corpus, Episode
+from .corpus import Corpus
 from .design import build_design
+from .echo import Echo, echo_entries, echo_note, find_echoes, in_channel, only_echoes_reason
+from .echo import without_echoes
 from .errors import ConfigError, CorpusError
 from .estimators import make_estimator
 from .evidence import EpisodeLosses, Subframe, episode_costs, pick_counts, subframe, vertex
+from .finegrid import fine_column, fine_fits, fine_width
+from .pseudo import pseudo_episodes
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import Search, peak, peak_confidence, select_shift, widen_steps
 from .segments import MIN_RUN, Run, best_split, find_runs
@@ -298,6 +302,11 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
                      for g, r in zip(groups, reports))
     top = reports[0]
     extras = dict(top.extras)
+    echo = [x for g, r in zip(groups, reports)
+            for x in in_channel(r.extras.get("echo", ()), g.name, g.action_dims, g.state_dims)]
+    extras.pop("echo", None)
+    if echo:
+        extras["echo"] = echo
     if corpus.meta:
         extras["input_meta"] = dict(corpus.meta)
     return dataclasses.replace(top, channels=channels, extras=extras)
@@ -455,9 +464,13 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
+    corpus = pseudo_episodes(corpus, cfg.min_episodes, cfg.max_shift)
     groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
+    echoes = find_echoes(corpus, cfg.max_shift)
+    if echoes:
+        return _audit_echoed(corpus, cfg, echoes)
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)
     corpus.validate(cfg.max_shift)
@@ -506,6 +519,21 @@ def _unsettled(est: Estimate, cfg: AuditConfig) -> bool:
         return True
     x = est.explained if est.explained is not None else est.coupling
     return x is not None and x < cfg.min_coupling
+
+
+def _audit_echoed(corpus: Corpus, cfg: AuditConfig, echoes: Sequence[Echo]) -> AuditReport:
+    """State dimensions that copy a command (``core/echo.py``) are left out of the fit and
+    listed as ``echo``; a state made only of echoes abstains."""
+    rest = without_echoes(corpus, echoes)
+    if rest is None:
+        rep = _abstained(corpus, cfg, only_echoes_reason(echoes))
+    else:
+        rep = audit(rest, config=cfg)
+        rep = dataclasses.replace(rep, reasons=(*rep.reasons, echo_note(echoes)))
+    extras = {**rep.extras, "echo": echo_entries(echoes)}
+    if corpus.meta:
+        extras["input_meta"] = dict(corpus.meta)
+    return dataclasses.replace(rep, extras=extras)
 
 
 def _session_estimates(corpus: Corpus, est: Estimate | None,
@@ -591,33 +619,12 @@ def _latency(corpus: Corpus, cfg: AuditConfig, est: Estimate | None
 def _fine_fits(corpus: Corpus, cfg: AuditConfig, est: Estimate
                ) -> list[tuple[float, EpisodeLosses]] | None:
     """Where every episode carries its state re-gridded between the commands
-    (``Episode.substates``), one fit per fraction of a frame (the estimate's own first)."""
-    keys = corpus.state_keys
-    subs = [e.substates for e in corpus.episodes]
-    if est.evidence is None or any(s is None or any(k not in s for k in keys) for s in subs):
+    (``Episode.substates``), one fit per fraction of a frame (``core/finegrid.py``)."""
+    n_sub = fine_width(corpus)
+    if n_sub is None:
         return None
-    widths = {int(np.asarray(s[k]).shape[1]) for s in subs if s is not None for k in keys}
-    if len(widths) != 1 or (n_sub := widths.pop()) < 2:
-        return None
-    # The previous state change as a covariate (the delta model's default) leans the fine
-    # grid: re-gridded between commands, it already carries part of the next command's
-    # effect, so the delta model is fit here on the shifted actions alone (measured on
-    # 200 Hz bags: +0.09 frame of bias with it, none without). Target data need it.
-    fine_cfg = (dataclasses.replace(cfg, velocity_covariate=False)
-                if est.action_model == "delta" and cfg.velocity_covariate else cfg)
-    out: list[tuple[float, EpisodeLosses]] = []
-    for j in range(n_sub):
-        if j == 0 and fine_cfg is cfg:
-            out.append((0.0, est.evidence))
-            continue
-        eps = [Episode(states={k: np.asarray(s[k])[:, j] for k in keys}, actions=e.actions,
-                       episode_id=e.episode_id, session=e.session)
-               for e, s in zip(corpus.episodes, subs) if s is not None]
-        f = _fit(build_design(corpus.with_episodes(eps)), fine_cfg, est.action_model)
-        if f.evidence is None:
-            return None
-        out.append((j / n_sub, f.evidence))
-    return out
+    return fine_fits(est, cfg, n_sub, lambda j, c: _fit(
+        build_design(fine_column(corpus, j)), c, est.action_model))
 
 
 def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Corpus,

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..core.corpus import Corpus, Episode
+from ..core.corpus import Corpus
 from .errors import ReaderError
 from .formats import detect_format
 
@@ -43,8 +44,8 @@ def _read_bag(path: Path, **kw: Any) -> Corpus:
     try:
         from .bags import read_bag
     except ImportError as err:
-        raise ReaderError(f"{path}: bag support is not available ({err}); install rosbags "
-                          f"and mcap-ros2-support") from err
+        raise ReaderError(f"{path}: bag support is not available ({err}); reinstall "
+                          f"actsync_ros (pip install actsync_ros brings rosbags)") from err
     return read_bag(path, state_topic=kw.get("state_topic"), action_topic=kw.get("action_topic"),
                     session=kw.get("session"), config=kw.get("bag_config"),
                     progress=kw.get("progress", True))
@@ -73,8 +74,7 @@ def apply_session_map(corpus: Corpus, mapping: Mapping[str, str]) -> Corpus:
     eps = []
     for e in corpus.episodes:
         sess = mapping.get(e.episode_id, mapping.get(e.session, e.session))
-        eps.append(Episode(states=e.states, actions=e.actions, episode_id=e.episode_id,
-                           session=str(sess), timestamps=e.timestamps))
+        eps.append(replace(e, session=str(sess)))
     return corpus.with_episodes(eps)
 
 
@@ -148,9 +148,13 @@ def session_names(inputs: Sequence[str | Path]) -> tuple[list[str], list[bool]]:
 
 
 def _input_path(raw: object) -> Path:
+    """An input as a path; ``hf://datasets/ORG/NAME`` is found in the local Hugging Face
+    cache (``io.hf_cache``)."""
     if not isinstance(raw, (str, Path)) or not str(raw):
         raise ReaderError(f"an input must be a file or directory path, got {raw!r:.60}")
-    return Path(raw)
+    from .hf_cache import resolve_input
+
+    return Path(resolve_input(raw) if isinstance(raw, str) else raw)
 
 
 def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
@@ -207,9 +211,7 @@ def load(*inputs: str | Path, state_keys: Sequence[str] | str | None = None,
         for p, path, name, moved in zip(parts, paths, names, renamed):
             prefix = name if moved else path.name
             for e in p.episodes:
-                eps.append(Episode(states=e.states, actions=e.actions,
-                                   episode_id=f"{prefix}:{e.episode_id}",
-                                   session=e.session, timestamps=e.timestamps))
+                eps.append(replace(e, episode_id=f"{prefix}:{e.episode_id}"))
     else:
         eps = list(parts[0].episodes)
     meta = _merge_meta([p.meta for p in parts])
