@@ -152,6 +152,12 @@ def on_edge(est: Estimate, max_shift: int) -> bool:
                                                    or max(hi, est.shift) >= max_shift)
 
 
+def _spans_range(est: Estimate, max_shift: int) -> bool:
+    """Whether the peak around the estimate reaches both edges of ±K (a flat curve)."""
+    lo, hi = est.peak or (est.shift, est.shift)
+    return lo <= -max_shift and hi >= max_shift
+
+
 def _fmt_shift(s: SessionEstimate) -> str:
     return f"{s.id} {s.shift:+d} (confidence {s.confidence:.2f})"
 
@@ -179,8 +185,15 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
                      and (s.confidence or 0) >= config.abstain_confidence]
         return "abstain", ["sessions disagree: " + ", ".join(_fmt_shift(s) for s in confident)
                            + "; audit and repair each session separately"]
+    sec = (f" ({config.max_shift * corpus.period_s:.2f} s)" if corpus.period_s else "")
+    if _spans_range(est, config.max_shift):
+        # resamples pick shifts at both ends: no lag is identified anywhere in the range, which
+        # a wider range would not change (G1's hands, whose state rarely moves)
+        return "abstain", [f"no shift stands out anywhere in ±{config.max_shift}{sec}: "
+                           f"resampled held-out demos pick shifts from one end of the range to "
+                           f"the other, and the actions explain {est.coupling or 0.0:.3f} of the "
+                           f"held-out state change; actions may not drive this state"]
     if on_edge(est, config.max_shift):
-        sec = (f" ({config.max_shift * corpus.period_s:.2f} s)" if corpus.period_s else "")
         return "abstain", [f"estimate {est.shift:+d} (range ±{config.max_shift}{sec}) at the "
                            f"search edge: widen with --max-shift-s (or --max-shift), or "
                            f"inspect the logs"]
