@@ -73,6 +73,10 @@ class MonitorConfig:
     qos_depth: int = 1000              # subscription queue depth (1 s of a 1 kHz stream)
     gap_factor: float = 3.0            # a stream silence longer than this many periods splits
     audit_worker: bool = True          # audit in a worker process (False: in the audit thread)
+    evidence_horizon_s: float = 120.0  # stream time the session's level weighs audits over
+    min_evidence_s: float = 0.0        # motion seconds before a shift may be WARN; 0 = window_s/2
+    rate_tolerance: float = 0.25       # a command rate this far (relative) from the declared
+                                       # period is WARN
     subframe_n: int = 1                # >1: a state stream at least twice the command rate is
                                        # also re-gridded at 1/subframe_n frame (sub-frame
                                        # latency; each audit costs about subframe_n fits)
@@ -102,6 +106,11 @@ class MonitorConfig:
     @property
     def hold_s(self) -> float:
         return self.change_hold_s if self.change_hold_s > 0 else self.window_s
+
+    @property
+    def evidence_needed_s(self) -> float:
+        """Seconds of motion the accumulated evidence needs before it may say WARN."""
+        return self.min_evidence_s if self.min_evidence_s > 0 else self.window_s / 2
 
     @property
     def settle_audits(self) -> int:
@@ -166,12 +175,13 @@ def _coerce(name: str, key: str, value: Any) -> Any:
 
 
 def _check_global(c: MonitorConfig) -> None:
-    positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor", "change_threshold")
+    positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor", "change_threshold",
+                "evidence_horizon_s", "rate_tolerance")
     for key in positive:
         if not getattr(c, key) > 0:
             raise ConfigError(f"parameter {key} must be > 0, got {getattr(c, key)}")
     for key in ("stale_after_s", "change_hold_s", "change_drift", "change_settle_s",
-                "backjump_s"):
+                "backjump_s", "min_evidence_s"):
         if getattr(c, key) < 0:
             raise ConfigError(f"parameter {key} must be >= 0, got {getattr(c, key)}")
     if c.block_steps and c.block_steps <= c.max_shift:

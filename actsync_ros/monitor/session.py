@@ -12,7 +12,9 @@ does all of it in-process (tests, the offline replay). Levels use the
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -21,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
+from .accumulate import Accumulated, EvidenceAccumulator
 from .buffers import RingBuffer
 from .change import ShiftChangeDetector, Step
 from .config import MonitorConfig, SessionConfig
@@ -34,6 +37,10 @@ __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "SessionMonitor", "Ses
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 CONFIDENT = ("clean", "repair", "inspect")
+#: header-stamp latencies kept per stream for the median and p95
+LATENCY_SAMPLES = 2048
+#: header stamps this far ahead of the receive clock (median, s) mean a wrong stamp clock
+AHEAD_S = 0.05
 FloatArray = NDArray[np.float64]
 
 
@@ -85,6 +92,8 @@ class AuditOutcome(NamedTuple):
     audit_ms: float                # time to grid and audit the window (where it ran)
     extra: dict[str, Any]
     window_full: bool
+    first: float = math.nan        # the window's first and last command stamps
+    last: float = math.nan
 
 
 def _block_steps(job: AuditJob, period: float) -> int:
@@ -127,6 +136,21 @@ def _grid(job: AuditJob, period: float, block: int) -> tuple[Any, int, int, str]
         steps, ""
 
 
+def _rate_hz(t: FloatArray, gap_s: float) -> float | None:
+    """Messages per second over the window's stamps, silences longer than ``gap_s`` left out
+    (None below two messages)."""
+    d = np.diff(t)
+    if gap_s > 0:
+        d = d[d <= gap_s]
+    span = float(d.sum())
+    return round(len(d) / span, 3) if span > 0 else None
+
+
+def _gaps(t: FloatArray, gap_s: float) -> int:
+    """Silences longer than ``gap_s`` between successive stamps."""
+    return int(np.count_nonzero(np.diff(t) > gap_s)) if len(t) > 1 and gap_s > 0 else 0
+
+
 def run_audit(job: AuditJob) -> AuditOutcome:
     """Grid one window onto its command grid, cut it into blocks and audit it."""
     t0 = time.perf_counter()
@@ -139,6 +163,9 @@ def run_audit(job: AuditJob) -> AuditOutcome:
     extra = {"period_s": period if period > 0 else None, "block_steps": block,
              "state_samples": len(job.t_state), "command_samples": len(t_c),
              "window_span_s": float(t_c[-1] - t_c[0]) if len(t_c) > 1 else 0.0}
+    gap_s = job.gap_factor * period if period > 0 else 0.0
+    extra.update(state_rate_hz=_rate_hz(job.t_state, gap_s), command_rate_hz=_rate_hz(t_c, gap_s),
+                 gap_s=round(gap_s, 6), gaps=_gaps(job.t_state, gap_s) + _gaps(t_c, gap_s))
     report = None
     if corpus is not None:
         try:
@@ -146,7 +173,9 @@ def run_audit(job: AuditJob) -> AuditOutcome:
         except CoreError as err:          # e.g. a window the core refuses: say why, carry on
             report, reason = None, f"audit refused the window: {err}"
     return AuditOutcome(report, reason, n_blocks, n_steps,
-                        (time.perf_counter() - t0) * 1000, extra, job.window_full)
+                        (time.perf_counter() - t0) * 1000, extra, job.window_full,
+                        float(t_c[0]) if len(t_c) else math.nan,
+                        float(t_c[-1]) if len(t_c) else math.nan)
 
 
 @dataclass
@@ -211,6 +240,11 @@ class SessionMonitor:
         self._pending_break = False
         self.detector = ShiftChangeDetector(config.change_drift, config.change_threshold,
                                             config.settle_audits)
+        self.evidence = EvidenceAccumulator(config.evidence_horizon_s)
+        self._held: int | None = None      # the confident accumulated shift shown last
+        # receive time minus header stamp of the latest stamped messages, per stream (s)
+        self.latency: dict[str, deque[float]] = {"state": deque(maxlen=LATENCY_SAMPLES),
+                                                 "command": deque(maxlen=LATENCY_SAMPLES)}
         self._verdict = _Verdict()
 
     # ---- callback side: cheap, never raises on bad data ------------------------------------
@@ -247,6 +281,8 @@ class SessionMonitor:
             self.first_stamp = stamp
         c.accepted += 1
         c.receive_stamped += by_receive
+        if not by_receive:
+            self.latency[role].append(receive_time - stamp)
         self.last_receive[role] = wall_time
         return True
 
@@ -329,8 +365,24 @@ class SessionMonitor:
             v.change = change_message(step)
             v.changed_at = wall_time
             v.settled = ""
+            # the evidence before the change is about the old shift: start over on windows
+            # that hold only data from after it
+            self.evidence.reset(since=outcome.last)
+            self._held = None
         elif step.kind == "settled":
             v.settled = f"moved from {step.old:+d} to {step.new:+d} with more data"
+        self._accumulate(rep, outcome)
+
+    def _accumulate(self, rep: AuditReport, outcome: AuditOutcome) -> None:
+        """Add one audit's score curve to the session's evidence; note the shift it holds."""
+        if not rep.scores or not self.evidence.add(
+                [s.shift for s in rep.scores], [s.score for s in rep.scores], rep.coupling,
+                outcome.first, outcome.last, outcome.window_samples * (rep.period_s or 0.0)):
+            return
+        acc = self.evidence.estimate()
+        confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
+            and _evidence_decision(acc, self.config.audit, self._held) in ("clean", "repair")
+        self._held = acc.shift if confident and acc is not None else None
 
     def evaluate(self, wall_time: float, stamp: float) -> SessionResult:
         """Audit the current window in-process (when new data arrived) and give its status."""
@@ -345,17 +397,19 @@ class SessionMonitor:
         v = self._verdict
         cfg = self.config
         fresh, v.fresh = v.fresh, False
-        values = self._values()
+        acc = self.evidence.estimate()
+        values = self._values(acc)
         report_json = None
-        if v.report is not None:
-            level, message = (OK if v.report.decision == "clean" else WARN), describe(v.report)
-            if fresh:
+        if v.report is not None or v.reason:
+            level, message = self._level(acc, values)
+            if v.report is not None and fresh:
                 report_json = v.report.to_dict()
-        elif v.reason:
-            level, message = WARN, v.reason
         else:
             level, message = STALE, "no data yet"
-        if wall_time - v.changed_at < cfg.hold_s:
+        since = wall_time - v.changed_at
+        if since < cfg.hold_s or (since < 3 * cfg.hold_s and self._collecting()):
+            if self._collecting() and v.report is not None:
+                message = describe(v.report)   # the latest window, until the evidence speaks
             level, message = ERROR, f"{v.change}; now: {message}"
         silent = [role for role in ("state", "command")
                   if wall_time - self.last_receive[role] > cfg.stale_s]
@@ -375,14 +429,72 @@ class SessionMonitor:
                                window_samples=v.window_samples, blocks=v.n_blocks)
         return SessionResult(self.session.name, level, message, values, report_json)
 
-    def _values(self) -> dict[str, str]:
+    def _collecting(self) -> bool:
+        """After a change: the evidence behind the new shift is not yet enough to show it."""
+        return math.isfinite(self.evidence.since) and (
+            self.evidence.evidence_s < self.config.evidence_needed_s)
+
+    def _level(self, acc: Accumulated | None, values: dict[str, str]) -> tuple[int, str]:
+        """The session's level and message from the accumulated evidence and the transport:
+        WARN only for a confident non-zero shift or a persistent problem, never for one
+        window."""
+        cfg = self.config
+        if acc is None or acc.evidence_s < cfg.evidence_needed_s:
+            got = 0.0 if acc is None else acc.evidence_s
+            level, message = OK, f"no confident estimate yet ({got:.0f} s of motion)"
+            if acc is None and self._verdict.reason:
+                message = f"{message}: {self._verdict.reason}"
+        else:
+            level, message = _evidence_level(acc, cfg.audit, self._period(), self._held)
+        problem = self._transport_problem(values)
+        if problem:
+            level, message = WARN, problem if level == OK else f"{problem}; {message}"
+        return level, message
+
+    def _period(self) -> float | None:
+        p = self.session.control_period_s or self._verdict.extra.get("period_s") or 0.0
+        return float(p) if p > 0 else None
+
+    def _transport_problem(self, values: dict[str, str]) -> str:
+        """A rate far from the declared period, or header stamps ahead of the receive clock."""
+        out = []
+        period = self.session.control_period_s
+        rate = self._verdict.extra.get("command_rate_hz")
+        if period > 0 and rate and abs(rate * period - 1.0) > self.config.rate_tolerance:
+            out.append(f"command rate {rate:.1f} Hz, far from the declared period "
+                       f"{period:g} s ({1 / period:.1f} Hz)")
+        for role in ("state", "command"):
+            med = _median_ms(self.latency[role])
+            if med is not None and med < -AHEAD_S * 1000:
+                topic = getattr(self.session, f"{role}_topic")
+                out.append(f"{topic} header stamps are {-med:.0f} ms ahead of the receive "
+                           f"clock: check the publisher's clock")
+        return "; ".join(out)
+
+    def _values(self, acc: Accumulated | None) -> dict[str, str]:
         v = self._verdict
         rep = v.report
+        period = self._period()
+        shown = None if acc is None or acc.evidence_s < self.config.evidence_needed_s else acc
         out: dict[str, Any] = {
-            "shift_frames": "n/a" if rep is None else rep.shift,
-            "shift_s": "n/a" if rep is None or rep.shift_s is None else rep.shift_s,
-            "confidence": "n/a" if rep is None else round(rep.confidence, 4),
-            "decision": "none" if rep is None else rep.decision,
+            "shift_frames": "n/a" if shown is None else shown.shift,
+            "shift_s": "n/a" if shown is None or period is None else round(
+                shown.shift * period, 6),
+            "confidence": "n/a" if shown is None else round(shown.confidence, 4),
+            "decision": "none" if shown is None else _evidence_decision(
+                shown, self.config.audit, self._held),
+            "window_shift_frames": "n/a" if rep is None else rep.shift,
+            "window_confidence": "n/a" if rep is None else round(rep.confidence, 4),
+            "window_decision": "none" if rep is None else rep.decision,
+            "evidence_s": round(0.0 if acc is None else acc.evidence_s, 1),
+            "evidence_coupling": "n/a" if acc is None or acc.coupling is None
+            else round(acc.coupling, 4),
+            "evidence_horizon_s": self.config.evidence_horizon_s,
+            "stamp_latency_ms": _median_ms(self.latency["state"]),
+            "stamp_latency_p95_ms": _p95_ms(self.latency["state"]),
+            "command_stamp_latency_ms": _median_ms(self.latency["command"]),
+            "command_stamp_latency_p95_ms": _p95_ms(self.latency["command"]),
+            "dropped": sum(c.out_of_order for c in self.counts.values()),
             "window_samples": v.window_samples,
             "blocks": v.n_blocks,
             "audit_ms": round(v.audit_ms, 2),
@@ -411,7 +523,49 @@ class SessionMonitor:
             out[f"{role}_stamp_source"] = (
                 "none" if c.accepted == 0 else "header" if c.receive_stamped == 0
                 else "receive" if c.receive_stamped == c.accepted else "mixed")
-        return {k: str(val) for k, val in out.items()}
+        return {k: "n/a" if val is None else str(val) for k, val in out.items()}
+
+
+def _median_ms(lat: deque[float]) -> float | None:
+    return round(float(np.median(np.fromiter(lat, float))) * 1000, 3) if lat else None
+
+
+def _p95_ms(lat: deque[float]) -> float | None:
+    return round(float(np.percentile(np.fromiter(lat, float), 95)) * 1000, 3) if lat else None
+
+
+def _evidence_decision(acc: Accumulated, cfg: AuditConfig, held: int | None) -> str:
+    """The accumulated evidence in the audit's words: clean, repair, warn (weak coupling) or
+    abstain (no shift stands out yet). A shift becomes confident at ``tau`` and stays so down
+    to ``abstain_confidence`` while it is the one ``held`` (shown last), so that the level
+    does not flicker around ``tau``."""
+    if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+        return "warn"
+    if acc.confidence < (cfg.abstain_confidence if acc.shift == held else cfg.tau):
+        return "abstain"
+    return "clean" if acc.shift == 0 else "repair"
+
+
+def _evidence_level(acc: Accumulated, cfg: AuditConfig, period: float | None,
+                    held: int | None) -> tuple[int, str]:
+    """Level and message of enough accumulated evidence."""
+    over = f"over {acc.evidence_s:.0f} s of motion"
+    decision = _evidence_decision(acc, cfg, held)
+    if decision == "warn":
+        return WARN, (f"commands do not drive the state: weak action-state coupling "
+                      f"{acc.coupling:.3f} {over} (need {cfg.min_coupling:.2f}); check the "
+                      f"topics pair up")
+    if decision == "abstain":
+        return OK, (f"no confident estimate yet ({acc.evidence_s:.0f} s of motion, best "
+                    f"{acc.shift:+d} frames at confidence {acc.confidence:.2f})")
+    if decision == "clean":
+        return OK, f"aligned: no shift between commands and state, confidence " \
+                   f"{acc.confidence:.2f} {over}"
+    r = acc.shift
+    ms = "" if period is None else f" ({abs(r) * period * 1000:.0f} ms)"
+    way = "lead" if r < 0 else "lag"
+    return WARN, (f"commands {way} the state by {abs(r)} frame{'s' if abs(r) != 1 else ''}"
+                  f"{ms}, confidence {acc.confidence:.2f} {over}: repair before training")
 
 
 def cross_check(results: Sequence[SessionResult], sessions: Sequence[SessionConfig],

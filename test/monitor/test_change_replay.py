@@ -35,7 +35,8 @@ def test_a_steady_shift_raises_no_change_alarm(episodes: list, seed: int) -> Non
     assert change_alarms(rows) == []
     assert rows[-1]["last_confident_shift"] == "-2" and rows[-1]["last_confident_final"] == "True"
     # the per-audit estimate did wander: the votes, not luck, kept the alarm quiet
-    confident = {r["shift_frames"] for r in rows if r["decision"] in ("repair", "inspect")}
+    confident = {r["window_shift_frames"] for r in rows
+                 if r["window_decision"] in ("repair", "inspect")}
     assert "-2" in confident and len(confident) > 1
 
 

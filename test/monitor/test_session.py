@@ -12,7 +12,7 @@ from .streams import session_monitor, teleop
 
 def _feed(mon: SessionMonitor, events: list, wall: float = 0.0, offset: float = 0.0) -> None:
     for e in events:
-        mon.ingest(e.role, e.stamp + offset, e.value, 0.0, wall)
+        mon.ingest(e.role, e.stamp + offset, e.value, e.stamp + offset, wall)
 
 
 def _arrays(events: list) -> tuple[np.ndarray, ...]:
