@@ -39,6 +39,8 @@ LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 CONFIDENT = ("clean", "repair", "inspect")
 #: header-stamp latencies kept per stream for the median and p95
 LATENCY_SAMPLES = 2048
+#: the accumulated evidence's flat-curve verdict (the commands do not drive the state)
+FLAT = "flat"
 #: header stamps this far ahead of the receive clock (median, s) mean a wrong stamp clock
 AHEAD_S = 0.05
 FloatArray = NDArray[np.float64]
@@ -241,7 +243,8 @@ class SessionMonitor:
         self.detector = ShiftChangeDetector(config.change_drift, config.change_threshold,
                                             config.settle_audits)
         self.evidence = EvidenceAccumulator(config.evidence_horizon_s)
-        self._held: int | None = None      # the confident accumulated shift shown last
+        # what the accumulated evidence said last: a confident shift, FLAT, or None
+        self._held: int | str | None = None
         # receive time minus header stamp of the latest stamped messages, per stream (s)
         self.latency: dict[str, deque[float]] = {"state": deque(maxlen=LATENCY_SAMPLES),
                                                  "command": deque(maxlen=LATENCY_SAMPLES)}
@@ -381,8 +384,9 @@ class SessionMonitor:
             return
         acc = self.evidence.estimate()
         confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
-            and _evidence_decision(acc, self.config.audit, self._held) in ("clean", "repair")
-        self._held = acc.shift if confident and acc is not None else None
+            and _evidence_decision(acc, self.config, self._held)
+        self._held = None if acc is None or not confident else (
+            FLAT if confident == "warn" else acc.shift if confident != "abstain" else None)
 
     def evaluate(self, wall_time: float, stamp: float) -> SessionResult:
         """Audit the current window in-process (when new data arrived) and give its status."""
@@ -445,7 +449,7 @@ class SessionMonitor:
             if acc is None and self._verdict.reason:
                 message = f"{message}: {self._verdict.reason}"
         else:
-            level, message = _evidence_level(acc, cfg.audit, self._period(), self._held)
+            level, message = _evidence_level(acc, cfg, self._period(), self._held)
         problem = self._transport_problem(values)
         if problem:
             level, message = WARN, problem if level == OK else f"{problem}; {message}"
@@ -482,7 +486,7 @@ class SessionMonitor:
                 shown.shift * period, 6),
             "confidence": "n/a" if shown is None else round(shown.confidence, 4),
             "decision": "none" if shown is None else _evidence_decision(
-                shown, self.config.audit, self._held),
+                shown, self.config, self._held),
             "window_shift_frames": "n/a" if rep is None else rep.shift,
             "window_confidence": "n/a" if rep is None else round(rep.confidence, 4),
             "window_decision": "none" if rep is None else rep.decision,
@@ -534,27 +538,37 @@ def _p95_ms(lat: deque[float]) -> float | None:
     return round(float(np.percentile(np.fromiter(lat, float), 95)) * 1000, 3) if lat else None
 
 
-def _evidence_decision(acc: Accumulated, cfg: AuditConfig, held: int | None) -> str:
-    """The accumulated evidence in the audit's words: clean, repair, warn (weak coupling) or
-    abstain (no shift stands out yet). A shift becomes confident at ``tau`` and stays so down
-    to ``abstain_confidence`` while it is the one ``held`` (shown last), so that the level
-    does not flicker around ``tau``."""
+def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None) -> str:
+    """The accumulated evidence in the audit's words: clean, repair, warn (the commands do not
+    drive the state: weak coupling, or no shift standing out after half a horizon of motion)
+    or abstain (no shift stands out yet). A shift becomes confident at ``tau`` and stays so
+    down to ``abstain_confidence`` while it is the one ``held`` (shown last); a flat curve is
+    WARN below ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker
+    around either."""
+    cfg = mon.audit
     if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+        return "warn"
+    mature = acc.evidence_s >= mon.evidence_horizon_s / 2
+    if mature and acc.confidence < (cfg.tau if held == FLAT else cfg.abstain_confidence):
         return "warn"
     if acc.confidence < (cfg.abstain_confidence if acc.shift == held else cfg.tau):
         return "abstain"
     return "clean" if acc.shift == 0 else "repair"
 
 
-def _evidence_level(acc: Accumulated, cfg: AuditConfig, period: float | None,
-                    held: int | None) -> tuple[int, str]:
+def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
+                    held: int | str | None) -> tuple[int, str]:
     """Level and message of enough accumulated evidence."""
+    cfg = mon.audit
     over = f"over {acc.evidence_s:.0f} s of motion"
-    decision = _evidence_decision(acc, cfg, held)
+    decision = _evidence_decision(acc, mon, held)
     if decision == "warn":
-        return WARN, (f"commands do not drive the state: weak action-state coupling "
-                      f"{acc.coupling:.3f} {over} (need {cfg.min_coupling:.2f}); check the "
-                      f"topics pair up")
+        if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+            why = f"coupling {acc.coupling:.3f}, need {cfg.min_coupling:.2f}"
+        else:
+            why = f"no shift stands out: confidence {acc.confidence:.2f}"
+        return WARN, (f"weak action-state coupling: the commands do not drive the state "
+                      f"{over} ({why}); check that the topics pair up")
     if decision == "abstain":
         return OK, (f"no confident estimate yet ({acc.evidence_s:.0f} s of motion, best "
                     f"{acc.shift:+d} frames at confidence {acc.confidence:.2f})")
