@@ -284,7 +284,7 @@ class SessionMonitor:
             self.first_stamp = stamp
         c.accepted += 1
         c.receive_stamped += by_receive
-        if not by_receive:
+        if not by_receive and receive_time > 0:
             self.latency[role].append(receive_time - stamp)
         self.last_receive[role] = wall_time
         return True
@@ -515,7 +515,14 @@ class SessionMonitor:
             "buffer_drops": self.state.dropped + self.command.dropped,
         }
         if rep is not None:
-            out.update(report_values(rep))
+            win = report_values(rep)
+            if shown is None or shown.shift != rep.shift:
+                # the window's sub-frame estimate refines another integer shift than the one
+                # shown: a detail of the window, not the session's latency
+                for key in ("shift_subframe", "shift_interval", "stability"):
+                    if key in win:
+                        win[f"window_{key}"] = win.pop(key)
+            out.update(win)
         if rep is not None and rep.reasons:
             out["reason"] = rep.reasons[0]
         if v.settled:

@@ -56,16 +56,19 @@ class _Session:
     silent: bool = False                   # already reported as silent (STALE) in the alarms
     alarm: str | None = None               # the alarm the session is in (see _alarm)
     history: deque[tuple[float, dict[str, Any]]] = field(default_factory=deque)
+    transport: dict[str, float | None] = field(default_factory=dict)
+
+
+#: the transport health a card shows in one row
+TRANSPORT_KEYS = ("state_rate_hz", "command_rate_hz", "stamp_latency_ms",
+                  "stamp_latency_p95_ms", "dropped", "gaps")
 
 
 def _alarm(level: str, decision: str) -> str | None:
-    """What an operator is alarmed by: ERROR, STALE, and a WARN for a confident shift. A WARN
-    for a weak estimate or an abstention is no alarm (it means "cannot tell yet")."""
-    if level in ("ERROR", "STALE"):
-        return level
-    if level == "WARN" and decision in ("repair", "inspect"):
-        return "WARN"
-    return None
+    """What an operator is alarmed by: every level but OK. A WARN comes from the evidence
+    accumulated over the session (a confident shift, or a persistent problem), never from one
+    window, so it is an alarm whatever the decision."""
+    return None if level == "OK" else level
 
 
 class StatusStore:
@@ -108,6 +111,7 @@ class StatusStore:
             lat = parse_number(values.get("latency_ms"))
             s.latency_ms = lat if lat is not None or s.shift_s is None else s.shift_s * 1000
             s.shift_subframe = parse_number(values.get("shift_subframe"))
+            s.transport = {k: parse_number(values.get(k)) for k in TRANSPORT_KEYS}
             s.history.append((now, {"stamp": stamp, "shift_frames": s.shift_frames,
                                     "confidence": s.confidence, "level": lv,
                                     "shift_s": s.shift_s}))
@@ -153,6 +157,7 @@ class StatusStore:
                     "stamp": s.stamp, "latency_ms": s.latency_ms,
                     "shift_subframe": s.shift_subframe, "reason": s.reason,
                     "age_s": round(age, 1), "history": [h for _, h in s.history],
+                    "transport": dict(s.transport),
                 }
             alarms = list(self._alarms)
         return {"sessions": out, "alarms": alarms, "stale_after_s": self.stale_after_s,

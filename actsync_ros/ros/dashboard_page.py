@@ -49,6 +49,7 @@ dl { display: grid; grid-template-columns: auto 1fr auto 1fr; gap: 2px 10px; mar
 dt { color: var(--muted); }
 dd { margin: 0; font-variant-numeric: tabular-nums; }
 .message { margin: 6px 0 2px; }
+.transport { margin: 4px 0 0; color: var(--muted); font-size: 12px; }
 .reason { margin: 0 0 6px; color: var(--muted); font-size: 13px; }
 svg.plot { width: 100%; height: auto; display: block; }
 svg.plot text { font-size: 10px; fill: var(--muted); }
@@ -116,6 +117,16 @@ function direction(f) {
          (n === 1 ? "" : "s");
 }
 
+function transport(t) {
+  // one row: the rates, the header-stamp latency, what was dropped, the gaps
+  const hz = (x) => x === null || x === undefined ? "n/a" : fmt(x, 1) + " Hz";
+  const lat = t.stamp_latency_ms === null || t.stamp_latency_ms === undefined ? "n/a"
+    : fmt(t.stamp_latency_ms, 1) + " ms (p95 " + fmt(t.stamp_latency_p95_ms, 1) + ")";
+  return "state " + hz(t.state_rate_hz) + " \u00b7 commands " + hz(t.command_rate_hz) +
+         " \u00b7 stamp latency " + lat + " \u00b7 dropped " + (t.dropped ?? 0) +
+         " \u00b7 gaps " + (t.gaps ?? 0);
+}
+
 function card(name) {
   const c = el("section", "card");
   c.dataset.session = name;
@@ -134,7 +145,8 @@ function card(name) {
   const more = el("a", "report", "last audit report (JSON)");
   more.href = "report/" + encodeURIComponent(name) + ".json";
   legend.append(document.createTextNode("   \u00b7   "), more);
-  c.append(h, big, el("div", "direction"), dl, el("p", "message"), el("p", "reason"),
+  c.append(h, big, el("div", "direction"), dl, el("p", "transport"), el("p", "message"),
+           el("p", "reason"),
            svg("svg", {"class": "plot", viewBox: "0 0 " + W + " " + H}), legend);
   return c;
 }
@@ -230,6 +242,7 @@ function render(doc) {
     c.querySelector(".decision").textContent = s.decision;
     c.querySelector(".updated").textContent = ago(s.age_s);
     c.querySelector(".stamp").textContent = clock(s.stamp);
+    c.querySelector(".transport").textContent = transport(s.transport || {});
     c.querySelector(".message").textContent = s.message;
     c.querySelector(".reason").textContent = s.reason ? "reason: " + s.reason : "";
     plot(c.querySelector("svg.plot"), s, doc.history_s || 3600);

@@ -40,6 +40,14 @@ STATUS_KEYS = (
     "state_dropped",         # state messages rejected (empty, NaN, wrong length, out of order)
     "command_dropped",       # the same for commands
     "resets",                # windows restarted because the stamps jumped back
+    "window_shift_frames",   # the latest window's own estimate (the level uses the evidence)
+    "evidence_s",            # seconds of motion behind the level
+    "state_rate_hz",         # messages per second over the window (silences left out)
+    "command_rate_hz",
+    "stamp_latency_ms",      # state: median receive time - header stamp (n/a: unstamped)
+    "stamp_latency_p95_ms",
+    "dropped",               # messages dropped as out of order or late
+    "gaps",                  # silences longer than gap_s in the window's streams
 )
 #: keys added when the session provides them (sub-frame and per-channel estimates)
 OPTIONAL_KEYS = ("shift_subframe", "shift_interval", "stability")
@@ -47,7 +55,9 @@ OPTIONAL_KEYS = ("shift_subframe", "shift_interval", "stability")
 OPTIONAL_PREFIXES = ("channel.",)
 #: keys whose value is a number (or :data:`UNKNOWN`), for plots of the values
 NUMERIC_KEYS = ("shift_frames", "shift_s", "latency_ms", "confidence", "window_samples",
-                "window_s", "audit_ms", "state_dropped", "command_dropped", "resets")
+                "window_s", "audit_ms", "state_dropped", "command_dropped", "resets",
+                "window_shift_frames", "evidence_s", "state_rate_hz", "command_rate_hz",
+                "stamp_latency_ms", "stamp_latency_p95_ms", "dropped", "gaps")
 
 
 def _dropped(values: Mapping[str, str], role: str) -> str:
@@ -79,6 +89,14 @@ def status_values(values: Mapping[str, str]) -> dict[str, str]:
         "state_dropped": _dropped(values, "state"),
         "command_dropped": _dropped(values, "command"),
         "resets": values.get("resets", "0"),
+        "window_shift_frames": values.get("window_shift_frames", UNKNOWN),
+        "evidence_s": _fmt(parse_number(values.get("evidence_s")), 1),
+        "state_rate_hz": _fmt(parse_number(values.get("state_rate_hz")), 2),
+        "command_rate_hz": _fmt(parse_number(values.get("command_rate_hz")), 2),
+        "stamp_latency_ms": _fmt(parse_number(values.get("stamp_latency_ms")), 2),
+        "stamp_latency_p95_ms": _fmt(parse_number(values.get("stamp_latency_p95_ms")), 2),
+        "dropped": values.get("dropped", "0"),
+        "gaps": values.get("gaps", "0"),
     }
     out.update(optional_values(values))
     return out

@@ -130,12 +130,12 @@ class MonitorNode(Node):  # type: ignore[misc]
             if 0 < seq < 2**63:
                 last_seq[0] = seq
             stamp = header_stamp(msg)
-            recv = 0.0
-            if stamp is None:
-                recv = clock.now().nanoseconds * 1e-9
-                if recv <= 0.0:     # use_sim_time before the first /clock message: no time
-                    mon.unclocked(role)
-                    return
+            # the node's clock: the stamp of an unstamped message, else the receive time the
+            # header-stamp latency is measured against (sim time under use_sim_time)
+            recv = clock.now().nanoseconds * 1e-9
+            if stamp is None and recv <= 0.0:  # use_sim_time before the first /clock message
+                mon.unclocked(role)
+                return
             mon.ingest(role, stamp, extract(msg), recv, time.monotonic())
 
         return on_message

@@ -107,15 +107,17 @@ def test_store_marks_a_silent_session_stale_once_and_recovers() -> None:
 
 
 def test_store_alarms_are_new_alarms_and_returns_to_ok_newest_first() -> None:
+    # a WARN comes from the session's accumulated evidence, never from one window: every WARN
+    # is an alarm, whatever the latest window decided; staying in it is still one alarm
     store = StatusStore(clock=Clock())
-    steps = [(0, "clean", "a"), (1, "abstain", "cannot tell"), (0, "clean", "a"),
-             (1, "warn", "weak"),                       # flapping between OK and "cannot tell"
-             (1, "inspect", "w"), (1, "warn", "weak"), (1, "inspect", "w"),  # still one alarm
-             (2, "inspect", "e"), (0, "clean", "ok"), (1, "abstain", "cannot tell")]
+    steps = [(0, "clean", "a"), (1, "warn", "weak coupling"), (0, "clean", "a"),
+             (1, "repair", "w"), (1, "repair", "w"), (1, "warn", "w"),  # still one alarm
+             (2, "repair", "e"), (0, "clean", "ok"), (0, "abstain", "cannot tell yet")]
     for i, (level, decision, msg) in enumerate(steps):
         store.add_status("arm", level, msg, _values(0, 0.3, decision), float(i))
     assert [(a["level"], a["message"], a["stamp"]) for a in store.snapshot()["alarms"]] == [
-        ("OK", "ok", 8.0), ("ERROR", "e", 7.0), ("WARN", "w", 4.0)]
+        ("OK", "ok", 7.0), ("ERROR", "e", 6.0), ("WARN", "w", 3.0), ("OK", "a", 2.0),
+        ("WARN", "weak coupling", 1.0)]
 
 
 @pytest.fixture()

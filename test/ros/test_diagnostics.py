@@ -19,7 +19,7 @@ CONTRACT = ("shift_frames", "shift_s", "confidence", "decision", "window_samples
 def _audited(lead: int = 2) -> tuple[SessionMonitor, SessionResult]:
     mon = session_monitor()
     for e in teleop(3, 12.0, lead=lead):
-        mon.ingest(e.role, e.stamp, e.value, 0.0, e.stamp)
+        mon.ingest(e.role, e.stamp, e.value, e.stamp + 0.003, e.stamp)  # received 3 ms late
     res = mon.evaluate(12.0, 12.0)
     assert res.report is not None          # a fresh audit
     return mon, res
@@ -31,12 +31,17 @@ def test_a_status_has_the_fixed_keys_in_order_and_one_line() -> None:
     keys = [kv.key for kv in st.values]
     assert keys == list(STATUS_KEYS) + list(OPTIONAL_KEYS)   # no channels in this session
     assert set(CONTRACT) <= set(keys)
-    assert len(keys) <= 16 < len(res.values)            # the rest is detail, not status
+    assert len(keys) <= 24 < len(res.values)            # the rest is detail, not status
     assert "\n" not in st.message
     assert (st.name, st.hardware_id, st.level) == ("actsync: arm", "arm", bytes([WARN]))
     vals = {kv.key: kv.value for kv in st.values}
     assert st.message.startswith("commands lead the state by 2 frames (100 ms), confidence ")
-    assert (vals["shift_frames"], vals["shift_s"], vals["decision"]) == ("-2", "-0.1", "inspect")
+    assert (vals["shift_frames"], vals["shift_s"], vals["decision"]) == ("-2", "-0.1", "repair")
+    assert vals["window_shift_frames"] == "-2" and float(vals["evidence_s"]) > 4
+    # transport health: 40 Hz state, 20 Hz commands, each message 3 ms after its header stamp
+    assert (vals["state_rate_hz"], vals["command_rate_hz"]) == ("40", "20")
+    assert (vals["stamp_latency_ms"], vals["stamp_latency_p95_ms"]) == ("3", "3")
+    assert (vals["dropped"], vals["gaps"]) == ("0", "0")
     # the latency is the sub-frame shift's: within 0.6 frame of the integer one
     assert re.fullmatch(r"-?\d+(\.\d{1,2})?", vals["shift_subframe"])
     assert abs(float(vals["shift_subframe"]) + 2) < 0.6
@@ -58,7 +63,9 @@ def test_values_are_rounded_to_what_they_can_mean() -> None:
         "shift_frames": "-3", "shift_s": "-0.15", "latency_ms": "-150", "confidence": "0.512",
         "decision": "inspect", "window_samples": "1188", "window_s": "59.4", "reason": "",
         "last_confident_shift": "-3", "audit_ms": "9.9", "state_dropped": "15",
-        "command_dropped": "2", "resets": "1"}
+        "command_dropped": "2", "resets": "1", "window_shift_frames": "n/a",
+        "evidence_s": "n/a", "state_rate_hz": "n/a", "command_rate_hz": "n/a",
+        "stamp_latency_ms": "n/a", "stamp_latency_p95_ms": "n/a", "dropped": "0", "gaps": "0"}
 
 
 def test_no_audit_yet_reads_n_a_not_a_number() -> None:
