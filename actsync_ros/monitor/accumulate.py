@@ -5,11 +5,14 @@ moves by a frame or two from audit to audit, or abstains. The session's verdict 
 on every audit's held-out score curve, combined over a horizon of stream time ``H``
 (``evidence_horizon_s``):
 
-    A_r <- w A_r + L_r / min_r' L_r'        W <- w W + 1        w = exp(-dt / H)
+    A_r <- w A_r + q L_r / min_r' L_r'        W <- w W + q        w = exp(-dt / H)
 
 per candidate shift ``r``, where ``L`` is the audit's held-out loss curve, divided by its own
-minimum so that windows of little and of much motion count alike, and ``dt`` the stream time
-the window moved on since the previous audit. The accumulated curve ``A / W`` is read like one
+minimum so that windows of little and of much motion count alike, ``dt`` the stream time
+the window moved on since the previous audit, and ``q`` the audit's weight: the square of the
+share of a full window it held, so that the first audits of a growing window (a handful of
+blocks, a weak held-out split, and data the later windows hold again) do not steer the
+verdict. The accumulated curve ``A / W`` is read like one
 audit's curve (``core.search.select_shift``: the best shift and the relative gap to the second),
 and the coupling over the horizon is one minus the accumulated best loss over the accumulated
 action-blind loss (each audit's ``best / (1 - coupling)``, on the same scale).
@@ -66,9 +69,11 @@ class EvidenceAccumulator:
         self.since = float(since)
 
     def add(self, shifts: Sequence[int], scores: Sequence[float | None],
-            coupling: float | None, first: float, last: float, usable_s: float) -> bool:
+            coupling: float | None, first: float, last: float, usable_s: float,
+            weight: float = 1.0) -> bool:
         """Take one audit: its score curve, its coupling, the first and last command stamp of
-        its window and the seconds of the window in audited blocks. False when it was not
+        its window, the seconds of the window in audited blocks and its weight (0..1]. False
+        when it was not
         taken (no finite positive loss, a window reaching back before the reset, or one that
         brings nothing new)."""
         if first < self.since or not last > self._newest:
@@ -87,14 +92,15 @@ class EvidenceAccumulator:
         new_s = min(usable_s, last - self._newest)
         w = 1.0 if not math.isfinite(self._newest) else math.exp(-(last - self._newest)
                                                                  / self.horizon_s)
-        self._sum = w * self._sum + rel
-        self._weight = w * self._weight + 1.0
+        q = min(1.0, max(float(weight), 1e-6))
+        self._sum = w * self._sum + q * rel
+        self._weight = w * self._weight + q
         self._evidence = w * self._evidence + max(0.0, new_s)
         self._blind *= w
         self._blind_weight *= w
         if coupling is not None and math.isfinite(coupling) and coupling < 1:
-            self._blind += 1.0 / (1.0 - coupling)
-            self._blind_weight += 1.0
+            self._blind += q / (1.0 - coupling)
+            self._blind_weight += q
         self._newest = last
         self._audits += 1
         return True

@@ -74,7 +74,10 @@ class MonitorConfig:
     gap_factor: float = 3.0            # a stream silence longer than this many periods splits
     audit_worker: bool = True          # audit in a worker process (False: in the audit thread)
     evidence_horizon_s: float = 120.0  # stream time the session's level weighs audits over
-    min_evidence_s: float = 0.0        # motion seconds before a shift may be WARN; 0 = window_s/2
+    min_evidence_s: float = 0.0        # motion seconds before a shift may be WARN;
+                                       # 0 = 0.9 window_s
+    evidence_tau: float = 0.07         # confidence of the accumulated curve that makes a
+                                       # shift confident (it stays so to abstain_confidence)
     rate_tolerance: float = 0.25       # a command rate this far (relative) from the declared
                                        # period is WARN
     subframe_n: int = 1                # >1: a state stream at least twice the command rate is
@@ -110,7 +113,7 @@ class MonitorConfig:
     @property
     def evidence_needed_s(self) -> float:
         """Seconds of motion the accumulated evidence needs before it may say WARN."""
-        return self.min_evidence_s if self.min_evidence_s > 0 else self.window_s / 2
+        return self.min_evidence_s if self.min_evidence_s > 0 else 0.9 * self.window_s
 
     @property
     def settle_audits(self) -> int:
@@ -176,7 +179,7 @@ def _coerce(name: str, key: str, value: Any) -> Any:
 
 def _check_global(c: MonitorConfig) -> None:
     positive = ("window_s", "audit_period_s", "max_rate_hz", "gap_factor", "change_threshold",
-                "evidence_horizon_s", "rate_tolerance")
+                "evidence_horizon_s", "rate_tolerance", "evidence_tau")
     for key in positive:
         if not getattr(c, key) > 0:
             raise ConfigError(f"parameter {key} must be > 0, got {getattr(c, key)}")

@@ -378,9 +378,11 @@ class SessionMonitor:
 
     def _accumulate(self, rep: AuditReport, outcome: AuditOutcome) -> None:
         """Add one audit's score curve to the session's evidence; note the shift it holds."""
+        usable = outcome.window_samples * (rep.period_s or 0.0)
         if not rep.scores or not self.evidence.add(
                 [s.shift for s in rep.scores], [s.score for s in rep.scores], rep.coupling,
-                outcome.first, outcome.last, outcome.window_samples * (rep.period_s or 0.0)):
+                outcome.first, outcome.last, usable,
+                weight=min(1.0, usable / self.config.window_s) ** 2):
             return
         acc = self.evidence.estimate()
         confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
@@ -548,17 +550,17 @@ def _p95_ms(lat: deque[float]) -> float | None:
 def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None) -> str:
     """The accumulated evidence in the audit's words: clean, repair, warn (the commands do not
     drive the state: weak coupling, or no shift standing out after half a horizon of motion)
-    or abstain (no shift stands out yet). A shift becomes confident at ``tau`` and stays so
-    down to ``abstain_confidence`` while it is the one ``held`` (shown last); a flat curve is
-    WARN below ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker
-    around either."""
+    or abstain (no shift stands out yet). A shift becomes confident at ``evidence_tau`` and
+    stays so down to ``abstain_confidence`` while it is the one ``held`` (shown last); a flat
+    curve is WARN below ``abstain_confidence`` and stays so up to ``tau``: the level does not
+    flicker around either."""
     cfg = mon.audit
     if acc.coupling is not None and acc.coupling < cfg.min_coupling:
         return "warn"
     mature = acc.evidence_s >= mon.evidence_horizon_s / 2
     if mature and acc.confidence < (cfg.tau if held == FLAT else cfg.abstain_confidence):
         return "warn"
-    if acc.confidence < (cfg.abstain_confidence if acc.shift == held else cfg.tau):
+    if acc.confidence < (cfg.abstain_confidence if acc.shift == held else mon.evidence_tau):
         return "abstain"
     return "clean" if acc.shift == 0 else "repair"
 
