@@ -34,6 +34,11 @@ actsync_monitor:
     # change_threshold: 5.0          # CUSUM: accumulated evidence that confirms a change (ERROR)
     # change_settle_s: 0.0           # full windows pooled before the shift is final; 0 = window_s
     # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
+    # evidence_horizon_s: 120.0      # the level weighs the audits' score curves over this much
+                                     # stream time (exponentially; docs/monitor.md)
+    # evidence_tau: 0.07             # confidence of the accumulated curve that makes a shift WARN
+    # min_evidence_s: 0.0            # seconds of motion before a shift may be WARN; 0 = 0.9 window_s
+    # rate_tolerance: 0.25           # a command rate this far from 1/control_period_s is WARN
     # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window
     # max_rate_hz: 1000.0            # highest message rate buffered in full (sizes the buffers)
     # qos_depth: 1000                # subscription queue depth (1 s of a 1 kHz stream)

@@ -105,6 +105,12 @@ class EvidenceAccumulator:
         self._audits += 1
         return True
 
+    def rebase(self) -> None:
+        """The stamps went back (a bag loop, a simulation restart): keep the evidence, and take
+        the next audit as the newest whatever its stamps."""
+        self._newest = -math.inf
+        self.since = -math.inf
+
     @property
     def evidence_s(self) -> float:
         return self._evidence

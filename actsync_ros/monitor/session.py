@@ -319,6 +319,7 @@ class SessionMonitor:
         self.resets += 1
         # stamps went back: the window grows again from empty, the shift is provisional
         self.detector.provisional()
+        self.evidence.rebase()
 
     @property
     def window_full(self) -> bool:

@@ -41,8 +41,11 @@ USAGE = """usage: actsync monitor [--ros-args --params-file PARAMS.yaml [-p NAME
 The actsync live monitor (ROS 2 node actsync_monitor). For every session, a pair of one state
 topic and one command topic, it audits a sliding window for a time shift between the commands
 and the state, and publishes diagnostic_msgs/DiagnosticArray on /diagnostics (one status
-"actsync: SESSION": OK clean, WARN confident shift/abstain/warn, ERROR sessions of one robot
-disagree or the shift changed, STALE no data) and the JSON audit report on /actsync/report.
+"actsync: SESSION", its level from the evidence accumulated over evidence_horizon_s: OK aligned
+or not yet enough evidence, WARN confident non-zero shift or a persistent problem (commands do
+not drive the state, rate off, stamp clock ahead), ERROR sessions of one robot disagree or the
+shift changed, STALE no data; with the transport health: rates, header-stamp latency, dropped,
+gaps) and the JSON audit report on /actsync/report.
 
 ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/config):
   sessions                 list of session names, e.g. ["arm"]
@@ -62,6 +65,8 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
   change_drift (0.2), change_threshold (5.0)
                            the CUSUM that confirms a change of shift (ERROR); measured to
                            give no false alarm in 20+ h of replayed 20 Hz teleoperation
+  evidence_horizon_s (120.0)
+                           stream time the level weighs the audits' score curves over
   audit_worker (true)      audit in a worker process, off the callbacks' interpreter
   subframe_n (1)           10: with state at least twice the command rate, search the
                            latency on a 0.1-frame grid (each audit costs about 10 fits)

@@ -112,8 +112,8 @@ def _details(run: Collector, name: str) -> dict[str, Any]:
 
 
 def test_use_sim_time_stamps_headerless_messages_with_the_clock(run: Collector) -> None:
-    level, _, values = run.history("simclock")[-1]
-    assert (level, values["shift_frames"]) == (WARN, "-2")
+    level, message, values = run.history("simclock")[-1]
+    assert (level, values["shift_frames"]) == (WARN, "-2"), message
     rep = _details(run, "simclock")
     assert SIM0 <= rep["stamp"] <= SIM0 + SECONDS        # status stamps: simulated time
     d = rep["details"]
@@ -128,15 +128,23 @@ def test_messages_before_the_first_clock_are_counted_and_dropped(run: Collector)
 
 def test_the_simulation_restarting_resets_the_window(run: Collector) -> None:
     assert run.history("simclock")[-1][2]["resets"] == "1"
-    # the data after the jump was taken, not dropped as late (which would freeze the window)
     d = _details(run, "simclock")["details"]
-    assert d["command_accepted"] >= 0.9 * SECONDS / 0.05 - 6
-    assert d["command_out_of_order"] <= 5
+    # nothing lost: every command published (reliable) arrived, and each one is accounted for
+    # (two messages the node's clock gave the same time are out of order; how many depends on
+    # how late /clock arrives on a loaded machine, so that count is not a promise)
+    published = sum(e.role == "command" for e in teleop(11, SECONDS, lead=2)[:6]) + round(
+        SECONDS / 0.05)
+    assert d["command_received"] == published
+    assert d["command_received"] == (d["command_accepted"] + d["command_out_of_order"]
+                                     + d["command_no_clock"])
+    # the data after the jump was taken, not dropped as late (which would freeze the window
+    # at the jump): the last window reaches over most of the stream after it
+    assert d["window_span_s"] >= 0.5 * (SECONDS - JUMP_AT)
 
 
 def test_a_restarted_publisher_starts_a_new_episode(run: Collector) -> None:
-    level, _, values = run.history("restart")[-1]
-    assert (level, values["shift_frames"], values["resets"]) == (WARN, "-2", "0")
+    level, message, values = run.history("restart")[-1]
+    assert (level, values["shift_frames"], values["resets"]) == (WARN, "-2", "0"), message
     d = _details(run, "restart")["details"]
     assert d["state_restarts"] == 1 and d["command_restarts"] == 1
     assert d["episode_breaks"] >= 1
