@@ -262,6 +262,14 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
             "audit_ms_median": round(float(np.median(ams[s])), 2) if ams[s] else None,
             "audit_ms_max": round(max(ams[s]), 2) if ams[s] else None,
             "n_full_window_audits": len(ams[s]),
+            # transport health as the status shows it, against what was published
+            "state_rate_hz": _num(v.get("state_rate_hz")),
+            "command_rate_hz": _num(v.get("command_rate_hz")),
+            "state_rate_error": _rel(v.get("state_rate_hz"), STATE_HZ),
+            "command_rate_error": _rel(v.get("command_rate_hz"), CMD_HZ),
+            "stamp_latency_ms": _num(v.get("stamp_latency_ms")),
+            "stamp_latency_p95_ms": _num(v.get("stamp_latency_p95_ms")),
+            "dropped": _num(v.get("dropped")), "gaps": _num(v.get("gaps")),
         }
     all_ms = [x for v in ams.values() for x in v]
     trip = [t for t, _ in trips]
@@ -284,8 +292,24 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
         "audit_ms_per_window_under_load": pct(all_ms),
         "batch_of_4_round_trip_ms": pct(trip),
         "batch_of_4_transfer_ms": pct(pipe) if worker else None,
+        "transport_rate_error_max": max(
+            (max(p["state_rate_error"] or 0.0, p["command_rate_error"] or 0.0)
+             for p in per_session.values()), default=None),
         "sessions": per_session,
     }
+
+
+def _num(text: str | None) -> float | None:
+    try:
+        return float(text) if text is not None else None
+    except ValueError:
+        return None
+
+
+def _rel(text: str | None, want: float) -> float | None:
+    """Relative error of a shown rate against the published one."""
+    x = _num(text)
+    return None if x is None else round(abs(x - want) / want, 4)
 
 
 def main(argv: list[str] | None = None) -> int:

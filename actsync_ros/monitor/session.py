@@ -387,7 +387,7 @@ class SessionMonitor:
             return
         acc = self.evidence.estimate()
         confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
-            and _evidence_decision(acc, self.config, self._held)
+            and _evidence_decision(acc, self.config, self._held, _aligned_at(rep))
         self._held = None if acc is None or not confident else (
             FLAT if confident == "warn" else acc.shift if confident != "abstain" else None)
 
@@ -452,7 +452,8 @@ class SessionMonitor:
             if acc is None and self._verdict.reason:
                 message = f"{message}: {self._verdict.reason}"
         else:
-            level, message = _evidence_level(acc, cfg, self._period(), self._held)
+            level, message = _evidence_level(acc, cfg, self._period(), self._held,
+                                             _aligned_at(self._verdict.report))
         problem = self._transport_problem(values)
         if problem:
             level, message = WARN, problem if level == OK else f"{problem}; {message}"
@@ -489,7 +490,7 @@ class SessionMonitor:
                 shown.shift * period, 6),
             "confidence": "n/a" if shown is None else round(shown.confidence, 4),
             "decision": "none" if shown is None else _evidence_decision(
-                shown, self.config, self._held),
+                shown, self.config, self._held, _aligned_at(rep)),
             "window_shift_frames": "n/a" if rep is None else rep.shift,
             "window_confidence": "n/a" if rep is None else round(rep.confidence, 4),
             "window_decision": "none" if rep is None else rep.decision,
@@ -548,10 +549,20 @@ def _p95_ms(lat: deque[float]) -> float | None:
     return round(float(np.percentile(np.fromiter(lat, float), 95)) * 1000, 3) if lat else None
 
 
-def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None) -> str:
-    """The accumulated evidence in the audit's words: clean, repair, warn (the commands do not
-    drive the state: weak coupling, or no shift standing out after half a horizon of motion)
-    or abstain (no shift stands out yet). A shift becomes confident at ``evidence_tau`` and
+def _aligned_at(report: AuditReport | None) -> int | None:
+    """The shift that means aligned: 0, or the declared expected offset of absolute targets
+    (None: absolute targets without one, never clean nor repair)."""
+    if report is None or report.action_model != "target":
+        return 0
+    return report.expected_shift
+
+
+def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None,
+                       aligned_at: int | None = 0) -> str:
+    """The accumulated evidence in the audit's words: clean, repair (inspect for absolute
+    targets without a declared offset), warn (the commands do not drive the state: weak
+    coupling, or no shift standing out after half a horizon of motion) or abstain (no shift
+    stands out yet). A shift becomes confident at ``evidence_tau`` and
     stays so down to ``abstain_confidence`` while it is the one ``held`` (shown last); a flat
     curve is WARN below ``abstain_confidence`` and stays so up to ``tau``: the level does not
     flicker around either."""
@@ -563,15 +574,17 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
         return "warn"
     if acc.confidence < (cfg.abstain_confidence if acc.shift == held else mon.evidence_tau):
         return "abstain"
-    return "clean" if acc.shift == 0 else "repair"
+    if aligned_at is None:
+        return "inspect"
+    return "clean" if acc.shift == aligned_at else "repair"
 
 
 def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
-                    held: int | str | None) -> tuple[int, str]:
+                    held: int | str | None, aligned_at: int | None = 0) -> tuple[int, str]:
     """Level and message of enough accumulated evidence."""
     cfg = mon.audit
     over = f"over {acc.evidence_s:.0f} s of motion"
-    decision = _evidence_decision(acc, mon, held)
+    decision = _evidence_decision(acc, mon, held, aligned_at)
     if decision == "warn":
         if acc.coupling is not None and acc.coupling < cfg.min_coupling:
             why = f"coupling {acc.coupling:.3f}, need {cfg.min_coupling:.2f}"
@@ -583,13 +596,19 @@ def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
         return OK, (f"no confident estimate yet ({acc.evidence_s:.0f} s of motion, best "
                     f"{acc.shift:+d} frames at confidence {acc.confidence:.2f})")
     if decision == "clean":
-        return OK, f"aligned: no shift between commands and state, confidence " \
-                   f"{acc.confidence:.2f} {over}"
-    r = acc.shift
+        rel = "" if not aligned_at else f" beyond the expected {aligned_at:+d} frames"
+        return OK, (f"aligned: no shift between commands and state{rel}, confidence "
+                    f"{acc.confidence:.2f} {over}")
+    r = acc.shift - (aligned_at or 0)
     ms = "" if period is None else f" ({abs(r) * period * 1000:.0f} ms)"
     way = "lead" if r < 0 else "lag"
-    return WARN, (f"commands {way} the state by {abs(r)} frame{'s' if abs(r) != 1 else ''}"
-                  f"{ms}, confidence {acc.confidence:.2f} {over}: repair before training")
+    text = (f"commands {way} the state by {abs(r)} frame{'s' if abs(r) != 1 else ''}{ms}"
+            + (f" beyond the expected {aligned_at:+d}" if aligned_at else "")
+            + f", confidence {acc.confidence:.2f} {over}")
+    if decision == "inspect":
+        return WARN, (f"{text}: absolute targets without a declared expected_shift_s: "
+                      f"inspect")
+    return WARN, f"{text}: repair before training"
 
 
 def cross_check(results: Sequence[SessionResult], sessions: Sequence[SessionConfig],

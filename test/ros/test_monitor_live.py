@@ -92,7 +92,8 @@ def _last(run: Collector, name: str) -> tuple[int, str, dict[str, str]]:
 
 def test_known_shift_is_found_with_warn_level(run: Collector) -> None:
     level, message, values = _last(run, "lead3")
-    assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "inspect")
+    assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "repair")
+    assert values["window_shift_frames"] == "-3"
     assert "commands lead the state by 3 frames (150 ms)" in message
     assert float(values["shift_s"]) == pytest.approx(-0.15)
     # the state (40 Hz) is faster than the commands (20 Hz): a sub-frame estimate, and the
@@ -113,10 +114,12 @@ def test_zero_shift_is_ok(run: Collector) -> None:
     assert message.startswith("aligned")
 
 
-def test_white_noise_commands_abstain_with_warn(run: Collector) -> None:
+def test_white_noise_commands_are_a_weak_coupling_warn(run: Collector) -> None:
+    # commands that do not drive the state: a persistent problem of the accumulated evidence,
+    # not one abstaining window
     level, message, values = _last(run, "noise")
-    assert (level, values["decision"]) == (WARN, "abstain")
-    assert message.startswith("abstain: ")
+    assert (level, values["decision"], values["window_decision"]) == (WARN, "warn", "abstain")
+    assert message.startswith("weak action-state coupling: the commands do not drive the state")
 
 
 def test_mid_run_change_raises_error(run: Collector) -> None:

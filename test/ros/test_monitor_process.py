@@ -106,7 +106,7 @@ def test_actsync_monitor_subprocess_finds_the_shift(tmp_path: Path, helper: Any)
     finally:
         rc, out = _stop(proc)
     level, message, values = col.history("arm")[-1]
-    assert (level, values["decision"]) == (1, "inspect")
+    assert (level, values["decision"]) == (1, "repair")
     assert "commands lead the state by 2 frames (100 ms)" in message
     assert rc == 0 and "Traceback" not in out, out[-3000:]
     assert "arm: shift -2 confirmed" in out, out[-3000:]   # the confirmation is logged
