@@ -12,10 +12,11 @@ minimum so that windows of little and of much motion count alike, ``dt`` the str
 the window moved on since the previous audit, and ``q`` the audit's weight: the square of the
 share of a full window it held, so that the first audits of a growing window (a handful of
 blocks, a weak held-out split, and data the later windows hold again) do not steer the
-verdict. The accumulated curve ``A / W`` is read like one
-audit's curve (``core.search.select_shift``: the best shift and the relative gap to the second),
-and the coupling over the horizon is one minus the accumulated best loss over the accumulated
-action-blind loss (each audit's ``best / (1 - coupling)``, on the same scale).
+verdict. The accumulated curve ``A / W`` is read like one audit's curve
+(``core.search.select_shift``: the best shift and the relative gap to the second). The
+coupling over the horizon is one minus the accumulated relative loss at that shift over the
+weighted mean of the audits' relative action-blind loss (``1 / (1 - coupling)`` of each audit
+that reports a coupling).
 
 ``evidence_s`` is the stream time behind the accumulation, in audited blocks (pauses and
 silences are not blocks), decayed the same way: it grows to about ``H`` on a steady stream.
