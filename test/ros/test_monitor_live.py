@@ -92,7 +92,10 @@ def _last(run: Collector, name: str) -> tuple[int, str, dict[str, str]]:
 
 def test_known_shift_is_found_with_warn_level(run: Collector) -> None:
     level, message, values = _last(run, "lead3")
-    assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "repair")
+    details = [json.loads(r) for r in run.reports if '"session": "lead3"' in r][-1]["details"]
+    assert (level, values["shift_frames"], values["decision"]) == (WARN, "-3", "repair"), (
+        message, {k: details.get(k) for k in ("evidence_s", "window_samples", "window_span_s",
+                                              "window_decision", "period_s", "blocks")})
     assert values["window_shift_frames"] == "-3"
     assert "commands lead the state by 3 frames (150 ms)" in message
     assert float(values["shift_s"]) == pytest.approx(-0.15)
@@ -118,7 +121,9 @@ def test_white_noise_commands_are_a_weak_coupling_warn(run: Collector) -> None:
     # commands that do not drive the state: a persistent problem of the accumulated evidence,
     # not one abstaining window
     level, message, values = _last(run, "noise")
-    assert (level, values["decision"], values["window_decision"]) == (WARN, "warn", "abstain")
+    assert (level, values["decision"]) == (WARN, "warn")
+    details = [json.loads(r) for r in run.reports if '"session": "noise"' in r][-1]["details"]
+    assert details["window_decision"] == "abstain"
     assert message.startswith("weak action-state coupling: the commands do not drive the state")
 
 
