@@ -36,7 +36,7 @@ actsync_monitor:
     # change_hold_s: 0.0             # a shift change stays ERROR this long; 0 = window_s
     # evidence_horizon_s: 120.0      # the level weighs the audits' score curves over this much
                                      # stream time (exponentially; docs/monitor.md)
-    # evidence_tau: 0.07             # confidence of the accumulated curve that makes a shift WARN
+    # evidence_tau: 0.40             # how much better than alignment the accumulated shift must fit
     # min_evidence_s: 0.0            # seconds of motion before a shift may be WARN; 0 = 0.9 window_s
     # rate_tolerance: 0.25           # a command rate this far from 1/control_period_s is WARN
     # backjump_s: 0.5                # a stamp this far back (bag loop, sim time) resets the window

@@ -45,6 +45,16 @@ class Accumulated(NamedTuple):
     coupling: float | None   # None when no audit of the horizon had one
     evidence_s: float
     audits: int              # audits behind it since the last reset
+    curve: tuple[tuple[int, float], ...] = ()   # (shift, accumulated relative loss)
+
+    def against(self, shift: int | None) -> float:
+        """How much better the best shift fits than ``shift`` (relative: (L(shift) - L(best))
+        / L(shift)); 0 when ``shift`` is the best or unknown."""
+        at = dict(self.curve).get(shift) if shift is not None else None
+        best = min((v for _, v in self.curve), default=None)
+        if at is None or best is None or not np.isfinite(at) or at <= 0:
+            return 0.0
+        return float(max(0.0, (at - best) / at))
 
 
 class EvidenceAccumulator:
@@ -126,4 +136,6 @@ class EvidenceAccumulator:
         coupling = None
         if self._blind_weight > 0 and self._blind > 0:
             coupling = 1.0 - sel.best / (self._blind / self._blind_weight)
-        return Accumulated(sel.shift, sel.confidence, coupling, self._evidence, self._audits)
+        curve = tuple((r, float(v)) for r, v in zip(self._shifts, self._sum / self._weight))
+        return Accumulated(sel.shift, sel.confidence, coupling, self._evidence, self._audits,
+                           curve)

@@ -76,8 +76,8 @@ class MonitorConfig:
     evidence_horizon_s: float = 120.0  # stream time the session's level weighs audits over
     min_evidence_s: float = 0.0        # motion seconds before a shift may be WARN;
                                        # 0 = 0.9 window_s
-    evidence_tau: float = 0.07         # confidence of the accumulated curve that makes a
-                                       # shift confident (it stays so to abstain_confidence)
+    evidence_tau: float = 0.40         # how much better than alignment (relative loss) the
+                                       # accumulated best shift must fit to be WARN
     rate_tolerance: float = 0.25       # a command rate this far (relative) from the declared
                                        # period is WARN
     subframe_n: int = 1                # >1: a state stream at least twice the command rate is

@@ -562,17 +562,26 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
     """The accumulated evidence in the audit's words: clean, repair (inspect for absolute
     targets without a declared offset), warn (the commands do not drive the state: weak
     coupling, or no shift standing out after half a horizon of motion) or abstain (no shift
-    stands out yet). A shift becomes confident at ``evidence_tau`` and
-    stays so down to ``abstain_confidence`` while it is the one ``held`` (shown last); a flat
-    curve is WARN below ``abstain_confidence`` and stays so up to ``tau``: the level does not
-    flicker around either."""
+    stands out yet). A shift other than the aligned one becomes confident when it fits better
+    than alignment by ``evidence_tau`` (relative loss), and stays so down to
+    ``abstain_confidence`` while a non-aligned shift was ``held`` (shown last): two
+    neighbouring shifts that trade places (a latency between two frames) keep the WARN. The
+    aligned shift is confident by the curve's own gap. A flat curve is WARN below
+    ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker around
+    either."""
     cfg = mon.audit
     if acc.coupling is not None and acc.coupling < cfg.min_coupling:
         return "warn"
     mature = acc.evidence_s >= mon.evidence_horizon_s / 2
     if mature and acc.confidence < (cfg.tau if held == FLAT else cfg.abstain_confidence):
         return "warn"
-    if acc.confidence < (cfg.abstain_confidence if acc.shift == held else mon.evidence_tau):
+    base = 0 if aligned_at is None else aligned_at
+    if acc.shift == base:
+        sure = acc.confidence >= (cfg.abstain_confidence if held == base else cfg.tau)
+    else:
+        was = held is not None and held != FLAT and held != base
+        sure = acc.against(base) >= (cfg.abstain_confidence if was else mon.evidence_tau)
+    if not sure:
         return "abstain"
     if aligned_at is None:
         return "inspect"
@@ -604,7 +613,7 @@ def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
     way = "lead" if r < 0 else "lag"
     text = (f"commands {way} the state by {abs(r)} frame{'s' if abs(r) != 1 else ''}{ms}"
             + (f" beyond the expected {aligned_at:+d}" if aligned_at else "")
-            + f", confidence {acc.confidence:.2f} {over}")
+            + f", held-out loss {acc.against(aligned_at or 0):.0%} below aligned {over}")
     if decision == "inspect":
         return WARN, (f"{text}: absolute targets without a declared expected_shift_s: "
                       f"inspect")

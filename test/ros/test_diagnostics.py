@@ -35,7 +35,7 @@ def test_a_status_has_the_fixed_keys_in_order_and_one_line() -> None:
     assert "\n" not in st.message
     assert (st.name, st.hardware_id, st.level) == ("actsync: arm", "arm", bytes([WARN]))
     vals = {kv.key: kv.value for kv in st.values}
-    assert st.message.startswith("commands lead the state by 2 frames (100 ms), confidence ")
+    assert st.message.startswith("commands lead the state by 2 frames (100 ms), held-out loss ")
     assert (vals["shift_frames"], vals["shift_s"], vals["decision"]) == ("-2", "-0.1", "repair")
     assert vals["window_shift_frames"] == "-2" and float(vals["evidence_s"]) > 4
     # transport health: 40 Hz state, 20 Hz commands, each message 3 ms after its header stamp
