@@ -12,7 +12,9 @@ does all of it in-process (tests, the offline replay). Levels use the
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -23,6 +25,7 @@ from numpy.typing import NDArray
 from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
 from ..core.joints import in_order, named_corpus
 from ..io.msgtypes import MSG_TYPES, field_of
+from .accumulate import Accumulated, EvidenceAccumulator
 from .buffers import RingBuffer
 from .change import ShiftChangeDetector, Step
 from .config import MonitorConfig, SessionConfig
@@ -36,6 +39,12 @@ __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "SessionMonitor", "Ses
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 CONFIDENT = ("clean", "repair", "inspect")
+#: header-stamp latencies kept per stream for the median and p95
+LATENCY_SAMPLES = 2048
+#: the accumulated evidence's flat-curve verdict (the commands do not drive the state)
+FLAT = "flat"
+#: header stamps this far ahead of the receive clock (median, s) mean a wrong stamp clock
+AHEAD_S = 0.05
 FloatArray = NDArray[np.float64]
 
 
@@ -91,6 +100,8 @@ class AuditOutcome(NamedTuple):
     audit_ms: float                # time to grid and audit the window (where it ran)
     extra: dict[str, Any]
     window_full: bool
+    first: float = math.nan        # the window's first and last command stamps
+    last: float = math.nan
 
 
 def _field_names(type_name: str, fld: str, role: str) -> tuple[str, ...] | None:
@@ -141,6 +152,21 @@ def _grid(job: AuditJob, period: float, block: int) -> tuple[Any, int, int, str]
         steps, ""
 
 
+def _rate_hz(t: FloatArray, gap_s: float) -> float | None:
+    """Messages per second over the window's stamps, silences longer than ``gap_s`` left out
+    (None below two messages)."""
+    d = np.diff(t)
+    if gap_s > 0:
+        d = d[d <= gap_s]
+    span = float(d.sum())
+    return round(len(d) / span, 3) if span > 0 else None
+
+
+def _gaps(t: FloatArray, gap_s: float) -> int:
+    """Silences longer than ``gap_s`` between successive stamps."""
+    return int(np.count_nonzero(np.diff(t) > gap_s)) if len(t) > 1 and gap_s > 0 else 0
+
+
 def run_audit(job: AuditJob) -> AuditOutcome:
     """Grid one window onto its command grid, cut it into blocks and audit it."""
     t0 = time.perf_counter()
@@ -153,6 +179,9 @@ def run_audit(job: AuditJob) -> AuditOutcome:
     extra = {"period_s": period if period > 0 else None, "block_steps": block,
              "state_samples": len(job.t_state), "command_samples": len(t_c),
              "window_span_s": float(t_c[-1] - t_c[0]) if len(t_c) > 1 else 0.0}
+    gap_s = job.gap_factor * period if period > 0 else 0.0
+    extra.update(state_rate_hz=_rate_hz(job.t_state, gap_s), command_rate_hz=_rate_hz(t_c, gap_s),
+                 gap_s=round(gap_s, 6), gaps=_gaps(job.t_state, gap_s) + _gaps(t_c, gap_s))
     report = None
     if corpus is not None:
         corpus = named_corpus(corpus, STATE_KEY, job.command_names, job.state_names,
@@ -162,7 +191,9 @@ def run_audit(job: AuditJob) -> AuditOutcome:
         except CoreError as err:          # e.g. a window the core refuses: say why, carry on
             report, reason = None, f"audit refused the window: {err}"
     return AuditOutcome(report, reason, n_blocks, n_steps,
-                        (time.perf_counter() - t0) * 1000, extra, job.window_full)
+                        (time.perf_counter() - t0) * 1000, extra, job.window_full,
+                        float(t_c[0]) if len(t_c) else math.nan,
+                        float(t_c[-1]) if len(t_c) else math.nan)
 
 
 @dataclass
@@ -227,6 +258,12 @@ class SessionMonitor:
         self._pending_break = False
         self.detector = ShiftChangeDetector(config.change_drift, config.change_threshold,
                                             config.settle_audits)
+        self.evidence = EvidenceAccumulator(config.evidence_horizon_s)
+        # what the accumulated evidence said last: a confident shift, FLAT, or None
+        self._held: int | str | None = None
+        # receive time minus header stamp of the latest stamped messages, per stream (s)
+        self.latency: dict[str, deque[float]] = {"state": deque(maxlen=LATENCY_SAMPLES),
+                                                 "command": deque(maxlen=LATENCY_SAMPLES)}
         self._verdict = _Verdict()
         # what each value is: the first message's name list, else the table's field names
         self.names: dict[str, tuple[str, ...] | None] = {
@@ -285,6 +322,8 @@ class SessionMonitor:
             self.first_stamp = stamp
         c.accepted += 1
         c.receive_stamped += by_receive
+        if not by_receive and receive_time > 0:
+            self.latency[role].append(receive_time - stamp)
         self.last_receive[role] = wall_time
         return True
 
@@ -318,6 +357,7 @@ class SessionMonitor:
         self.resets += 1
         # stamps went back: the window grows again from empty, the shift is provisional
         self.detector.provisional()
+        self.evidence.rebase()
 
     @property
     def window_full(self) -> bool:
@@ -368,8 +408,27 @@ class SessionMonitor:
             v.change = change_message(step)
             v.changed_at = wall_time
             v.settled = ""
+            # the evidence before the change is about the old shift: start over on windows
+            # that hold only data from after it
+            self.evidence.reset(since=outcome.last)
+            self._held = None
         elif step.kind == "settled":
             v.settled = f"moved from {step.old:+d} to {step.new:+d} with more data"
+        self._accumulate(rep, outcome)
+
+    def _accumulate(self, rep: AuditReport, outcome: AuditOutcome) -> None:
+        """Add one audit's score curve to the session's evidence; note the shift it holds."""
+        usable = outcome.window_samples * (rep.period_s or 0.0)
+        if not rep.scores or not self.evidence.add(
+                [s.shift for s in rep.scores], [s.score for s in rep.scores], rep.coupling,
+                outcome.first, outcome.last, usable,
+                weight=min(1.0, usable / self.config.window_s) ** 2):
+            return
+        acc = self.evidence.estimate()
+        confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
+            and _evidence_decision(acc, self.config, self._held, _aligned_at(rep))
+        self._held = None if acc is None or not confident else (
+            FLAT if confident == "warn" else acc.shift if confident != "abstain" else None)
 
     def evaluate(self, wall_time: float, stamp: float) -> SessionResult:
         """Audit the current window in-process (when new data arrived) and give its status."""
@@ -384,17 +443,19 @@ class SessionMonitor:
         v = self._verdict
         cfg = self.config
         fresh, v.fresh = v.fresh, False
-        values = self._values()
+        acc = self.evidence.estimate()
+        values = self._values(acc)
         report_json = None
-        if v.report is not None:
-            level, message = (OK if v.report.decision == "clean" else WARN), describe(v.report)
-            if fresh:
+        if v.report is not None or v.reason:
+            level, message = self._level(acc, values)
+            if v.report is not None and fresh:
                 report_json = v.report.to_dict()
-        elif v.reason:
-            level, message = WARN, v.reason
         else:
             level, message = STALE, "no data yet"
-        if wall_time - v.changed_at < cfg.hold_s:
+        since = wall_time - v.changed_at
+        if since < cfg.hold_s or (since < 3 * cfg.hold_s and self._collecting()):
+            if self._collecting() and v.report is not None:
+                message = describe(v.report)   # the latest window, until the evidence speaks
             level, message = ERROR, f"{v.change}; now: {message}"
         silent = [role for role in ("state", "command")
                   if wall_time - self.last_receive[role] > cfg.stale_s]
@@ -414,14 +475,73 @@ class SessionMonitor:
                                window_samples=v.window_samples, blocks=v.n_blocks)
         return SessionResult(self.session.name, level, message, values, report_json)
 
-    def _values(self) -> dict[str, str]:
+    def _collecting(self) -> bool:
+        """After a change: the evidence behind the new shift is not yet enough to show it."""
+        return math.isfinite(self.evidence.since) and (
+            self.evidence.evidence_s < self.config.evidence_needed_s)
+
+    def _level(self, acc: Accumulated | None, values: dict[str, str]) -> tuple[int, str]:
+        """The session's level and message from the accumulated evidence and the transport:
+        WARN only for a confident non-zero shift or a persistent problem, never for one
+        window."""
+        cfg = self.config
+        if acc is None or acc.evidence_s < cfg.evidence_needed_s:
+            got = 0.0 if acc is None else acc.evidence_s
+            level, message = OK, f"no confident estimate yet ({got:.0f} s of motion)"
+            if acc is None and self._verdict.reason:
+                message = f"{message}: {self._verdict.reason}"
+        else:
+            level, message = _evidence_level(acc, cfg, self._period(), self._held,
+                                             _aligned_at(self._verdict.report))
+        problem = self._transport_problem(values)
+        if problem:
+            level, message = WARN, problem if level == OK else f"{problem}; {message}"
+        return level, message
+
+    def _period(self) -> float | None:
+        p = self.session.control_period_s or self._verdict.extra.get("period_s") or 0.0
+        return float(p) if p > 0 else None
+
+    def _transport_problem(self, values: dict[str, str]) -> str:
+        """A rate far from the declared period, or header stamps ahead of the receive clock."""
+        out = []
+        period = self.session.control_period_s
+        rate = self._verdict.extra.get("command_rate_hz")
+        if period > 0 and rate and abs(rate * period - 1.0) > self.config.rate_tolerance:
+            out.append(f"command rate {rate:.1f} Hz, far from the declared period "
+                       f"{period:g} s ({1 / period:.1f} Hz)")
+        for role in ("state", "command"):
+            med = _median_ms(self.latency[role])
+            if med is not None and med < -AHEAD_S * 1000:
+                topic = getattr(self.session, f"{role}_topic")
+                out.append(f"{topic} header stamps are {-med:.0f} ms ahead of the receive "
+                           f"clock: check the publisher's clock")
+        return "; ".join(out)
+
+    def _values(self, acc: Accumulated | None) -> dict[str, str]:
         v = self._verdict
         rep = v.report
+        period = self._period()
+        shown = None if acc is None or acc.evidence_s < self.config.evidence_needed_s else acc
         out: dict[str, Any] = {
-            "shift_frames": "n/a" if rep is None else rep.shift,
-            "shift_s": "n/a" if rep is None or rep.shift_s is None else rep.shift_s,
-            "confidence": "n/a" if rep is None else round(rep.confidence, 4),
-            "decision": "none" if rep is None else rep.decision,
+            "shift_frames": "n/a" if shown is None else shown.shift,
+            "shift_s": "n/a" if shown is None or period is None else round(
+                shown.shift * period, 6),
+            "confidence": "n/a" if shown is None else round(shown.confidence, 4),
+            "decision": "none" if shown is None else _evidence_decision(
+                shown, self.config, self._held, _aligned_at(rep)),
+            "window_shift_frames": "n/a" if rep is None else rep.shift,
+            "window_confidence": "n/a" if rep is None else round(rep.confidence, 4),
+            "window_decision": "none" if rep is None else rep.decision,
+            "evidence_s": round(0.0 if acc is None else acc.evidence_s, 1),
+            "evidence_coupling": "n/a" if acc is None or acc.coupling is None
+            else round(acc.coupling, 4),
+            "evidence_horizon_s": self.config.evidence_horizon_s,
+            "stamp_latency_ms": _median_ms(self.latency["state"]),
+            "stamp_latency_p95_ms": _p95_ms(self.latency["state"]),
+            "command_stamp_latency_ms": _median_ms(self.latency["command"]),
+            "command_stamp_latency_p95_ms": _p95_ms(self.latency["command"]),
+            "dropped": sum(c.out_of_order for c in self.counts.values()),
             "window_samples": v.window_samples,
             "blocks": v.n_blocks,
             "audit_ms": round(v.audit_ms, 2),
@@ -438,7 +558,14 @@ class SessionMonitor:
             "buffer_drops": self.state.dropped + self.command.dropped,
         }
         if rep is not None:
-            out.update(report_values(rep))
+            win = report_values(rep)
+            if shown is None or shown.shift != rep.shift:
+                # the window's sub-frame estimate refines another integer shift than the one
+                # shown: a detail of the window, not the session's latency
+                for key in ("shift_subframe", "shift_interval", "stability"):
+                    if key in win:
+                        win[f"window_{key}"] = win.pop(key)
+            out.update(win)
         if rep is not None and rep.reasons:
             out["reason"] = rep.reasons[0]
         if v.settled:
@@ -450,7 +577,86 @@ class SessionMonitor:
             out[f"{role}_stamp_source"] = (
                 "none" if c.accepted == 0 else "header" if c.receive_stamped == 0
                 else "receive" if c.receive_stamped == c.accepted else "mixed")
-        return {k: str(val) for k, val in out.items()}
+        return {k: "n/a" if val is None else str(val) for k, val in out.items()}
+
+
+def _median_ms(lat: deque[float]) -> float | None:
+    return round(float(np.median(np.fromiter(lat, float))) * 1000, 3) if lat else None
+
+
+def _p95_ms(lat: deque[float]) -> float | None:
+    return round(float(np.percentile(np.fromiter(lat, float), 95)) * 1000, 3) if lat else None
+
+
+def _aligned_at(report: AuditReport | None) -> int | None:
+    """The shift that means aligned: 0, or the declared expected offset of absolute targets
+    (None: absolute targets without one, never clean nor repair)."""
+    if report is None or report.action_model != "target":
+        return 0
+    return report.expected_shift
+
+
+def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None,
+                       aligned_at: int | None = 0) -> str:
+    """The accumulated evidence in the audit's words: clean, repair (inspect for absolute
+    targets without a declared offset), warn (the commands do not drive the state: weak
+    coupling, or no shift standing out after half a horizon of motion) or abstain (no shift
+    stands out yet). A shift other than the aligned one becomes confident when it fits better
+    than alignment by ``evidence_tau`` (relative loss), and stays so down to
+    ``abstain_confidence`` while a non-aligned shift was ``held`` (shown last): two
+    neighbouring shifts that trade places (a latency between two frames) keep the WARN. The
+    aligned shift is confident by the curve's own gap. A flat curve is WARN below
+    ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker around
+    either."""
+    cfg = mon.audit
+    if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+        return "warn"
+    mature = acc.evidence_s >= mon.evidence_horizon_s / 2
+    if mature and acc.confidence < (cfg.tau if held == FLAT else cfg.abstain_confidence):
+        return "warn"
+    base = 0 if aligned_at is None else aligned_at
+    if acc.shift == base:
+        sure = acc.confidence >= (cfg.abstain_confidence if held == base else cfg.tau)
+    else:
+        was = held is not None and held != FLAT and held != base
+        sure = acc.against(base) >= (cfg.abstain_confidence if was else mon.evidence_tau)
+    if not sure:
+        return "abstain"
+    if aligned_at is None:
+        return "inspect"
+    return "clean" if acc.shift == aligned_at else "repair"
+
+
+def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
+                    held: int | str | None, aligned_at: int | None = 0) -> tuple[int, str]:
+    """Level and message of enough accumulated evidence."""
+    cfg = mon.audit
+    over = f"over {acc.evidence_s:.0f} s of motion"
+    decision = _evidence_decision(acc, mon, held, aligned_at)
+    if decision == "warn":
+        if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+            why = f"coupling {acc.coupling:.3f}, need {cfg.min_coupling:.2f}"
+        else:
+            why = f"no shift stands out: confidence {acc.confidence:.2f}"
+        return WARN, (f"weak action-state coupling: the commands do not drive the state "
+                      f"{over} ({why}); check that the topics pair up")
+    if decision == "abstain":
+        return OK, (f"no confident estimate yet ({acc.evidence_s:.0f} s of motion, best "
+                    f"{acc.shift:+d} frames at confidence {acc.confidence:.2f})")
+    if decision == "clean":
+        rel = "" if not aligned_at else f" beyond the expected {aligned_at:+d} frames"
+        return OK, (f"aligned: no shift between commands and state{rel}, confidence "
+                    f"{acc.confidence:.2f} {over}")
+    r = acc.shift - (aligned_at or 0)
+    ms = "" if period is None else f" ({abs(r) * period * 1000:.0f} ms)"
+    way = "lead" if r < 0 else "lag"
+    text = (f"commands {way} the state by {abs(r)} frame{'s' if abs(r) != 1 else ''}{ms}"
+            + (f" beyond the expected {aligned_at:+d}" if aligned_at else "")
+            + f", held-out loss {acc.against(aligned_at or 0):.0%} below aligned {over}")
+    if decision == "inspect":
+        return WARN, (f"{text}: absolute targets without a declared expected_shift_s: "
+                      f"inspect")
+    return WARN, f"{text}: repair before training"
 
 
 def cross_check(results: Sequence[SessionResult], sessions: Sequence[SessionConfig],

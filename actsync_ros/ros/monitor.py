@@ -42,8 +42,11 @@ USAGE = """usage: actsync monitor [--ros-args --params-file PARAMS.yaml [-p NAME
 The actsync live monitor (ROS 2 node actsync_monitor). For every session, a pair of one state
 topic and one command topic, it audits a sliding window for a time shift between the commands
 and the state, and publishes diagnostic_msgs/DiagnosticArray on /diagnostics (one status
-"actsync: SESSION": OK clean, WARN confident shift/abstain/warn, ERROR sessions of one robot
-disagree or the shift changed, STALE no data) and the JSON audit report on /actsync/report.
+"actsync: SESSION", its level from the evidence accumulated over evidence_horizon_s: OK aligned
+or not yet enough evidence, WARN confident non-zero shift or a persistent problem (commands do
+not drive the state, rate off, stamp clock ahead), ERROR sessions of one robot disagree or the
+shift changed, STALE no data; with the transport health: rates, header-stamp latency, dropped,
+gaps) and the JSON audit report on /actsync/report.
 
 ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/config):
   sessions                 list of session names, e.g. ["arm"]
@@ -66,6 +69,8 @@ ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/
   change_drift (0.2), change_threshold (5.0)
                            the CUSUM that confirms a change of shift (ERROR); measured to
                            give no false alarm in 20+ h of replayed 20 Hz teleoperation
+  evidence_horizon_s (120.0)
+                           stream time the level weighs the audits' score curves over
   audit_worker (true)      audit in a worker process, off the callbacks' interpreter
   subframe_n (1)           10: with state at least twice the command rate, search the
                            latency on a 0.1-frame grid (each audit costs about 10 fits)
@@ -137,12 +142,12 @@ class MonitorNode(Node):  # type: ignore[misc]
             if 0 < seq < 2**63:
                 last_seq[0] = seq
             stamp = header_stamp(msg)
-            recv = 0.0
-            if stamp is None:
-                recv = clock.now().nanoseconds * 1e-9
-                if recv <= 0.0:     # use_sim_time before the first /clock message: no time
-                    mon.unclocked(role)
-                    return
+            # the node's clock: the stamp of an unstamped message, else the receive time the
+            # header-stamp latency is measured against (sim time under use_sim_time)
+            recv = clock.now().nanoseconds * 1e-9
+            if stamp is None and recv <= 0.0:  # use_sim_time before the first /clock message
+                mon.unclocked(role)
+                return
             nm, fb = names(msg), fallback(msg)
             start = recv if stamp is None else stamp
             final = [(start + off, None if stamp is None else stamp + off, recv + off, x, nm, fb)
