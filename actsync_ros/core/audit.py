@@ -164,9 +164,10 @@ def _fmt_shift(s: SessionEstimate) -> str:
 
 def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
            sessions: list[SessionEstimate], sessions_agree: bool,
-           runs: Sequence[Run] = ()) -> tuple[Decision, list[str]]:
+           runs: Sequence[Run] = (), widened: bool = False) -> tuple[Decision, list[str]]:
     """The deployment rule as a ladder; the first rung that applies decides. ``runs``: the
-    runs of constant shift when the latency changes during collection."""
+    runs of constant shift when the latency changes during collection. ``widened``: the
+    search widened the range as far as it goes (``search``)."""
     n = corpus.n_episodes
     unusable = corpus.meta.get("unusable") if n == 0 else None
     if isinstance(unusable, list) and unusable:
@@ -186,9 +187,10 @@ def decide(est: Estimate | None, corpus: Corpus, config: AuditConfig,
         return "abstain", ["sessions disagree: " + ", ".join(_fmt_shift(s) for s in confident)
                            + "; audit and repair each session separately"]
     sec = (f" ({config.max_shift * corpus.period_s:.2f} s)" if corpus.period_s else "")
-    if _spans_range(est, config.max_shift):
-        # resamples pick shifts at both ends: no lag is identified anywhere in the range, which
-        # a wider range would not change (G1's hands, whose state rarely moves)
+    if widened and _spans_range(est, config.max_shift):
+        # after widening, resamples still pick shifts at both ends: no lag is identified
+        # anywhere in the range, and a wider one would not change that (G1's hands, whose
+        # state rarely moves); a range the user fixed keeps the edge rung's advice to widen
         return "abstain", [f"no shift stands out anywhere in ±{config.max_shift}{sec}: "
                            f"resampled held-out demos pick shifts from one end of the range to "
                            f"the other, and the actions explain {est.coupling or 0.0:.3f} of the "
@@ -507,7 +509,8 @@ def search(cfg: AuditConfig, period_s: float | None, shortest: int,
     """The estimate over the configured range (``cfg.max_shift``), widened while it is not
     settled: while the estimate lies on the edge of the range, or the actions explain too
     little of the state change (below ``min_coupling``) anywhere in it. The range doubles up
-    to ``max_shift_cap_s`` (and to half the shortest episode, ``shortest`` state changes);
+    to ``max_shift_cap_s`` (and to a quarter of the shortest episode, ``shortest`` state
+    changes, so that every shift still pairs three quarters of each episode's steps);
     without a cap, or a known period and a range in seconds, it stays as configured.
     ``estimate_at(cfg)`` scores every shift of ``cfg.max_shift``. Returns the estimate, the
     configuration with the range it comes from, and the search (`core/search.py`)."""
@@ -516,7 +519,7 @@ def search(cfg: AuditConfig, period_s: float | None, shortest: int,
     cap = k0
     if (cfg.max_shift_cap_s is not None and cfg.max_shift_s is not None
             and period_s is not None and period_s > 0):
-        cap = max(k0, min(int(round(cfg.max_shift_cap_s / period_s)), shortest // 2))
+        cap = max(k0, min(int(round(cfg.max_shift_cap_s / period_s)), shortest // 4))
     for k in widen_steps(k0, cap):
         if est is None or not _unsettled(est, cfg):
             break
@@ -654,14 +657,14 @@ def report_of(est: Estimate | None, sessions: list[SessionEstimate], corpus: Cor
     confident = {s.shift for s in sessions
                  if s.shift is not None and (s.confidence or 0) >= cfg.abstain_confidence}
     agree = len(confident) <= 1
+    if search is None and est is not None:
+        search = Search(cfg.max_shift, cfg.max_shift, False, on_edge(est, cfg.max_shift))
     decision, reasons = decide(est, corpus, cfg, sessions, agree,
-                               [p.run for p in runs])
+                               [p.run for p in runs], widened=bool(search and search.widened))
     if subframe is None and est is not None:
         v = vertex(est.shifts.astype(np.float64), est.scores)
         subframe = Subframe(v, None, None, "parabola through the control-rate scores", 0.0)
     segments = _segments(runs, est, corpus, decision, period_s)
-    if search is None and est is not None:
-        search = Search(cfg.max_shift, cfg.max_shift, False, on_edge(est, cfg.max_shift))
     scores: tuple[ShiftScore, ...]
     if est is None:
         scores = tuple(ShiftScore(int(r), None) for r in range(-cfg.max_shift, cfg.max_shift + 1))

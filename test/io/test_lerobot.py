@@ -366,3 +366,18 @@ def test_corrupt_validates_the_source_like_the_reader(tmp_path, small):  # type:
     proc = run_cli("corrupt", str(d), str(tmp_path / "out"), "--shift", "-2")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "episode_index" in proc.stderr and not (tmp_path / "out").exists()
+
+
+@needs_g1
+def test_g1_hands_abstain_for_no_identified_shift_not_for_the_search_edge():
+    """G1's hands barely move (their state changes on about a fifth of the frames): widened to
+    its cap, the search still has resamples picking shifts at both ends, which is no lag at
+    all, not a lag beyond the range; the arms keep their confident estimate."""
+    rep = audit(load(G1)).to_dict()
+    ch = {c["name"]: c for c in rep["channels"]}
+    hands = ch["hands"]
+    assert hands["decision"] == "abstain"
+    assert hands["search"]["widened"]
+    assert "edge" not in hands["reasons"][0]
+    assert "no shift stands out anywhere" in hands["reasons"][0]
+    assert ch["arms"]["shift"] == -1 and ch["arms"]["confidence"] >= 0.05
