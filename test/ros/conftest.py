@@ -90,6 +90,19 @@ class Collector:
         return predicate()
 
 
+
+def await_subscribers(publishers: Any, timeout: float = 60.0) -> None:
+    """Block until every publisher sees a subscriber (the node's), instead of sleeping a fixed
+    time for discovery: on a loaded machine discovery takes as long as it takes."""
+    pubs = list(publishers.values()) if isinstance(publishers, dict) else list(publishers)
+    end = time.monotonic() + timeout
+    while any(p.get_subscription_count() < 1 for p in pubs):
+        if time.monotonic() > end:
+            raise AssertionError("the monitor never subscribed to the test's topics "
+                                 f"within {timeout:.0f} s")
+        time.sleep(0.02)
+
+
 class Stream(NamedTuple):
     state_topic: str
     state_type: str
@@ -118,7 +131,7 @@ def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
                 continue
             merged.append((at, i, pubs[e.role], e))
     merged.sort(key=lambda m: (m[0], m[1]))
-    time.sleep(0.5)  # discovery
+    await_subscribers({id(m[2][0]): m[2][0] for m in merged}.values())
     start_stamp = merged[0][0]
     start = time.monotonic()
     for at, _, (pub, mtype, header), e in merged:

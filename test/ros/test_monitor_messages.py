@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import running_monitor
+from .conftest import await_subscribers, running_monitor
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -83,7 +83,7 @@ def _publish(helper) -> None:
         if k % 5 == 0:
             events.append(((k + LATE) * PERIOD, "traj", k, 0))
     events.sort(key=lambda e: (e[0], e[1]))
-    time.sleep(0.5)   # discovery
+    await_subscribers(pub)
     clock = helper.get_clock()
     t0 = clock.now().nanoseconds * 1e-9 + 0.2
     start = time.monotonic() + 0.2

@@ -12,7 +12,7 @@ import pytest
 from actsync_ros.io.msgtypes import build_message
 from test.joint_streams import ARM, FINGERS, JOINT_STATE, PERIOD, joint_streams
 
-from .conftest import running_monitor
+from .conftest import await_subscribers, running_monitor
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -41,7 +41,7 @@ def test_the_node_matches_joints_by_name_and_picks_the_target_model():
                                                    qos),
                 "command": r.helper.create_publisher(ros_class(JOINT_STATE),
                                                      "/nj/joint_targets", qos)}
-        time.sleep(1.0)  # discovery
+        await_subscribers(pubs)
         start, t0 = time.monotonic(), msgs[0].stamp
         for m in msgs:
             delay = start + (m.stamp - t0) / SPEED - time.monotonic()

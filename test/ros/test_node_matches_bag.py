@@ -22,7 +22,7 @@ from actsync_ros.io.msgtypes import build_message
 from actsync_ros.monitor.config import LIVE_AUDIT
 
 from ..monitor.streams import PERIOD, teleop
-from .conftest import running_monitor
+from .conftest import await_subscribers, running_monitor
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -62,7 +62,7 @@ def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
         with BagWriter(bag_path, "mcap") as bag:
             for topic, typ in topics.values():
                 bag.add_topic(topic, typ)
-            time.sleep(1.0)  # discovery
+            await_subscribers(pubs)
             start = time.monotonic()
             for e in _events():
                 delay = start + e.stamp / SPEED - time.monotonic()
