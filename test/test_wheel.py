@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 
-from actsync_ros import load
 from actsync_ros.core.perturb import label_shift
 from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.io.lerobot_write import absolute_target_episodes, write_lerobot
@@ -140,8 +139,9 @@ def test_fresh_venv_without_extras_audits_every_offline_format(venv, tmp_path):
                             cwd=tmp_path, env=_env()).stdout.strip()
     assert sample.startswith(str(venv))
 
-    S, A = absolute_target_episodes(load(ROOT / "actsync_ros" / "data" / "lift_sample.hdf5",
-                                         state_keys=["robot0_eef_pos", "robot0_gripper_qpos"]))
+    # absolute targets from 120 synthetic demos: their clean estimate is 0 at any version of
+    # the audit (the 25-demo sample's own target estimate is -7, too weak a reference)
+    S, A = absolute_target_episodes(synthetic_corpus(120, seed=7))
     inputs = {
         "bundled sample": (sample, 0),
         "robomimic": (str(write_corpus(tmp_path / "s.hdf5",
