@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from ..monitor.streams import teleop
-from .conftest import Collector, running_monitor, to_message
+from .conftest import Collector, await_subscribers, running_monitor, to_message
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -76,7 +76,7 @@ def run() -> Collector:
                    "quiet": teleop(13, SECONDS, lead=1)}
         merged = sorted(((e.stamp, i, name, e) for name, ev in streams.items()
                          for i, e in enumerate(ev)), key=lambda m: (m[0], m[1]))
-        time.sleep(1.0)  # discovery
+        await_subscribers([p for d in out.values() for p in d.values()])
         for e in streams["simclock"][:6]:   # before any /clock: the node has no time yet
             out["simclock"][e.role].publish(to_message(ARRAY, None, e.value))
         time.sleep(0.3)
