@@ -7,13 +7,14 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CORE_STAMP := $(VENV)/.actsync-core
 STAMP := $(VENV)/.actsync-installed
+IFACE_STAMP := $(VENV)/.actsync-interfaces
 # --no-compile: byte-compiling every installed module is most of an install's CPU time; Python
 # compiles what is imported on first use instead
 PIP := $(PY) -m pip install --quiet --disable-pip-version-check --no-compile
 
 .PHONY: demo test fuzz venv lint bench clean browser
 
-venv: $(STAMP)
+venv: $(STAMP) $(IFACE_STAMP)
 
 # the light set and the project itself (editable); what `make demo` needs
 $(CORE_STAMP): requirements-core.txt setup.py package.xml
@@ -39,11 +40,18 @@ $(STAMP): requirements.txt requirements-core.txt setup.py package.xml
 		{ cat $(VENV)/install-editable.log; exit 1; }
 	@touch $(CORE_STAMP) $(STAMP)
 
+# tf2_msgs and control_msgs have no wheel on PyPI: their messages (interfaces/) are built into
+# the .venv with the ROS 2 generators of requirements.txt, once (about a minute)
+$(IFACE_STAMP): interfaces/*/package.xml interfaces/*/CMakeLists.txt interfaces/*/msg/*.msg \
+		interfaces/wheel_targets.cmake scripts/build_interfaces.sh | $(STAMP)
+	@bash scripts/build_interfaces.sh $(VENV)
+	@touch $(IFACE_STAMP)
+
 # a .venv that `make test` has filled needs nothing more for the demo
 demo: $(if $(wildcard $(STAMP)),$(STAMP),$(CORE_STAMP))
 	@bash scripts/demo.sh
 
-test: $(STAMP) browser
+test: $(STAMP) $(IFACE_STAMP) browser
 	$(PY) -m pytest
 
 # Headless Chromium for the dashboard and HTML-report browser tests (Debian's package).

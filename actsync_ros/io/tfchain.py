@@ -1,6 +1,8 @@
 """The pose of one frame in another from TF messages (``/tf`` and ``/tf_static``): the
 transforms of each parent -> child edge collected as time series, the chain between two
 frames found in the tree, and the poses along it composed on the samples of its moving edges.
+A bag composes once, when every transform is in (:func:`compose`); the live node composes
+the same way as the transforms arrive (:class:`TfStream`), keeping only what it still needs.
 
 A pose is 7 numbers: translation xyz and rotation quaternion xyzw. Pure numpy.
 """
@@ -14,8 +16,8 @@ from numpy.typing import NDArray
 
 from .errors import ReaderError
 
-__all__ = ["TfSpec", "TfEdges", "Chain", "TF_TOPIC", "TF_STATIC_TOPIC", "TF_FIELDS",
-           "parse_tf_spec", "compose", "tf_key"]
+__all__ = ["TfSpec", "TfEdges", "Chain", "Edge", "TfStream", "TF_TOPIC", "TF_STATIC_TOPIC",
+           "TF_FIELDS", "parse_tf_spec", "compose", "tf_key", "is_tf_spec"]
 
 FloatArray = NDArray[np.float64]
 TF_TOPIC, TF_STATIC_TOPIC = "/tf", "/tf_static"
@@ -41,6 +43,12 @@ def parse_tf_spec(text: str, where: str) -> TfSpec:
         raise ReaderError(f"{where}: a TF state takes {', '.join(TF_FIELDS)} of the pose, "
                           f"got {fld!r}")
     return TfSpec(base, tip, fld)
+
+
+def is_tf_spec(topic: str) -> bool:
+    """Whether a state topic names a TF chain (``/tf:BASE->TIP``) rather than a topic."""
+    head, sep, rest = topic.partition(":")
+    return head == TF_TOPIC and bool(sep) and "->" in rest
 
 
 def _frame(name: str) -> str:
@@ -138,22 +146,124 @@ class TfEdges:
         keep[1:] = step > 0
         return t[keep], x[keep]
 
+    @property
+    def edges(self) -> list[Edge]:
+        return list(self._series)
+
+    def drop(self, e: Edge) -> None:
+        del self._series[e]
+
+    def forget(self, e: Edge, before: float) -> None:
+        """Drop the samples of ``e`` older than its newest one at or before ``before`` (which
+        interpolation after ``before`` still needs), keeping at least two: what a live
+        stream holds stays bounded."""
+        t, x = self.series(e)
+        first = max(min(int(np.searchsorted(t, before, side="right")) - 1, len(t) - 2), 0)
+        s = self._series[e]
+        s.t, s.x = [t[first:]], [x[first:]]
+
+
+#: a transform of /tf that has been seen once is taken as moving (its next sample is awaited)
+#: until the chain's busiest moving edge has this many samples; then it counts as sent once
+LIVE_WAIT_SAMPLES = 50
+
+
+class TfStream:
+    """Live TF for one chain: transforms go in as they arrive (:meth:`add_message`), and
+    :meth:`poses` gives the poses of TIP in BASE not given before that are final now: at the
+    samples of the chain's busiest moving edge, where every moving edge has a sample at or
+    after them. The chain search and the composition are the bag's (:meth:`TfEdges.chain`,
+    :func:`compose`); samples no later pose needs are dropped."""
+
+    def __init__(self, spec: TfSpec, where: str) -> None:
+        self.spec = spec
+        self.where = where
+        self.edges = TfEdges()
+        self.chain: Chain | None = None
+        self.problem = ""       # why no pose comes out now (a frame missing, nothing moving)
+        self._seen: dict[Edge, int] = {}    # samples per edge since the start
+        self._done = -np.inf    # the newest time given out
+
+    def add_message(self, names: tuple[str, ...] | None, values: FloatArray, static: bool,
+                    receive_time: float) -> bool:
+        """One TF message: its frame ids (parent, child per transform) and the table's nine
+        numbers per transform (stamp sec, nanosec, translation xyz, rotation xyzw). A zero
+        stamp is the receive time. False when the message is malformed (nothing taken)."""
+        names = names or ()
+        k = len(names) // 2
+        if k == 0 or len(names) != 2 * k or values.size != 9 * k:
+            return False
+        rows = values.reshape(k, 9)
+        stamp = rows[:, 0] + 1e-9 * rows[:, 1]
+        stamp = np.where((rows[:, 0] == 0) & (rows[:, 1] == 0), receive_time, stamp)
+        on_chain = None if self.chain is None else {e for e, _ in self.chain.steps}
+        for j in range(k):
+            e = Edge(_frame(names[2 * j]), _frame(names[2 * j + 1]))
+            if on_chain is not None and e not in on_chain:
+                continue      # the chain is known: other frames are not needed
+            self.edges.add(e.parent, e.child, stamp[j:j + 1], rows[j:j + 1, 2:9], static)
+            self._seen[e] = self._seen.get(e, 0) + 1
+        return True
+
+    def poses(self) -> tuple[FloatArray, FloatArray]:
+        """(times, poses as 7 columns) final since the last call; none while the chain is
+        incomplete or nothing on it moves yet (``problem`` says why)."""
+        none = np.empty(0), np.empty((0, 7))
+        if self.chain is None:
+            try:
+                self.chain = self.edges.chain(self.spec, self.where)
+            except ReaderError as err:
+                self.problem = str(err)
+                for e in self.edges.edges:
+                    self.edges.forget(e, np.inf)
+                return none
+            on_chain = {e for e, _ in self.chain.steps}
+            for e in self.edges.edges:
+                if e not in on_chain:
+                    self.edges.drop(e)
+        static = self.edges.static
+        moving = [e for e, _ in self.chain.steps if e not in static]
+        busiest = max((self._seen[e] for e in moving), default=0)
+        waiting = [e for e in moving if self._seen[e] < 2]
+        if waiting and busiest < LIVE_WAIT_SAMPLES:
+            self.problem = (f"{self.where}: waiting for a second transform of "
+                            f"{', '.join(f'{e.parent}->{e.child}' for e in waiting)}")
+            return none
+        try:
+            t, pose = compose(self.edges, self.chain, self.where,
+                              base=max(moving, key=self._seen.__getitem__, default=None))
+        except ReaderError as err:
+            self.problem = str(err)
+            return none
+        self.problem = ""
+        new = t > self._done
+        t, pose = t[new], pose[new]
+        if len(t):
+            self._done = float(t[-1])
+            for e in moving:
+                self.edges.forget(e, self._done)
+        return t, pose
+
 
 #: a pose per sample, as seven columns: translation xyz, rotation quaternion xyzw
 Pose = list[FloatArray]
 
 
-def compose(edges: TfEdges, chain: Chain, where: str) -> tuple[FloatArray, FloatArray]:
+def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
+            ) -> tuple[FloatArray, FloatArray]:
     """The pose of the chain's tip in its base at the samples of its moving edge with the most
-    samples; the other moving edges are interpolated there (times outside them are dropped),
-    static edges (or edges sent once) taken as constant."""
+    samples (or of ``base``, when it is one of them); the other moving edges are interpolated
+    there (times outside them are dropped), static edges (or edges sent once) taken as
+    constant."""
     static = edges.static
     data = {e: edges.series(e) for e, _ in chain.steps}
     moving = [e for e, _ in chain.steps if e not in static and len(data[e][0]) > 1]
     if not moving:
         raise ReaderError(f"{where}: every transform on the chain "
                           f"{' '.join(chain.describe(static))} is static; nothing moves")
-    t = data[max(moving, key=lambda e: len(data[e][0]))][0]
+    if base not in moving:
+        base = max(moving, key=lambda e: len(data[e][0]))
+    t = data[base][0]
     for e in moving:
         te = data[e][0]
         t = t[(t >= te[0]) & (t <= te[-1])]

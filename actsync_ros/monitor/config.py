@@ -18,10 +18,14 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from ..core import AuditConfig, ConfigError
-from .messages import BAG_ONLY_TYPES, MESSAGE_TYPES, SHARED_TOPIC_TYPES, field_choices
+from ..io.errors import ReaderError
+from ..io.msgtypes import TF_MESSAGE
+from ..io.tfchain import TfSpec, is_tf_spec, parse_tf_spec
+from .messages import MESSAGE_TYPES, SHARED_TOPIC_TYPES, STATE_ONLY_TYPES, field_choices
 
 __all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULTS",
-           "SESSION_DEFAULTS", "IGNORED_PARAMETERS", "AUDIT_PARAMETERS", "LIVE_AUDIT"]
+           "SESSION_DEFAULTS", "IGNORED_PARAMETERS", "AUDIT_PARAMETERS", "LIVE_AUDIT",
+           "tf_state_spec"]
 
 #: node parameters that are fields of the nested AuditConfig (its defaults, its checks)
 AUDIT_PARAMETERS = ("max_shift", "tau", "estimator", "seed")
@@ -203,15 +207,39 @@ def _check_global(c: MonitorConfig) -> None:
                           f"got {c.estimator!r}")
 
 
+def tf_state_spec(s: SessionConfig) -> TfSpec:
+    """The TF chain a session's state is composed from: ``state_topic: /tf:BASE->TIP``, or
+    ``/tf:BASE->TIP:FIELD`` for the orientation or the whole pose (as ``--state-topic``)."""
+    where = f"parameter {s.name}.state_topic"
+    if not is_tf_spec(s.state_topic):
+        raise ConfigError(f"{where}: a {TF_MESSAGE} state names the chain of frames, "
+                          f"/tf:BASE->TIP (e.g. /tf:base_link->tool0), got {s.state_topic!r}")
+    if s.state_field:
+        raise ConfigError(f"parameter {s.name}.state_field: a TF state takes its part of the "
+                          f"pose from the topic (/tf:BASE->TIP:orientation, :pose); leave "
+                          f"state_field empty")
+    try:
+        return parse_tf_spec(s.state_topic.partition(":")[2], where)
+    except ReaderError as err:
+        raise ConfigError(str(err)) from None
+
+
 def _check_session(s: SessionConfig) -> None:
+    if s.state_type == TF_MESSAGE:
+        tf_state_spec(s)
+    elif is_tf_spec(s.state_topic):
+        raise ConfigError(f"parameter {s.name}.state_topic {s.state_topic} names a TF chain; "
+                          f"set {s.name}.state_type: {TF_MESSAGE}")
     for role in ("state", "command"):
         topic = getattr(s, f"{role}_topic")
         mtype = getattr(s, f"{role}_type")
         if not topic:
             raise ConfigError(f"parameter {s.name}.{role}_topic is empty")
-        if mtype in BAG_ONLY_TYPES:
+        if role == "command" and mtype in STATE_ONLY_TYPES:
             raise ConfigError(f"parameter {s.name}.{role}_type: {mtype}: "
-                              f"{BAG_ONLY_TYPES[mtype]}")
+                              f"{STATE_ONLY_TYPES[mtype]}")
+        if mtype == TF_MESSAGE:
+            continue
         if mtype not in MESSAGE_TYPES:
             raise ConfigError(f"parameter {s.name}.{role}_type: unsupported message type "
                               f"{mtype!r}; supported: {', '.join(MESSAGE_TYPES)}")

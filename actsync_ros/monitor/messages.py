@@ -16,7 +16,7 @@ from ..io.msgtypes import (CONTROLLER_STATE, FIELD_ALIASES, JOINT_TRAJECTORY, MS
                            timed_field, values_of)
 
 __all__ = ["MESSAGE_TYPES", "MessageKind", "field_choices", "extractor", "rows_extractor",
-           "SHARED_TOPIC_TYPES", "BAG_ONLY_TYPES", "names_reader", "fallback_reader",
+           "SHARED_TOPIC_TYPES", "STATE_ONLY_TYPES", "names_reader", "fallback_reader",
            "PointQueue", "has_points"]
 
 FloatArray = NDArray[np.float64]
@@ -39,11 +39,11 @@ MESSAGE_TYPES: dict[str, MessageKind] = {n: _kind(n) for n in (
     "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Pose",
     "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist",
     "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray", ODOMETRY,
-    JOINT_TRAJECTORY, CONTROLLER_STATE)}
-#: types read from bags only, with what to do live instead
-BAG_ONLY_TYPES = {TF_MESSAGE: "a TF chain is composed from bags only (actsync audit BAG "
-                              "--state-topic /tf:BASE->TIP); live, subscribe to a pose topic "
-                              "of the tool (geometry_msgs/msg/PoseStamped)"}
+    JOINT_TRAJECTORY, CONTROLLER_STATE, TF_MESSAGE)}
+#: types a session may take its state from but not its commands, and why
+STATE_ONLY_TYPES = {TF_MESSAGE: "a TF chain is a state (state_topic: /tf:BASE->TIP, composed "
+                                "from /tf and /tf_static); take the commands from another "
+                                "topic"}
 #: types whose one topic may carry both the state and the commands of a session
 SHARED_TOPIC_TYPES = (CONTROLLER_STATE,)
 Rows = Callable[[Any], list[tuple[float, FloatArray]]]

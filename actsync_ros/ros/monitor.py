@@ -24,6 +24,7 @@ from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ..core import ConfigError
+from ..io.msgtypes import TF_MESSAGE
 from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
@@ -32,6 +33,7 @@ from .messages import (PointQueue, fallback_reader, has_points, header_stamp, me
                        names_reader, rows_extractor)
 from .qos import OUTPUT_QOS, input_qos
 from .shutdown import stop_quietly
+from .tf_session import tf_subscriptions
 
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
 
@@ -50,10 +52,13 @@ gaps) and the JSON audit report on /actsync/report.
 
 ROS parameters (example: config/monitor.yaml, installed under share/actsync_ros/config):
   sessions                 list of session names, e.g. ["arm"]
-  NAME.state_topic         state topic of session NAME, e.g. /arm/eef_pose
+  NAME.state_topic         state topic of session NAME, e.g. /arm/eef_pose, or a TF
+                           chain /tf:BASE->TIP (tf2_msgs/msg/TFMessage: /tf and /tf_static
+                           composed; /tf:BASE->TIP:orientation or :pose for more)
   NAME.state_type          geometry_msgs/msg/PoseStamped | sensor_msgs/msg/JointState |
                            std_msgs/msg/Float64MultiArray | nav_msgs/msg/Odometry |
-                           control_msgs/msg/JointTrajectoryControllerState
+                           control_msgs/msg/JointTrajectoryControllerState |
+                           tf2_msgs/msg/TFMessage
   NAME.command_topic       command topic, e.g. /arm/cmd (may be the state topic for a
                            controller state: feedback is the state, reference the commands)
   NAME.command_type        geometry_msgs/msg/TwistStamped | std_msgs/msg/Float64MultiArray |
@@ -93,10 +98,14 @@ class MonitorNode(Node):  # type: ignore[misc]
         self._subs = []
         for mon in self.monitors:
             s = mon.session
+            if s.state_type == TF_MESSAGE:   # a pose composed from /tf and /tf_static
+                self._subs += tf_subscriptions(self, mon, self.config.qos_depth)
             for role, topic, mtype, fld, qos in (
                     ("state", s.state_topic, s.state_type, s.state_field, s.state_qos),
                     ("command", s.command_topic, s.command_type, s.command_field,
                      s.command_qos)):
+                if mtype == TF_MESSAGE:
+                    continue
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic,
                     self._callback(mon, role, rows_extractor(mtype, fld, role),

@@ -1,8 +1,10 @@
-"""The node on the messages real robots publish, configured from a params file, over real
+"""The node on the messages real robots publish, configured from one params file, over real
 DDS: a mobile base (Odometry stamped by the robot's clock, unstamped Twist commands on the
-receive time) and an arm taking multi-point JointTrajectory targets against JointState. The
-commands of both reach the node two periods late; each session must find +2. Types whose
-Python package is missing (tf2_msgs, control_msgs) stop the node with one line naming it."""
+receive time), an arm taking multi-point JointTrajectory targets against JointState, an arm
+whose tool pose is only in TF (base -> link static on /tf_static, link -> wrist -> tool on
+/tf, composed live) against TwistStamped commands, and a ros2_control trajectory controller's
+JointTrajectoryControllerState alone (feedback the state, reference the commands). The
+commands of all four reach the node two periods late; each session must find +2."""
 from __future__ import annotations
 
 import json
@@ -20,10 +22,12 @@ rclpy = pytest.importorskip("rclpy")
 
 PERIOD, LATE, SECONDS = 0.05, 2, 22.0
 ARM = [f"arm_joint_{i}" for i in range(1, 6)]
+CTRL = [f"ctrl_joint_{i}" for i in range(1, 5)]
+CTRL_TYPE = "control_msgs/msg/JointTrajectoryControllerState"
 BIN = Path(sys.executable).parent
 PARAMS = """actsync_monitor:
   ros__parameters:
-    sessions: ["base", "arm"]
+    sessions: ["base", "arm", "tool", "ctrl"]
     window_s: 12.0
     audit_period_s: 1.0
     max_shift: 6
@@ -38,6 +42,19 @@ PARAMS = """actsync_monitor:
     arm.command_type: trajectory_msgs/msg/JointTrajectory
     arm.control_period_s: 0.05
     arm.action_model: target
+    tool.state_topic: /tf:base->tool
+    tool.state_type: tf2_msgs/msg/TFMessage
+    tool.command_topic: /mm/arm_cmd
+    tool.command_type: geometry_msgs/msg/TwistStamped
+    tool.control_period_s: 0.05
+    ctrl.state_topic: /mm/arm_controller/controller_state
+    ctrl.state_type: control_msgs/msg/JointTrajectoryControllerState
+    ctrl.command_topic: /mm/arm_controller/controller_state
+    ctrl.command_type: control_msgs/msg/JointTrajectoryControllerState
+    ctrl.state_field: feedback
+    ctrl.command_field: reference
+    ctrl.control_period_s: 0.05
+    ctrl.action_model: target
 """
 
 
@@ -56,36 +73,95 @@ def _plants(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     return a, pos, goal, q
 
 
+def _yaw(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+#: base -> link: a fixed mount, sent once on /tf_static
+MOUNT_XYZ, MOUNT_YAW = np.array([0.1, -0.2, 0.4]), 0.6
+
+
+def _tool_chain(pos: np.ndarray, t: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """link -> wrist (translation, yaw) and wrist -> tool (translation) whose composition with
+    the mount puts the tool at ``pos`` in base: the wrist turns and the tool slides on their
+    own, the wrist's translation makes up the rest."""
+    yaw = 0.5 * np.sin(0.7 * t)
+    d = np.array([0.15 + 0.05 * np.cos(1.1 * t), 0.0, -0.1])
+    w = _yaw(MOUNT_YAW).T @ (pos - MOUNT_XYZ) - _yaw(yaw) @ d
+    return w, yaw, d
+
+
+def _transform(parent: str, child: str, t: float, xyz: np.ndarray, yaw: float = 0.0):
+    from geometry_msgs.msg import TransformStamped
+
+    tf = TransformStamped()
+    _stamp(tf, t)
+    tf.header.frame_id, tf.child_frame_id = parent, child
+    tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = \
+        map(float, xyz)
+    tf.transform.rotation.z, tf.transform.rotation.w = float(np.sin(yaw / 2)), \
+        float(np.cos(yaw / 2))
+    return tf
+
+
+def _controller_state(t: float, reference: np.ndarray, feedback: np.ndarray):
+    from control_msgs.msg import JointTrajectoryControllerState
+
+    m = JointTrajectoryControllerState()
+    _stamp(m, t)
+    m.joint_names = list(CTRL)
+    m.reference.positions = [float(x) for x in reference]
+    m.feedback.positions = [float(x) for x in feedback]
+    m.error.positions = [float(x) for x in reference - feedback]
+    m.speed_scaling_factor = 1.0
+    return m
+
+
 def _stamp(msg, t: float) -> None:
     msg.header.stamp.sec = int(t)
     msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
 
 
 def _publish(helper) -> None:
-    from geometry_msgs.msg import Twist
+    from geometry_msgs.msg import Twist, TwistStamped
     from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
+    from tf2_msgs.msg import TFMessage
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from actsync_ros.ros.messages import message_class
 
     qos = QoSProfile(depth=200)
     pub = {"odom": helper.create_publisher(Odometry, "/mm/odom", qos),
            "cmd": helper.create_publisher(Twist, "/mm/cmd_vel", qos),
            "js": helper.create_publisher(JointState, "/mm/joint_states", qos),
-           "traj": helper.create_publisher(JointTrajectory, "/mm/joint_trajectory", qos)}
+           "traj": helper.create_publisher(JointTrajectory, "/mm/joint_trajectory", qos),
+           "tf": helper.create_publisher(TFMessage, "/tf", qos),
+           "arm_cmd": helper.create_publisher(TwistStamped, "/mm/arm_cmd", qos),
+           "ctrl": helper.create_publisher(message_class(CTRL_TYPE),
+                                           "/mm/arm_controller/controller_state", qos)}
+    static = helper.create_publisher(TFMessage, "/tf_static", QoSProfile(
+        depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     n = int(SECONDS / PERIOD)
     a, pos, goal, q = _plants(7, n + 10)
+    ta, tool, cgoal, cq = _plants(11, n + 10)   # the TF arm and the controller
+    cgoal, cq = cgoal[:, :len(CTRL)], cq[:, :len(CTRL)]
     events = []   # (publish time from start, what, tick)
     for k in range(n):
         events += [(k * PERIOD, "odom", k, 0), (k * PERIOD + PERIOD / 2, "odom", k, 1),
                    (k * PERIOD, "js", k, 0), (k * PERIOD + PERIOD / 2, "js", k, 1),
-                   ((k + LATE) * PERIOD, "cmd", k, 0)]
+                   (k * PERIOD, "tf", k, 0), (k * PERIOD + PERIOD / 2, "tf", k, 1),
+                   (k * PERIOD, "ctrl", k, 0),
+                   ((k + LATE) * PERIOD, "cmd", k, 0), ((k + LATE) * PERIOD, "arm_cmd", k, 0)]
         if k % 5 == 0:
             events.append(((k + LATE) * PERIOD, "traj", k, 0))
     events.sort(key=lambda e: (e[0], e[1]))
-    await_subscribers(pub)
+    await_subscribers({**pub, "tf_static": static})
     clock = helper.get_clock()
     t0 = clock.now().nanoseconds * 1e-9 + 0.2
+    static.publish(TFMessage(transforms=[_transform("base", "link", t0, MOUNT_XYZ, MOUNT_YAW)]))
     start = time.monotonic() + 0.2
     for at, what, k, half in events:
         delay = start + at - time.monotonic()
@@ -102,6 +178,20 @@ def _publish(helper) -> None:
             m = Twist()
             m.linear.x, m.linear.y, m.linear.z = map(float, a[k, :3])
             m.angular.x, m.angular.y, m.angular.z = map(float, a[k, 3:])
+        elif what == "tf":    # the tool's pose only through the chain, with a frame beside it
+            p = tool[k] + half * 0.5 * (tool[k + 1] - tool[k])
+            w, yaw, d = _tool_chain(p, stamp)
+            m = TFMessage(transforms=[_transform("link", "wrist", stamp, w, yaw),
+                                      _transform("wrist", "tool", stamp, d),
+                                      _transform("odom", "base_footprint", stamp, p)])
+        elif what == "arm_cmd":   # stamped when it was sent: LATE periods after its tick
+            m = TwistStamped()
+            _stamp(m, t0 + (k + LATE) * PERIOD)
+            tw = m.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = map(float, ta[k, :3])
+            tw.angular.x, tw.angular.y, tw.angular.z = map(float, ta[k, 3:])
+        elif what == "ctrl":      # the target it holds was set LATE ticks before its stamp
+            m = _controller_state(stamp, cgoal[max(k - LATE, 0)], cq[k])
         elif what == "js":
             m = JointState()
             _stamp(m, stamp)
@@ -130,7 +220,7 @@ def run(tmp_path_factory):
     return r.collector
 
 
-@pytest.mark.parametrize("session", ["base", "arm"])
+@pytest.mark.parametrize("session", ["base", "arm", "tool", "ctrl"])
 def test_latency_is_found_live(run, session) -> None:
     hist = run.history(session)
     assert hist, f"no status for {session}"
@@ -161,22 +251,22 @@ def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> None:
     assert all(w in lines[0] for w in words), lines[0]
 
 
-def test_controller_state_without_its_package_is_one_line(tmp_path) -> None:
-    try:
-        __import__("control_msgs.msg")
-        pytest.skip("control_msgs is installed here")
-    except ImportError:
-        pass
-    ctrl = "control_msgs/msg/JointTrajectoryControllerState"
-    r = _node_exit(tmp_path, "    s.state_topic: /c/controller_state\n"
-                             f"    s.state_type: {ctrl}\n"
-                             "    s.command_topic: /c/controller_state\n"
-                             f"    s.command_type: {ctrl}\n")
-    _one_line(r, "control_msgs", "not installed")
+_TF_STATE = ("    s.state_type: tf2_msgs/msg/TFMessage\n"
+             "    s.command_topic: /arm/cmd\n"
+             "    s.command_type: geometry_msgs/msg/TwistStamped\n")
 
 
-def test_tf_state_live_says_to_use_bags(tmp_path) -> None:
-    r = _node_exit(tmp_path, "    s.state_topic: /tf\n    s.state_type: tf2_msgs/msg/TFMessage\n"
-                             "    s.command_topic: /arm/cmd\n"
-                             "    s.command_type: geometry_msgs/msg/TwistStamped\n")
-    _one_line(r, "tf2_msgs/msg/TFMessage", "--state-topic /tf:BASE->TIP")
+@pytest.mark.parametrize("session, words", [
+    ("    s.state_topic: /tf\n" + _TF_STATE, ("s.state_topic", "/tf:BASE->TIP")),
+    ("    s.state_topic: /tf:base->base\n" + _TF_STATE, ("two different frames",)),
+    ("    s.state_topic: /tf:base->tool\n    s.state_field: pose\n" + _TF_STATE,
+     ("s.state_field", "/tf:BASE->TIP:orientation")),
+    ("    s.state_topic: /tf:base->tool\n    s.state_type: geometry_msgs/msg/PoseStamped\n"
+     "    s.command_topic: /arm/cmd\n    s.command_type: geometry_msgs/msg/TwistStamped\n",
+     ("names a TF chain", "tf2_msgs/msg/TFMessage")),
+    ("    s.state_topic: /arm/pose\n    s.state_type: geometry_msgs/msg/PoseStamped\n"
+     "    s.command_topic: /tf\n    s.command_type: tf2_msgs/msg/TFMessage\n",
+     ("s.command_type", "a TF chain is a state")),
+], ids=["no-chain", "same-frame", "state-field", "tf-topic-other-type", "tf-commands"])
+def test_bad_tf_session_is_one_line(tmp_path, session, words) -> None:
+    _one_line(_node_exit(tmp_path, session), *words)
