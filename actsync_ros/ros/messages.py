@@ -25,6 +25,10 @@ def ros_class(type_name: str) -> Any:
     return getattr(importlib.import_module(pkg.replace("/", ".")), cls)
 
 
+#: message packages with no wheel on PyPI: the repository's interfaces/ builds them
+BUILT_HERE = ("tf2_msgs", "control_msgs")
+
+
 def message_class(type_name: str) -> type:
     """The rclpy class; ConfigError naming the package when its Python package is missing."""
     kind = MESSAGE_TYPES[type_name]
@@ -32,10 +36,11 @@ def message_class(type_name: str) -> type:
         module = importlib.import_module(kind.module)
     except ImportError:
         pkg = kind.module.split(".")[0]
+        how = ("build it into this environment with scripts/build_interfaces.sh (make venv "
+               "does)" if pkg in BUILT_HERE else f"pip install ros-jazzy-{pkg.replace('_', '-')}")
         raise ConfigError(f"message type {type_name} needs the ROS 2 Python package {pkg}, "
-                          f"which is not installed (pip install "
-                          f"ros-jazzy-{pkg.replace('_', '-')}, or source a ROS 2 "
-                          f"installation that has it)") from None
+                          f"which is not installed ({how}, or source a ROS 2 installation "
+                          f"that has it)") from None
     return getattr(module, kind.cls)  # type: ignore[no-any-return]
 
 
