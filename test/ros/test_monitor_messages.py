@@ -1,10 +1,11 @@
-"""The node on the messages real robots publish, configured from one params file, over real
+"""The node on the messages real robots publish, configured from a params file, over real
 DDS: a mobile base (Odometry stamped by the robot's clock, unstamped Twist commands on the
-receive time), an arm taking multi-point JointTrajectory targets against JointState, an arm
-whose tool pose is only in TF (base -> link static on /tf_static, link -> wrist -> tool on
-/tf, composed live) against TwistStamped commands, and a ros2_control trajectory controller's
-JointTrajectoryControllerState alone (feedback the state, reference the commands). The
-commands of all four reach the node two periods late; each session must find +2."""
+receive time) and an arm taking multi-point JointTrajectory targets against JointState in one
+node; in another, an arm whose tool pose is only in TF (base -> link static on /tf_static,
+link -> wrist -> tool on /tf, composed live) against TwistStamped commands, and a ros2_control
+trajectory controller's JointTrajectoryControllerState alone (feedback the state, reference
+the commands). The commands of all four reach the node two periods late; each session must
+find +2. A TF session configured wrongly stops the node with one line."""
 from __future__ import annotations
 
 import json
@@ -25,29 +26,27 @@ ARM = [f"arm_joint_{i}" for i in range(1, 6)]
 CTRL = [f"ctrl_joint_{i}" for i in range(1, 5)]
 CTRL_TYPE = "control_msgs/msg/JointTrajectoryControllerState"
 BIN = Path(sys.executable).parent
-PARAMS = """actsync_monitor:
-  ros__parameters:
-    sessions: ["base", "arm", "tool", "ctrl"]
-    window_s: 12.0
-    audit_period_s: 1.0
-    max_shift: 6
-    base.state_topic: /mm/odom
+SESSIONS = {
+    "base": """    base.state_topic: /mm/odom
     base.state_type: nav_msgs/msg/Odometry
     base.command_topic: /mm/cmd_vel
     base.command_type: geometry_msgs/msg/Twist
     base.control_period_s: 0.05
-    arm.state_topic: /mm/joint_states
+""",
+    "arm": """    arm.state_topic: /mm/joint_states
     arm.state_type: sensor_msgs/msg/JointState
     arm.command_topic: /mm/joint_trajectory
     arm.command_type: trajectory_msgs/msg/JointTrajectory
     arm.control_period_s: 0.05
     arm.action_model: target
-    tool.state_topic: /tf:base->tool
+""",
+    "tool": """    tool.state_topic: /tf:base->tool
     tool.state_type: tf2_msgs/msg/TFMessage
     tool.command_topic: /mm/arm_cmd
     tool.command_type: geometry_msgs/msg/TwistStamped
     tool.control_period_s: 0.05
-    ctrl.state_topic: /mm/arm_controller/controller_state
+""",
+    "ctrl": """    ctrl.state_topic: /mm/arm_controller/controller_state
     ctrl.state_type: control_msgs/msg/JointTrajectoryControllerState
     ctrl.command_topic: /mm/arm_controller/controller_state
     ctrl.command_type: control_msgs/msg/JointTrajectoryControllerState
@@ -55,7 +54,21 @@ PARAMS = """actsync_monitor:
     ctrl.command_field: reference
     ctrl.control_period_s: 0.05
     ctrl.action_model: target
-"""
+"""}
+#: one node per group, each from its own params file; the base's commands are unstamped (the
+#: node's receive time), so it shares its node with no other load than the arm's
+GROUPS = {"base": ("base", "arm"), "arm": ("base", "arm"), "tool": ("tool", "ctrl"),
+          "ctrl": ("tool", "ctrl")}
+#: what each session's publisher sends
+TOPICS = {"base": ("odom", "cmd"), "arm": ("js", "traj"), "tool": ("tf", "arm_cmd"),
+          "ctrl": ("ctrl",)}
+
+
+def _params(sessions: tuple[str, ...]) -> str:
+    names = ", ".join(f'"{s}"' for s in sessions)
+    return ("actsync_monitor:\n  ros__parameters:\n"
+            f"    sessions: [{names}]\n    window_s: 12.0\n    audit_period_s: 1.0\n"
+            "    max_shift: 6\n" + "".join(SESSIONS[s] for s in sessions))
 
 
 def _plants(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -123,7 +136,7 @@ def _stamp(msg, t: float) -> None:
     msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
 
 
-def _publish(helper) -> None:
+def _publish(helper, sessions: tuple[str, ...]) -> None:
     from geometry_msgs.msg import Twist, TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -134,16 +147,17 @@ def _publish(helper) -> None:
     from actsync_ros.ros.messages import message_class
 
     qos = QoSProfile(depth=200)
-    pub = {"odom": helper.create_publisher(Odometry, "/mm/odom", qos),
-           "cmd": helper.create_publisher(Twist, "/mm/cmd_vel", qos),
-           "js": helper.create_publisher(JointState, "/mm/joint_states", qos),
-           "traj": helper.create_publisher(JointTrajectory, "/mm/joint_trajectory", qos),
-           "tf": helper.create_publisher(TFMessage, "/tf", qos),
-           "arm_cmd": helper.create_publisher(TwistStamped, "/mm/arm_cmd", qos),
-           "ctrl": helper.create_publisher(message_class(CTRL_TYPE),
-                                           "/mm/arm_controller/controller_state", qos)}
-    static = helper.create_publisher(TFMessage, "/tf_static", QoSProfile(
-        depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    kinds = {k for s in sessions for k in TOPICS[s]}
+    topics = {"odom": (Odometry, "/mm/odom"), "cmd": (Twist, "/mm/cmd_vel"),
+              "js": (JointState, "/mm/joint_states"),
+              "traj": (JointTrajectory, "/mm/joint_trajectory"), "tf": (TFMessage, "/tf"),
+              "arm_cmd": (TwistStamped, "/mm/arm_cmd"),
+              "ctrl": (message_class(CTRL_TYPE), "/mm/arm_controller/controller_state")}
+    pub = {k: helper.create_publisher(cls, topic, qos) for k, (cls, topic) in topics.items()
+           if k in kinds}
+    if "tf" in kinds:
+        pub["tf_static"] = helper.create_publisher(TFMessage, "/tf_static", QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     n = int(SECONDS / PERIOD)
     a, pos, goal, q = _plants(7, n + 10)
     ta, tool, cgoal, cq = _plants(11, n + 10)   # the TF arm and the controller
@@ -157,11 +171,13 @@ def _publish(helper) -> None:
                    ((k + LATE) * PERIOD, "cmd", k, 0), ((k + LATE) * PERIOD, "arm_cmd", k, 0)]
         if k % 5 == 0:
             events.append(((k + LATE) * PERIOD, "traj", k, 0))
-    events.sort(key=lambda e: (e[0], e[1]))
-    await_subscribers({**pub, "tf_static": static})
+    events = sorted((e for e in events if e[1] in kinds), key=lambda e: (e[0], e[1]))
+    await_subscribers(pub)
     clock = helper.get_clock()
     t0 = clock.now().nanoseconds * 1e-9 + 0.2
-    static.publish(TFMessage(transforms=[_transform("base", "link", t0, MOUNT_XYZ, MOUNT_YAW)]))
+    if "tf" in kinds:
+        pub["tf_static"].publish(TFMessage(transforms=[
+            _transform("base", "link", t0, MOUNT_XYZ, MOUNT_YAW)]))
     start = time.monotonic() + 0.2
     for at, what, k, half in events:
         delay = start + at - time.monotonic()
@@ -210,18 +226,28 @@ def _publish(helper) -> None:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    params = tmp_path_factory.mktemp("params") / "robots.yaml"
-    params.write_text(PARAMS)
-    with running_monitor([], "robot_publisher", ["--ros-args", "--params-file",
-                                                 str(params)]) as r:
-        _publish(r.helper)
-        time.sleep(1.5)
-    return r.collector
+def runs(tmp_path_factory):
+    """The collector of each group's run, started when a test first needs it."""
+    done = {}
+
+    def get(session: str):
+        group = GROUPS[session]
+        if group not in done:
+            params = tmp_path_factory.mktemp("params") / "robots.yaml"
+            params.write_text(_params(group))
+            with running_monitor([], "robot_publisher", ["--ros-args", "--params-file",
+                                                         str(params)]) as r:
+                _publish(r.helper, group)
+                time.sleep(1.5)
+            done[group] = r.collector
+        return done[group]
+
+    return get
 
 
 @pytest.mark.parametrize("session", ["base", "arm", "tool", "ctrl"])
-def test_latency_is_found_live(run, session) -> None:
+def test_latency_is_found_live(runs, session) -> None:
+    run = runs(session)
     hist = run.history(session)
     assert hist, f"no status for {session}"
     audited = [v for _, _, v in hist if v.get("decision", "none") != "none"]
