@@ -11,6 +11,10 @@ actsync_monitor:
     arm.command_topic: /arm/cmd
     arm.command_type: geometry_msgs/msg/TwistStamped  # or std_msgs/msg/Float64MultiArray, sensor_msgs/msg/JointState
     arm.control_period_s: 0.05                        # 0 = infer from the command stream
+    # a tool pose only in TF: arm.state_topic: /tf:base_link->tool0 (:orientation, :pose) with
+    # arm.state_type: tf2_msgs/msg/TFMessage (/tf and /tf_static composed); a ros2_control
+    # controller alone: state_topic and command_topic both /arm_controller/controller_state,
+    # types control_msgs/msg/JointTrajectoryControllerState (feedback vs reference)
     # optional per session:
     # arm.state_field: position      # PoseStamped: position | pose; JointState: position | velocity | effort
     # arm.command_field: twist       # TwistStamped: twist | linear; JointState: position | velocity | effort
