@@ -182,6 +182,9 @@ class TfStream:
         self.chain: Chain | None = None
         self.problem = ""       # why no pose comes out now (a frame missing, nothing moving)
         self._seen: dict[Edge, int] = {}    # samples per edge since the start
+        # each edge's latest rotation: a sample's quaternion is kept in the same hemisphere,
+        # as the bag's interpolation aligns the whole series
+        self._last_q: dict[Edge, FloatArray] = {}
         self._done = -np.inf    # the newest time given out
 
     def add_message(self, names: tuple[str, ...] | None, values: FloatArray, static: bool,
@@ -201,7 +204,12 @@ class TfStream:
             e = Edge(_frame(names[2 * j]), _frame(names[2 * j + 1]))
             if on_chain is not None and e not in on_chain:
                 continue      # the chain is known: other frames are not needed
-            self.edges.add(e.parent, e.child, stamp[j:j + 1], rows[j:j + 1, 2:9], static)
+            x = rows[j, 2:9].copy()
+            last = self._last_q.get(e)
+            if last is not None and float(np.dot(x[3:], last)) < 0:
+                x[3:] = -x[3:]   # the same rotation, in its predecessor's hemisphere
+            self._last_q[e] = x[3:]
+            self.edges.add(e.parent, e.child, stamp[j:j + 1], x[None, :], static)
             self._seen[e] = self._seen.get(e, 0) + 1
         return True
 

@@ -108,3 +108,19 @@ def test_zero_stamp_takes_the_receive_time() -> None:
     live.add_message(("base", "tool"), np.array([0, 0, 1, 2, 3, 0, 0, 0, 1.0]), False, 7.5)
     t, _ = live.edges.series(live.edges.edges[0])
     assert t.tolist() == [7.5]
+
+
+def test_a_quaternion_sent_with_its_sign_flipped_gives_the_same_orientation() -> None:
+    """q and -q are one rotation; a publisher that alternates them must not make the live
+    orientation jump between compositions."""
+    spec = parse_tf_spec("base->tool:orientation", "live")
+    live = TfStream(spec, "live")
+    got = []
+    for k in range(40):
+        q = _quat(np.array([0.01 * k]), 2)[0] * (-1 if k % 3 == 1 else 1)
+        live.add_message(("base", "tool"), np.concatenate([[100 + k, 0, 0, 0, 0], q]), False,
+                         100.0 + k)
+        got.append(live.poses()[1])
+    quat = np.concatenate(got)[:, 3:]
+    assert len(quat) > 30
+    assert np.all(np.einsum("ij,ij->i", quat[1:], quat[:-1]) > 0.99)
