@@ -6,6 +6,14 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv=$(cd "${1:-$root/.venv}" && pwd)
+missing() { for tool in cmake make cc c++; do command -v "$tool" >/dev/null 2>&1 || return 0; done
+  return 1; }
+# a fresh Debian machine: install the compilers as the browser target installs chromium
+if missing && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+  echo "installing cmake and build-essential (needed once to build the ROS 2 interfaces)"
+  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+      --no-install-recommends cmake build-essential >/dev/null; } || true
+fi
 for tool in cmake make cc c++; do
   command -v "$tool" >/dev/null 2>&1 || {
     echo "building the ROS 2 interfaces needs $tool: install cmake, make, gcc and g++" \
