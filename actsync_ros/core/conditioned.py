@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .estimators import check_fit_params, huber
+from .estimators import _huber_sum, check_fit_params, huber
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 
@@ -148,28 +148,102 @@ class ConditionedEstimator:
         s = _standardise(design.states, fit_rows)
         a = _standardise(design.actions, train)
         Z = _poly(np.concatenate([s, v], axis=1), degree)
-        scores = np.full(len(shifts), np.nan)
-        for j, r in enumerate(shifts):
-            ok = usable & (design.local_t + r >= 0) & (design.local_t + r < design.ep_len)
-            rows = np.flatnonzero(ok)
-            A = np.concatenate([np.ones((len(rows), 1)), a[rows + int(r)]], axis=1)
-            X = (A[:, :, None] * Z[rows][:, None, :]).reshape(len(rows), -1)
-            scores[j] = self._held_out(X, y[rows], train[rows])
-        rows0 = np.flatnonzero(usable)
-        base = self._held_out(Z[rows0], y[rows0], train[rows0])
-        return scores, base
+        return _scores_from_moments(Z, y, a, design, shifts, usable, train,
+                                    float(self.alpha), float(self.delta))
 
-    def _held_out(self, X: FloatArray, Y: FloatArray, train: NDArray[np.bool_]) -> float:
-        """Ridge on the training rows, mean Huber loss on the others (NaN if either side is
-        too small)."""
-        Xt, Yt = X[train], Y[train]
-        if len(Xt) < 3 or not (~train).any():
-            return float("nan")
-        xm, ym = Xt.mean(axis=0), Yt.mean(axis=0)
-        Xc = Xt - xm
-        # (the constant feature is a zero column once centred: a tiny floor keeps G regular)
-        lam = max(float(self.alpha), 1e-9) * len(Xt)
-        G = Xc.T @ Xc + lam * np.eye(X.shape[1])
-        W = np.linalg.solve(G, Xc.T @ (Yt - ym))
-        pred = (X[~train] - xm) @ W + ym
-        return huber(Y[~train] - pred, float(self.delta))
+
+def _command_block(a: FloatArray, rows: NDArray[np.int64], Z: FloatArray) -> FloatArray:
+    """The features [1, a_rows] x Z_rows of the given rows (n x (1 + da) * nz)."""
+    P = np.concatenate([np.ones((len(rows), 1)), a[rows]], axis=1)
+    out: FloatArray = (P[:, :, None] * Z[:, None, :]).reshape(len(rows), -1)
+    return out
+
+
+def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: ShiftDesign,
+                         shifts: NDArray[np.int64], usable: NDArray[np.bool_],
+                         train: NDArray[np.bool_], alpha: float, delta: float
+                         ) -> tuple[FloatArray, float]:
+    """Every shift's held-out score, and the command-blind baseline's, from the training
+    rows' moments: ridge on the centred features X_t = [1, a_{t+r}] x Z_t, then the mean
+    Huber loss of the held-out rows (what fitting each shift on its own rows gives).
+
+    The moments of a shift are those of shift 0 corrected on the few rows whose features
+    differ: rows whose shifted command leaves the episode, or differs from the unshifted
+    one (a gripper command holds still between its changes). Held-out predictions are
+    Z_t W_0 + sum_i a_{t+r,i} Z_t W_i, with Z W computed once for every shift."""
+    S, nz, dy = len(shifts), Z.shape[1], y.shape[1]
+    c = 1 + a.shape[1]
+    p = c * nz
+    lam_floor = max(alpha, 1e-9)
+    fit_rows = usable & train
+    tr = np.flatnonzero(fit_rows)
+    va = np.flatnonzero(usable & ~train)
+    X0 = _command_block(a, tr, Z[tr])                    # every training row, shift 0
+    Yt = y[tr]
+    S2_0, S1_0, SY_0 = X0.T @ X0, X0.sum(axis=0), X0.T @ Yt
+    ys_0 = Yt.sum(axis=0)
+    local_tr, len_tr = design.local_t[tr], design.ep_len[tr]
+    W = np.zeros((S, p, dy))
+    xm = np.zeros((S, p))
+    ym = np.zeros((S, dy))
+    fitted = np.zeros(S, dtype=bool)
+    for j, r in enumerate(shifts):
+        r = int(r)
+        ok = (local_tr + r >= 0) & (local_tr + r < len_tr)
+        src = np.where(ok, tr + r, tr)
+        moved = ~ok | np.any(a[src] != a[tr], axis=1)
+        n = int(ok.sum())
+        if n < 3:
+            continue
+        d = np.flatnonzero(moved)
+        if 2 * len(d) > len(tr):          # most rows differ: the valid rows directly
+            keep = tr[ok]
+            Xr = _command_block(a, keep + r, Z[keep])
+            S2, S1, SY = Xr.T @ Xr, Xr.sum(axis=0), Xr.T @ y[keep]
+            ys = y[keep].sum(axis=0)
+        else:
+            Xd = X0[d]
+            S2, S1, SY = S2_0 - Xd.T @ Xd, S1_0 - Xd.sum(axis=0), SY_0 - Xd.T @ Yt[d]
+            ys = ys_0 - Yt[d[~ok[d]]].sum(axis=0)
+            back = d[ok[d]]
+            if len(back):
+                Xb = _command_block(a, tr[back] + r, Z[tr[back]])
+                S2 = S2 + Xb.T @ Xb
+                S1 = S1 + Xb.sum(axis=0)
+                SY = SY + Xb.T @ Yt[back]
+        W[j], xm[j], ym[j] = _centred_solve(S2, S1, SY, ys, n, lam_floor * n)
+        fitted[j] = True
+    scores = np.full(S, np.nan)
+    if len(va):
+        # Z_t W_i for every held-out row, shift and command block: one product
+        ZW = np.matmul(Z[va], W.reshape(S, c, nz, dy))               # S x c x Nv x dy
+        r = shifts[:, None]
+        ok = (design.local_t[va] + r >= 0) & (design.local_t[va] + r < design.ep_len[va])
+        ar = a[np.where(ok, va + r, va)]                              # S x Nv x da
+        pred = ZW[:, 0]
+        for i in range(1, c):
+            pred += ar[:, :, i - 1:i] * ZW[:, i]
+        pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]    # + ym - xm W
+        pred -= y[va]
+        h = np.where(ok, _huber_sum(pred, delta), 0.0)
+        nv = ok.sum(axis=1)
+        done = fitted & (nv > 0)
+        scores[done] = h.sum(axis=1)[done] / (nv[done] * dy)
+    # the command-blind baseline: the Z block of the shift-0 moments, every usable row
+    base = float("nan")
+    if len(tr) >= 3 and len(va):
+        Wb, xb, yb = _centred_solve(S2_0[:nz, :nz], S1_0[:nz], SY_0[:nz], ys_0, len(tr),
+                                    lam_floor * len(tr))
+        base = huber(y[va] - ((Z[va] - xb) @ Wb + yb), delta)
+    return scores, base
+
+
+def _centred_solve(S2: FloatArray, S1: FloatArray, SY: FloatArray, ys: FloatArray, n: int,
+                   lam: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Ridge on centred features from uncentred moments (sum x x^T, sum x, sum x y^T, sum y
+    over n rows): the weights and the feature and target means."""
+    xm, ym = S1 / n, ys / n
+    G = S2 - n * np.outer(xm, xm)
+    G[np.diag_indices_from(G)] += lam
+    W: FloatArray = np.linalg.solve(G, SY - n * np.outer(xm, ym))
+    return W, xm, ym

@@ -45,34 +45,50 @@ class Echo(NamedTuple):
     lag: int
 
 
-_Episode = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]
+class _Stacked(NamedTuple):
+    """Every episode's state (features side by side), actions and where each command changes,
+    stacked; with each episode's first row and length in the state and action stacks."""
+
+    s: NDArray[np.float64]
+    a: NDArray[np.float64]
+    changed: NDArray[np.bool_]
+    s_start: NDArray[np.int64]
+    s_len: NDArray[np.int64]
+    a_start: NDArray[np.int64]
+    a_len: NDArray[np.int64]
 
 
-def _matrices(corpus: Corpus) -> list[_Episode]:
-    """Each episode's state (side by side), actions, and where each command changes."""
-    out = []
-    for e in corpus.episodes:
-        a = np.asarray(e.actions, dtype=np.float64)
-        changed = np.vstack([np.zeros((1, a.shape[1]), dtype=bool), a[1:] != a[:-1]])
-        out.append((e.state_matrix(corpus.state_keys), a, changed))
+def _stacked(corpus: Corpus) -> _Stacked:
+    ss = [e.state_matrix(corpus.state_keys) for e in corpus.episodes]
+    aa = [np.asarray(e.actions, dtype=np.float64) for e in corpus.episodes]
+    changed = [np.vstack([np.zeros((1, a.shape[1]), dtype=bool), a[1:] != a[:-1]]) for a in aa]
+    s_len = np.array([len(x) for x in ss], dtype=np.int64)
+    a_len = np.array([len(x) for x in aa], dtype=np.int64)
+    return _Stacked(np.concatenate(ss), np.concatenate(aa), np.concatenate(changed),
+                    np.cumsum(s_len) - s_len, s_len, np.cumsum(a_len) - a_len, a_len)
+
+
+def _aligned(st: _Stacked, lag: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The rows of the stacks that pair s_t with a_{t-lag}, episode after episode: state
+    rows and action rows."""
+    lo = max(0, lag)
+    n = np.maximum(np.minimum(st.s_len, st.a_len + lag) - lo, 0)
+    ep = np.repeat(np.arange(len(n)), n)
+    within = np.arange(int(n.sum()), dtype=np.int64) - np.repeat(np.cumsum(n) - n, n)
+    return st.s_start[ep] + lo + within, st.a_start[ep] + (lo - lag) + within
+
+
+def _largest(x: NDArray[np.float64], rows: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Per column, the largest |x| over the given rows (runs of consecutive rows)."""
+    if len(rows) == 0:
+        return np.zeros(x.shape[1])
+    breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+    starts = rows[np.concatenate([[0], breaks])]
+    ends = rows[np.concatenate([breaks - 1, [len(rows) - 1]])] + 1
+    absx = np.vstack([np.abs(x), np.zeros((1, x.shape[1]))])
+    edges = np.stack([starts, ends], axis=1).ravel()
+    out: NDArray[np.float64] = np.maximum.reduceat(absx, edges, axis=0)[::2].max(axis=0)
     return out
-
-
-def _aligned(episodes: Sequence[_Episode], lag: int
-             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """All episodes' rows (s_t, a_{t-lag}) side by side, and whether a_{t-lag} differs from
-    the command before it (per action dimension)."""
-    ss, aa, moved = [], [], []
-    for s, a, changed in episodes:
-        lo, hi = max(0, lag), min(s.shape[0], a.shape[0] + lag)
-        if hi <= lo:
-            continue
-        ss.append(s[lo:hi])
-        aa.append(a[lo - lag:hi - lag])
-        moved.append(changed[lo - lag:hi - lag])
-    if not ss:
-        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0), dtype=bool)
-    return np.concatenate(ss), np.concatenate(aa), np.concatenate(moved)
 
 
 def _close(s: NDArray[np.float64], a: NDArray[np.float64], scale: NDArray[np.float64]
@@ -90,19 +106,20 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     corpus.validate(max_lag)
     found: dict[int, tuple[float, int, int]] = {}  # state dim -> (-share, |lag|, action dim)
     lags: dict[int, int] = {}
-    mats = _matrices(corpus)
+    st = _stacked(corpus)
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
-        s, a, moved = _aligned(mats, lag)
-        if len(s) == 0:
+        rs, ra = _aligned(st, lag)
+        if len(rs) == 0:
             continue
-        scale = np.maximum(np.max(np.abs(a), axis=0), 1.0)
-        rows = np.unique(np.linspace(0, len(s) - 1, min(len(s), _SCREEN)).astype(np.int64))
-        screen = _close(s[rows][:, :, None], a[rows][:, None, :], scale[None, None, :])
+        scale = np.maximum(_largest(st.a, ra), 1.0)
+        rows = np.unique(np.linspace(0, len(rs) - 1, min(len(rs), _SCREEN)).astype(np.int64))
+        screen = _close(st.s[rs[rows]][:, :, None], st.a[ra[rows]][:, None, :],
+                        scale[None, None, :])
         for j, i in zip(*np.nonzero(screen.mean(axis=0) >= ECHO_SHARE / 2)):
-            m = moved[:, i]
+            m = st.changed[ra, i]
             if m.sum() < _MIN_CHANGES:
                 continue
-            share = float(_close(s[m, j], a[m, i], scale[i]).mean())
+            share = float(_close(st.s[rs[m], j], st.a[ra[m], i], scale[i]).mean())
             key = (-share, abs(lag), int(i))
             if share >= ECHO_SHARE and (int(j) not in found or key < found[int(j)]):
                 found[int(j)] = key
