@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .estimators import _huber_sum, check_fit_params, huber
+from .estimators import _huber_rows_inplace, check_fit_params, huber
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 
@@ -216,16 +216,18 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
     scores = np.full(S, np.nan)
     if len(va):
         # Z_t W_i for every held-out row, shift and command block: one product
-        ZW = np.matmul(Z[va], W.reshape(S, c, nz, dy))               # S x c x Nv x dy
+        Wz = W.reshape(S, c, nz, dy).transpose(2, 0, 1, 3).reshape(nz, S * c * dy)
+        ZW = (Z[va] @ Wz).reshape(len(va), S, c, dy).transpose(1, 2, 0, 3)  # S x c x Nv x dy
         r = shifts[:, None]
         ok = (design.local_t[va] + r >= 0) & (design.local_t[va] + r < design.ep_len[va])
         ar = a[np.where(ok, va + r, va)]                              # S x Nv x da
-        pred = ZW[:, 0]
+        pred = ZW[:, 0].copy()
         for i in range(1, c):
             pred += ar[:, :, i - 1:i] * ZW[:, i]
         pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]    # + ym - xm W
         pred -= y[va]
-        h = np.where(ok, _huber_sum(pred, delta), 0.0)
+        h = _huber_rows_inplace(pred, delta)
+        h[~ok] = 0.0
         nv = ok.sum(axis=1)
         done = fitted & (nv > 0)
         scores[done] = h.sum(axis=1)[done] / (nv[done] * dy)

@@ -78,14 +78,14 @@ def _aligned(st: _Stacked, lag: int) -> tuple[NDArray[np.int64], NDArray[np.int6
     return st.s_start[ep] + lo + within, st.a_start[ep] + (lo - lag) + within
 
 
-def _largest(x: NDArray[np.float64], rows: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Per column, the largest |x| over the given rows (runs of consecutive rows)."""
+def _largest(absx: NDArray[np.float64], rows: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Per column, the largest of ``absx`` (magnitudes, a zero row last) over the given rows
+    (runs of consecutive rows)."""
     if len(rows) == 0:
-        return np.zeros(x.shape[1])
+        return np.zeros(absx.shape[1])
     breaks = np.flatnonzero(np.diff(rows) != 1) + 1
     starts = rows[np.concatenate([[0], breaks])]
     ends = rows[np.concatenate([breaks - 1, [len(rows) - 1]])] + 1
-    absx = np.vstack([np.abs(x), np.zeros((1, x.shape[1]))])
     edges = np.stack([starts, ends], axis=1).ravel()
     out: NDArray[np.float64] = np.maximum.reduceat(absx, edges, axis=0)[::2].max(axis=0)
     return out
@@ -107,11 +107,12 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     found: dict[int, tuple[float, int, int]] = {}  # state dim -> (-share, |lag|, action dim)
     lags: dict[int, int] = {}
     st = _stacked(corpus)
+    abs_a = np.vstack([np.abs(st.a), np.zeros((1, st.a.shape[1]))])
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
         rs, ra = _aligned(st, lag)
         if len(rs) == 0:
             continue
-        scale = np.maximum(_largest(st.a, ra), 1.0)
+        scale = np.maximum(_largest(abs_a, ra), 1.0)
         rows = np.unique(np.linspace(0, len(rs) - 1, min(len(rs), _SCREEN)).astype(np.int64))
         screen = _close(st.s[rs[rows]][:, :, None], st.a[ra[rows]][:, None, :],
                         scale[None, None, :])
