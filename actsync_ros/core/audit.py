@@ -16,17 +16,18 @@ from .channels import GRIPPER
 from .conditioned import ConditionedEstimator
 from .config import AuditConfig
 from .corpus import Corpus
-from .design import build_design
+from .design import ShiftDesign, build_design, shift_grid
 from .echo import Echo, echo_entries, echo_note, find_echoes, in_channel, only_echoes_reason
 from .echo import without_echoes
 from .errors import ConfigError, CorpusError
-from .estimators import make_estimator
+from .estimators import RidgeHuberEstimator, ShiftEstimator, make_estimator
 from .evidence import EpisodeLosses, Subframe, episode_costs, pick_counts, subframe, vertex
 from .finegrid import fine_column, fine_fits, fine_width
 from .pseudo import pseudo_episodes
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import Search, peak, peak_confidence, select_shift, widen_steps
 from .segments import MIN_RUN, Run, best_split, find_runs
+from .stats import RidgeFit, RidgeParams, fit_design
 
 __all__ = ["audit", "estimate", "Estimate", "decide", "estimate_of", "on_edge", "search"]
 
@@ -103,38 +104,39 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
         action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
 
 
-def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
-    params = config.estimator_params()
-    if model == "target":
-        params["action_model"] = "target"
-    if config.estimator == "ridge":
-        params["per_episode"] = True
-    est = make_estimator(config.estimator, **params)
+def _fit(design: ShiftDesign, config: AuditConfig, model: str) -> Estimate:
+    """Every shift scored under one action model: the ridge fit (`core/stats.py`) or a
+    baseline estimator."""
     # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
     with threadpool_limits(limits=1, user_api="blas"):
+        if config.estimator == "ridge":
+            fit = fit_design(design, shift_grid(config.max_shift),
+                             RidgeParams.from_config(config, model))
+            return estimate_of(fit, fit.n_pairs, config.seed)
+        est = make_estimator(config.estimator, **config.estimator_params())
         est.fit(design, config.max_shift)
     n_pairs = int((design.pair_mask(0) & design.motion_mask(config.motion_percentile)).sum())
     return estimate_of(est, n_pairs, config.seed)
 
 
-def estimate_of(est: Any, n_pairs: int, seed: int | None) -> Estimate:
-    """The `Estimate` of a fitted estimator (``shifts_``, ``scores_``, ``baseline_``; the ridge
-    fit's ``components_``, ``component_baselines_`` and ``episode_losses_`` when it has them):
-    the pick, both confidences (`core/search.py`) and the coupling."""
+def estimate_of(est: RidgeFit | ShiftEstimator | ConditionedEstimator, n_pairs: int,
+                seed: int | None) -> Estimate:
+    """The `Estimate` of a fit: the pick, both confidences (`core/search.py`) and the
+    coupling (the ridge fit's own, `RidgeFit.coupling_at`; else the gain of the best score
+    over the estimator's ``baseline_``). The ridge fit's per-episode evidence gives the
+    gate's confidence and the peak around the pick."""
     sel = select_shift(est.shifts_, est.scores_)
     if sel is None:
         return Estimate(est.shifts_, est.scores_, 0, 0.0, None, n_pairs)
     coupling = explained = None
-    comps = getattr(est, "components_", None)
-    if comps is not None:  # several models: the best coupling any of them shows at the estimate
-        j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
-        gains = [float(1.0 - c[j] / b) if np.isfinite(c[j]) and np.isfinite(b) and b > 0
-                 else None for c, b in zip(comps, est.component_baselines_)]
-        coupling = max((g for g in gains if g is not None), default=None)
-        explained = gains[0] if gains else None
+    evidence: EpisodeLosses | None = None
+    if isinstance(est, RidgeHuberEstimator):
+        est = est.fit_
+    if isinstance(est, RidgeFit):  # several models: the best coupling any shows at the pick
+        coupling, explained = est.coupling_at(sel.shift), est.explained_at(sel.shift)
+        evidence = est.episode_losses_
     elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
         coupling = float(1.0 - sel.best / est.baseline_)
-    evidence = getattr(est, "episode_losses_", None)
     confidence, lo, hi = sel.confidence, sel.shift, sel.shift
     if evidence is not None:
         picked = pick_counts(est.shifts_, evidence, seed=seed)

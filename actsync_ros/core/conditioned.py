@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .estimators import _huber_rows_inplace, check_fit_params, huber
+from .stats import _huber_rows_inplace, check_fit_params, mean_huber as huber
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 

@@ -1,9 +1,19 @@
-"""The ridge audit as a map-reduce over shards of a corpus (``engine/`` runs the maps).
+"""The one ridge fit of the audit, from per-shift statistics, in memory or shard by shard.
 
-`RidgeHuberEstimator` fits every shift on one design held in memory. Every quantity it
-needs is a sum over rows, so the same fit can be computed shard by shard (a shard is a
-subset of the corpus's episodes, in collection order) where the files are, with only small
-arrays travelling:
+For a shift r the ridge fit from [shifted actions, covariates] to the state change needs
+only sums over its valid training rows: the Gram matrix and sums of
+X = [a_{t+r}, .., a_{t+r-lags}, covariates z_t, target y_t]. `gram` gets them for every shift
+in one pass over a shard's rows: the covariates' and target's block is the same for every
+shift less the few rows a shift leaves without a pair (prefix to every shift), and the
+shifted actions' blocks are lagged products of the training rows' actions with themselves and
+with [z, y] (one gather of the shifted actions per shift, a zero row where unpaired). Then
+(2K+1) small solves (`_solve`), and the held-out Huber loss of each shift, per episode
+(`huber`), which is O(K N d).
+
+Every quantity is a sum over rows, so the same fit runs on one design in memory
+(`fit_design`, what `RidgeHuberEstimator` and the audit use) or shard by shard where the
+files are (`fit_sharded`, what ``engine/`` drives through a caller's ``run(fn, args)``),
+with only these statistics travelling (kilobytes per shard):
 
 1. ``maxima``: per column, the largest magnitude (what the design's unit taming decides on);
 2. ``delta_moments``: count, mean and squared deviations of the observed state changes
@@ -13,15 +23,13 @@ arrays travelling:
    between, found by histogram rounds that narrow the range until few values are left,
    which then travel; one scalar per step never has to);
 4. ``train_moments``: per column moments of the training rows (the standardisation);
-5. ``gram``: per shift, the Gram matrix and sums of [shifted actions, covariates, target]
-   over the valid training rows (p x p, a few hundred numbers per shift), solved once;
-6. ``huber``: per shift, the Huber loss summed over the valid held-out rows.
+5. ``gram``: per shift, the Gram matrix and sums over the valid training rows (p x p);
+6. ``huber``: per shift and episode, the Huber loss summed over the valid held-out rows.
 
-`fit_sharded` drives the passes through a caller's ``run(fn, args_per_shard)``; with one
-shard it is the estimator's own fit to floating-point noise (sums taken in another order),
-and any sharding gives the same result to that noise. The demo-level split is taken over
-the corpus's episodes in collection order (`demo_split`), so it does not depend on the
-sharding either.
+The in-memory fit is the sharded one on a single shard (its design already built, its
+motion cut numpy's percentile); any sharding gives the same result to floating-point
+noise (sums taken in another order). The demo-level split is taken over the corpus's
+episodes in collection order (`demo_split`), so it does not depend on the sharding either.
 """
 from __future__ import annotations
 
@@ -34,24 +42,164 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .config import AuditConfig
 from .corpus import Corpus
-from .design import ShiftDesign, action_changes, build_design, column_maxima, demo_split
+from .design import (ShiftDesign, action_changes, build_design, column_maxima, demo_split,
+                     tame_exponents)
 from .errors import ConfigError, CorpusError
-from .evidence import EpisodeLosses
-from .estimators import _huber_rows_inplace, _huber_sum, _valid_rows, combine_curves
+from .evidence import EpisodeLosses, combine
 
-__all__ = ["Moments", "FitSpec", "Standard", "Solution", "ShardFit", "fit_sharded",
-           "maxima", "delta_moments", "motion_values", "train_moments", "gram", "huber",
-           "percentile_of", "percentile_exact", "motion_summary", "motion_cells",
-           "motion_between", "RunShards"]
+__all__ = ["Moments", "FitSpec", "Standard", "Solution", "RidgeParams", "RidgeFit", "ShardFit",
+           "fit_sharded", "fit_design", "maxima", "delta_moments", "motion_values",
+           "train_moments", "gram", "huber", "training_losses", "percentile_of",
+           "percentile_exact", "motion_summary", "motion_cells", "motion_between", "RunShards",
+           "mean_huber", "combine_curves", "check_fit_params", "merge_all"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-#: ``run(fn, args)``: for shard i, ``fn(shard_corpus_i, *args[i])``, results in shard order
+#: ``run(fn, args)``: for shard i, ``fn(shard_i, *args[i])``, results in shard order; a shard
+#: is a corpus (built into a design where it runs) or a design already built
 RunShards = Callable[[Callable[..., Any], Sequence[tuple[Any, ...]]], list[Any]]
 
+
+# --- parameters -------------------------------------------------------------------------
+
+def check_fit_params(alpha: float, delta: float, n_splits: int) -> None:
+    """The parameters every split-and-score estimator shares: ridge ``alpha`` >= 0, Huber
+    ``delta`` > 0, at least one split."""
+    if not alpha >= 0:
+        raise ConfigError(f"alpha must be >= 0, got {alpha}")
+    if not delta > 0:
+        raise ConfigError(f"delta must be > 0, got {delta}")
+    if int(n_splits) < 1:
+        raise ConfigError(f"n_splits must be >= 1, got {n_splits}")
+
+
+@dataclass(frozen=True)
+class RidgeParams:
+    """The ridge fit's parameters, checked once when built (`from_config` takes them from an
+    `AuditConfig`; the defaults are `RidgeHuberEstimator`'s keywords)."""
+
+    alpha: float = 0.01                 # ridge penalty on standardised inputs
+    delta: float = 1.0                  # Huber delta on standardised state changes
+    motion_percentile: float | None = 60.0  # keep steps at or above it (None/0: every step)
+    train_frac: float = 0.7             # demo-level train share
+    seed: int | None = 0                # seed of the demo-level splits
+    n_splits: int = 1                   # held-out scores averaged over this many splits
+    action_lags: int = 0                # earlier actions a_{t+r-1..} as covariates
+    state_covariate: bool = False       # the current state s_t as a covariate
+    velocity_covariate: bool = False    # the previous state change as a covariate
+    ensemble: bool = True               # with it: averaged with the actions-only model
+    action_model: str = "delta"         # delta | target (core/action_models.py)
+
+    def __post_init__(self) -> None:
+        check_fit_params(self.alpha, self.delta, self.n_splits)
+        if int(self.action_lags) < 0:
+            raise ConfigError(f"action_lags must be >= 0, got {self.action_lags}")
+        if self.action_model not in ("delta", "target"):
+            raise ConfigError(f"action_model must be delta or target, got {self.action_model!r}")
+        pct = self.motion_percentile
+        if pct is not None and float(pct) > 0 and not float(pct) < 100:
+            raise ConfigError(f"motion_percentile must lie in [0, 100), got {pct}")
+        if not 0.0 < float(self.train_frac) < 1.0:
+            raise ConfigError(f"train_frac must lie strictly between 0 and 1, got "
+                              f"{self.train_frac}")
+        for name in ("alpha", "delta", "train_frac"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        for name in ("n_splits", "action_lags"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+
+    @classmethod
+    def from_config(cls, config: AuditConfig, action_model: str = "delta") -> RidgeParams:
+        """The ridge parameters of an audit configuration, under one action model."""
+        return cls(alpha=config.alpha, delta=config.huber_delta,
+                   motion_percentile=config.motion_percentile, train_frac=config.train_frac,
+                   seed=config.seed, n_splits=config.n_splits,
+                   action_lags=config.action_lags, state_covariate=config.state_covariate,
+                   velocity_covariate=config.velocity_covariate, ensemble=config.ensemble,
+                   action_model="target" if action_model == "target" else "delta")
+
+    @property
+    def target(self) -> bool:
+        return self.action_model == "target"
+
+    @property
+    def velocity(self) -> bool:
+        """Whether the previous state change is a covariate (always under ``target``)."""
+        return self.velocity_covariate or self.target
+
+    @property
+    def submodel(self) -> bool:
+        """Whether the actions-only sub-model is scored beside the full model."""
+        return self.velocity_covariate and self.ensemble and not self.target
+
+
+def _params_of(params: RidgeParams | dict[str, Any]) -> RidgeParams:
+    if isinstance(params, RidgeParams):
+        return params
+    known = {f.name for f in dataclasses.fields(RidgeParams)}
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise ConfigError(f"the ridge fit does not take parameter(s) {', '.join(unknown)}")
+    return RidgeParams(**params)
+
+
+# --- losses -----------------------------------------------------------------------------
+
+def _row_sums(x: FloatArray) -> FloatArray:
+    """Sums over the last axis: einsum's loop, several times faster than ``sum(axis=-1)`` on
+    the narrow rows here (a dozen columns)."""
+    out: FloatArray = np.einsum("...j->...", x)
+    return out
+
+
+def _huber_sum(e: FloatArray, delta: float) -> FloatArray:
+    """Huber loss summed over the last axis: with q = min(|e|, delta), q * (|e| - q / 2)."""
+    a = np.abs(e)
+    q = np.minimum(a, delta)
+    a -= 0.5 * q
+    a *= q
+    return _row_sums(a)
+
+
+def _huber_rows_inplace(e: FloatArray, delta: float) -> FloatArray:
+    """``_huber_sum`` of a scratch array, overwriting it (one temporary fewer)."""
+    np.abs(e, out=e)
+    q = np.minimum(e, delta)
+    q *= 0.5
+    e -= q
+    q *= 2.0
+    e *= q
+    return _row_sums(e)
+
+
+def mean_huber(residual: FloatArray, delta: float) -> float:
+    """Mean Huber loss over all residual elements."""
+    return float(_huber_sum(np.asarray(residual, dtype=np.float64), delta).sum() / residual.size)
+
+
+def combine_curves(curves: FloatArray) -> FloatArray:
+    """One score curve from several models' curves: each divided by its lowest finite value
+    (so each counts as relative excess loss), then averaged. A single curve is returned as is."""
+    out: FloatArray = combine(np.asarray(curves, dtype=np.float64)[None])[0]
+    return out
+
+
+def _valid_rows(design: ShiftDesign, rows: IntArray, shifts: IntArray, lags: int,
+                min_local: int) -> BoolArray:
+    """S x N: whether a_{t+r-lags} .. a_{t+r} all lie inside row t's episode (and at or after
+    local step ``min_local``)."""
+    t = design.local_t[rows]
+    lowest = (min_local + lags) - t                 # the shifts row t admits, per row
+    highest = design.ep_len[rows] - 1 - t
+    r = shifts[:, None]
+    out: BoolArray = (r >= lowest[None, :]) & (r <= highest[None, :])
+    return out
+
+
+# --- records ----------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Moments:
@@ -103,8 +251,8 @@ class FitSpec:
     """What one fit of the ridge estimator needs on every shard, apart from its split."""
 
     shifts: IntArray
-    exponents: tuple[IntArray, IntArray]      # unit taming of actions, states
-    motion_sd: FloatArray
+    exponents: tuple[IntArray, IntArray] | None   # unit taming of actions, states (None:
+    motion_sd: FloatArray | None                  # the shard is a design already built)
     threshold: float | None                   # motion cut (None: every observed step)
     target: bool                              # action model target: a_t - a_{t-1}
     lags: int
@@ -136,8 +284,12 @@ class Solution:
 
 
 @dataclass(frozen=True)
-class ShardFit:
-    """The estimator's fitted attributes, as `RidgeHuberEstimator.fit` sets them."""
+class RidgeFit:
+    """The ridge fit of every shift: what `RidgeHuberEstimator.fit` leaves (the same names),
+    in memory or shard by shard. ``components_``: C x S score curves (the full model, and the
+    actions-only sub-model with the ensemble); ``component_baselines_``: each model without
+    the actions; ``episode_losses_``: per episode and shift, the held-out losses (with the
+    training rows' on request, in memory)."""
 
     shifts_: IntArray
     scores_: FloatArray
@@ -145,7 +297,28 @@ class ShardFit:
     component_baselines_: FloatArray
     baseline_: float | None
     n_pairs: int
-    episode_losses_: EpisodeLosses | None = None   # held-out rows only (no training rows)
+    episode_losses_: EpisodeLosses | None = None
+
+    def gains_at(self, shift: int) -> list[float | None]:
+        """Per model, the held-out gain over its action-blind baseline at ``shift``:
+        1 - score / baseline (None where either is not finite)."""
+        j = int(np.flatnonzero(self.shifts_ == shift)[0])
+        return [float(1.0 - c[j] / b) if np.isfinite(c[j]) and np.isfinite(b) and b > 0
+                else None for c, b in zip(self.components_, self.component_baselines_)]
+
+    def coupling_at(self, shift: int) -> float | None:
+        """Action-state coupling at ``shift``: the best gain any of the models shows."""
+        return max((g for g in self.gains_at(shift) if g is not None), default=None)
+
+    def explained_at(self, shift: int) -> float | None:
+        """The full model's gain at ``shift`` (over the arm's own motion when the previous
+        state change is a covariate): what the ``auto`` action model ranks by."""
+        gains = self.gains_at(shift)
+        return gains[0] if gains else None
+
+
+#: the name the sharded engine's fit had
+ShardFit = RidgeFit
 
 
 # --- per-shard passes (pure functions of one shard and small arguments) -----------------
@@ -159,6 +332,16 @@ def _design(corpus: Corpus, exponents: tuple[IntArray, IntArray],
     return build_design(corpus, exponents=exponents,
                         motion_sd=np.ones(1) if motion_sd is None else motion_sd,
                         require_delta=False)
+
+
+def _design_of(shard: Corpus | ShiftDesign, spec: FitSpec) -> ShiftDesign:
+    """A shard's design: built where it runs, with the whole corpus's taming and motion
+    scale, or the design itself when the fit is in memory."""
+    if isinstance(shard, ShiftDesign):
+        return shard
+    if spec.exponents is None:
+        raise ConfigError("a corpus shard needs the corpus's unit taming (FitSpec.exponents)")
+    return _design(shard, spec.exponents, spec.motion_sd)
 
 
 def delta_moments(corpus: Corpus, exponents: tuple[IntArray, IntArray]) -> Moments:
@@ -181,7 +364,9 @@ def _moving(d: ShiftDesign, threshold: float | None) -> BoolArray:
 
 
 class _Prepared:
-    """One shard's standardised rows for one fit, exactly as `_score_split` forms them."""
+    """One shard's standardised rows for one fit: the regressor (actions, or their changes
+    under ``target``), the covariates [s_t, s_t - s_{t-1}], the target, and the usable
+    training and held-out rows (all, and those of the baseline at shift 0)."""
 
     def __init__(self, d: ShiftDesign, spec: FitSpec, train_ep: BoolArray,
                  std: Standard) -> None:
@@ -210,17 +395,22 @@ class _Prepared:
         self.va0 = np.flatnonzero(ok0 & ~train_rows)
         self.design = d
 
-    def actions_at(self, rows: IntArray, r: int, lags: int) -> FloatArray:
-        cols = [self.a_std[rows + r - lag] for lag in range(lags + 1)]
-        return cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1)
+
+def _prepared(shard: Corpus | ShiftDesign | _Prepared, spec: FitSpec, train_ep: BoolArray,
+              std: Standard) -> _Prepared:
+    """A shard's rows prepared for one split's fit (a shard kept in memory may come
+    prepared already: the same rows serve its three passes)."""
+    if isinstance(shard, _Prepared):
+        return shard
+    return _Prepared(_design_of(shard, spec), spec, train_ep, std)
 
 
-def train_moments(corpus: Corpus, spec: FitSpec, train_ep: BoolArray
+def train_moments(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray
                   ) -> tuple[Moments, Moments | None, Moments, IntArray]:
     """Moments of the training rows (actions or their changes, states, moving state
     changes) and the row counts: pairs at shift 0, usable train / held-out rows, baseline
     train / held-out rows."""
-    d = _design(corpus, spec.exponents, spec.motion_sd)
+    d = _design_of(shard, spec)
     moving = _moving(d, spec.threshold)
     train_rows = train_ep[d.episode]
     raw = action_changes(d) if spec.target else d.actions
@@ -235,75 +425,139 @@ def train_moments(corpus: Corpus, spec: FitSpec, train_ep: BoolArray
     return a, s, y, counts
 
 
-def gram(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard
+def _shift_gram(pr: _Prepared, spec: FitSpec) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Per shift j: M_j = X^T X and s_j = X^T 1 over the valid training rows, with
+    X = [a_{t+r}, .., a_{t+r-lags}, z_t, y_t], and their count. [z, y] is the same for every
+    shift, so its block is that of every training row less the few rows the shift leaves
+    unpaired (whose shifted action leaves the episode); the shifted actions are gathered
+    with a zero row in place of the unpaired ones, so their cross blocks need no mask."""
+    shifts, lags = spec.shifts, spec.lags
+    S, da = len(shifts), pr.a_std.shape[1]
+    pa = da * (lags + 1)
+    tr = pr.tr
+    ZY = np.concatenate([pr.z_std[tr], pr.y_std[tr]], axis=1)
+    P = pa + ZY.shape[1]
+    M = np.zeros((S, P, P))
+    s = np.zeros((S, P))
+    n = np.zeros(S, dtype=np.int64)
+    if len(tr) == 0:
+        return M, s, n
+    valid = _valid_rows(pr.design, tr, shifts, lags, pr.min_local)       # S x Ntr
+    n[:] = valid.sum(axis=1)
+    zy_mm, zy_s = ZY.T @ ZY, ZY.sum(axis=0)
+    a_pad = _zero_padded(pr.a_std)
+    A = np.empty((len(tr), pa))
+    Al = A if lags == 0 else np.empty((len(tr), da))
+    ones = np.ones(len(tr))
+    for j in range(S):
+        mj = valid[j]
+        _gather_shifted(A, Al, a_pad, tr, mj, int(shifts[j]), lags, len(a_pad) - 1)
+        M[j, :pa, :pa] = A.T @ A
+        M[j, :pa, pa:] = A.T @ ZY
+        M[j, pa:, :pa] = M[j, :pa, pa:].T
+        s[j, :pa] = ones @ A
+        bad = np.flatnonzero(~mj)
+        if 2 * len(bad) > len(tr):          # mostly unpaired: the paired rows directly
+            Zi = ZY[mj]
+            M[j, pa:, pa:] = Zi.T @ Zi
+            s[j, pa:] = Zi.sum(axis=0)
+        elif len(bad):
+            Zi = ZY[bad]
+            M[j, pa:, pa:] = zy_mm - Zi.T @ Zi
+            s[j, pa:] = zy_s - Zi.sum(axis=0)
+        else:
+            M[j, pa:, pa:] = zy_mm
+            s[j, pa:] = zy_s
+    return M, s, n
+
+
+def _zero_padded(a: FloatArray) -> FloatArray:
+    """``a`` with a zero row after its last (what an unpaired row gathers)."""
+    out = np.empty((len(a) + 1, a.shape[1]))    # row-major: a gathered row is one memcpy
+    out[:-1] = a
+    out[-1] = 0.0
+    return out
+
+
+def gram(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray, std: Standard
          ) -> tuple[FloatArray, FloatArray, IntArray, tuple[FloatArray, ...]]:
     """Per shift j: M_j = X^T X and s_j = X^T 1 over the valid training rows, with
     X = [shifted actions (lags), covariates, state change], and their count; and the
     baseline's [covariates, state change] moments over its training rows."""
-    pr = _Prepared(_design(corpus, spec.exponents, spec.motion_sd), spec, train_ep, std)
-    shifts, lags = spec.shifts, spec.lags
-    pa = pr.a_std.shape[1] * (lags + 1)
-    P = pa + pr.z_std.shape[1] + pr.y_std.shape[1]
-    S = len(shifts)
-    M = np.zeros((S, P, P))
-    s = np.zeros((S, P))
-    n = np.zeros(S, dtype=np.int64)
-    if len(pr.tr):
-        m_tr = _valid_rows(pr.design, pr.tr, shifts, lags, pr.min_local)
-        ZY = np.concatenate([pr.z_std[pr.tr], pr.y_std[pr.tr]], axis=1)
-        for j in range(S):
-            mj = m_tr[j]
-            rows = pr.tr[mj]
-            X = np.concatenate([pr.actions_at(rows, int(shifts[j]), lags), ZY[mj]], axis=1)
-            M[j] = X.T @ X
-            s[j] = X.sum(axis=0)
-            n[j] = len(rows)
+    pr = _prepared(shard, spec, train_ep, std)
+    M, s, n = _shift_gram(pr, spec)
     Z0, Y0 = pr.z_std[pr.tr0], pr.y_std[pr.tr0]
     base = (Z0.sum(axis=0), Y0.sum(axis=0), Z0.T @ Z0, Z0.T @ Y0)
     return M, s, n, base
 
 
-def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol: Solution,
-          delta: float) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]:
-    """Per shift: the Huber loss summed over the valid held-out rows (full model, actions-only
-    sub-model) and their count; the baseline's and the mean-only model's summed losses; and
-    per episode of the shard (3 x E x S: full, sub-model, valid rows) the same held-out sums,
-    for the episode-resampling interval (`evidence.subframe`)."""
-    pr = _Prepared(_design(corpus, spec.exponents, spec.motion_sd), spec, train_ep, std)
+def _gather_shifted(A: FloatArray, Al: FloatArray, a_pad: FloatArray, rows: IntArray,
+                    valid: BoolArray, shift: int, lags: int, zero: int) -> None:
+    """Write a_{t+shift-lag} for every row t and lag 0..lags into A's lag blocks (the zero
+    row of ``a_pad`` where ``valid`` is False), through the contiguous buffer ``Al``
+    (``Al`` may be ``A`` itself when there is one block and nothing beside it)."""
+    da = Al.shape[1]
+    for lag in range(lags + 1):
+        idx = np.where(valid, rows + (shift - lag), zero)
+        np.take(a_pad, idx, axis=0, out=Al, mode="clip")
+        if Al is not A:
+            A[:, lag * da:(lag + 1) * da] = Al
+
+
+def _row_losses(pr: _Prepared, rows: IntArray, spec: FitSpec, sol: Solution, delta: float
+                ) -> tuple[FloatArray, FloatArray | None, FloatArray]:
+    """Per episode and shift (E x S), the Huber loss of the given rows under the fit (full
+    model, actions-only sub-model) and their number of valid rows. A shift that could not
+    be fit is NaN for every episode."""
+    d = pr.design
     shifts, lags = spec.shifts, spec.lags
-    pa = pr.a_std.shape[1] * (lags + 1)
-    q = pr.z_std.shape[1]
-    S = len(shifts)
-    full, sub = np.zeros(S), np.zeros(S)
-    nv = np.zeros(S, dtype=np.int64)
-    E = pr.design.n_episodes
-    per = np.zeros((3, E, S))
-    if len(pr.va):
-        m_va = _valid_rows(pr.design, pr.va, shifts, lags, pr.min_local)
-        for j in range(S):
-            rows = pr.va[m_va[j]]
-            if not sol.ok[j] or len(rows) == 0:
-                continue
-            ep = pr.design.episode[rows]
-            per[2, :, j] = np.bincount(ep, minlength=E)
-            Av = pr.actions_at(rows, int(shifts[j]), lags)
-            Yv = pr.y_std[rows]
-            pred = Av @ sol.W[j, :pa]
-            if q:
-                pred += pr.z_std[rows] @ sol.W[j, pa:]
-            pred += sol.c0[j]
-            pred -= Yv
-            h = _huber_rows_inplace(pred, delta)
-            full[j] = float(h.sum())
-            per[0, :, j] = np.bincount(ep, weights=h, minlength=E)
-            nv[j] = len(rows)
-            if sol.Wa is not None and sol.c0a is not None:
-                pred_a = Av @ sol.Wa[j]
-                pred_a += sol.c0a[j]
-                pred_a -= Yv
-                h = _huber_rows_inplace(pred_a, delta)
-                sub[j] = float(h.sum())
-                per[1, :, j] = np.bincount(ep, weights=h, minlength=E)
+    E, S = d.n_episodes, len(shifts)
+    da = pr.a_std.shape[1]
+    pa, q = da * (lags + 1), pr.z_std.shape[1]
+    blank = np.where(sol.ok[None, :], 0.0, np.nan) * np.ones((E, 1))
+    loss = blank.copy()
+    loss_sub = blank.copy() if sol.Wa is not None else None
+    counts = np.zeros((E, S))
+    if len(rows) == 0:
+        return loss, loss_sub, counts
+    valid = _valid_rows(d, rows, shifts, lags, pr.min_local)
+    ep = d.episode[rows]
+    a_pad = _zero_padded(pr.a_std)
+    zero = len(a_pad) - 1
+    X = np.empty((len(rows), pa + q))            # [shifted actions | covariates]
+    X[:, pa:] = pr.z_std[rows]
+    A = X[:, :pa]
+    Al = A if lags == 0 and q == 0 else np.empty((len(rows), da))
+    Y = pr.y_std[rows]
+    for j in range(S):
+        mj = valid[j]
+        counts[:, j] = np.bincount(ep, weights=mj, minlength=E)
+        if not sol.ok[j] or not mj.any():
+            continue
+        _gather_shifted(A, Al, a_pad, rows, mj, int(shifts[j]), lags, zero)
+        w = mj.astype(np.float64)
+        pred = X @ sol.W[j]
+        pred += sol.c0[j]
+        pred -= Y
+        loss[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred, delta), minlength=E)
+        if loss_sub is not None and sol.Wa is not None and sol.c0a is not None:
+            pred_a = A @ sol.Wa[j]
+            pred_a += sol.c0a[j]
+            pred_a -= Y
+            loss_sub[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred_a, delta),
+                                          minlength=E)
+    return loss, loss_sub, counts
+
+
+def huber(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray, std: Standard,
+          sol: Solution, delta: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per episode of the shard and shift, the Huber loss summed over the valid held-out
+    rows (2 x E x S: full model, actions-only sub-model; NaN for a shift that could not be
+    fit) and their count (E x S); and the baseline's and the mean-only model's summed
+    losses over the baseline's held-out rows."""
+    pr = _prepared(shard, spec, train_ep, std)
+    loss, loss_sub, counts = _row_losses(pr, pr.va, spec, sol, delta)
+    per = np.stack([loss, loss if loss_sub is None else loss_sub])
     base = np.zeros(2)
     if len(pr.va0) and sol.ym0 is not None:
         Yv0 = pr.y_std[pr.va0]
@@ -313,7 +567,17 @@ def huber(corpus: Corpus, spec: FitSpec, train_ep: BoolArray, std: Standard, sol
             pred0 = np.broadcast_to(sol.ym0, Yv0.shape)
         base[0] = float(_huber_sum(Yv0 - pred0, delta).sum())
         base[1] = float(_huber_sum(Yv0 - sol.ym0, delta).sum())
-    return full, sub, nv, base, per
+    return per, counts, base
+
+
+def training_losses(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray,
+                    std: Standard, sol: Solution, delta: float
+                    ) -> tuple[FloatArray, FloatArray]:
+    """`huber`'s per-episode sums over the training rows instead (2 x E x S, E x S): with
+    the held-out ones, every episode's evidence for the change-point search."""
+    pr = _prepared(shard, spec, train_ep, std)
+    loss, loss_sub, counts = _row_losses(pr, pr.tr, spec, sol, delta)
+    return np.stack([loss, loss if loss_sub is None else loss_sub]), counts
 
 
 # --- the reduction ----------------------------------------------------------------------
@@ -456,14 +720,14 @@ def _split_masks(n_eps: Sequence[int], train: BoolArray) -> list[BoolArray]:
 
 
 def _score_split(run: RunShards, spec: FitSpec, train_eps: list[BoolArray], alpha: float,
-                 delta: float, evidence: list[EpisodeLosses] | None = None
-                 ) -> tuple[list[FloatArray], list[float], int]:
+                 delta: float, evidence: list[EpisodeLosses] | None = None,
+                 with_training: bool = False) -> tuple[list[FloatArray], list[float], int]:
     S = len(spec.shifts)
     tm = run(train_moments, [(spec, t) for t in train_eps])
     a_mu, a_sd = merge_all([x[0] for x in tm]).scale()
     s_mu = s_sd = None
     if spec.state_covariate:
-        s_mu, s_sd = merge_all([x[1] for x in tm]).scale()
+        s_mu, s_sd = merge_all([x[1] for x in tm]).scale()  # type: ignore[arg-type]
     y_mu, y_sd = merge_all([x[2] for x in tm]).scale()
     counts = np.sum([x[3] for x in tm], axis=0)
     n_pairs, n_tr, n_va, n_tr0, n_va0 = (int(c) for c in counts)
@@ -478,83 +742,135 @@ def _score_split(run: RunShards, spec: FitSpec, train_eps: list[BoolArray], alph
     base = tuple(np.sum([g[3][i] for g in grams], axis=0) for i in range(4))
     sol = _solve(M, s, n, base, n_tr0, pa, q, dy, alpha, spec.submodel)
     if n_tr == 0 or n_va == 0:
-        ok = np.zeros(S, dtype=bool)
-        sol = dataclasses.replace(sol, ok=ok)
+        sol = dataclasses.replace(sol, ok=np.zeros(S, dtype=bool))
     hub = run(huber, [(spec, t, std, sol, delta) for t in train_eps])
-    full_sum = np.sum([h[0] for h in hub], axis=0)
-    sub_sum = np.sum([h[1] for h in hub], axis=0)
-    nv = np.sum([h[2] for h in hub], axis=0)
-    bsum = np.sum([h[3] for h in hub], axis=0)
+    per = np.concatenate([h[0] for h in hub], axis=1)              # 2 x E x S
+    rows = np.concatenate([h[1] for h in hub], axis=0)             # E x S
+    bsum = np.sum([h[2] for h in hub], axis=0)
+    nv = rows.sum(axis=0)
     scored = sol.ok & (nv > 0)
+    loss = per[:2] if spec.submodel else per[:1]
     if evidence is not None:
-        per = np.concatenate([h[4] for h in hub], axis=1)          # 3 x E x S
-        loss = per[:2] if spec.submodel else per[:1]
-        loss = np.where(scored[None, None, :], loss, np.nan)
-        evidence.append(EpisodeLosses(loss, per[2], ~np.concatenate(train_eps), float(dy)))
+        held = EpisodeLosses(loss, rows, ~np.concatenate(train_eps), float(dy))
+        if with_training:
+            held = held._replace(training=_with_training(held, run, spec, train_eps, std, sol,
+                                                         delta))
+        evidence.append(held)
     with np.errstate(invalid="ignore", divide="ignore"):
-        full = np.where(scored, full_sum / (nv * dy), np.nan)
-        sub = np.where(scored, sub_sum / (nv * dy), np.nan)
+        curves = np.where(scored[None, :], np.nansum(loss, axis=1) / (nv * dy), np.nan)
     has_base = n_va0 > 0 and n_tr0 > 0
     b = float(bsum[0] / (n_va0 * dy)) if has_base else np.nan
     if not spec.submodel:
-        return [full], [b], n_pairs
+        return [curves[0]], [b], n_pairs
     mean_only = float(bsum[1] / (n_va0 * dy)) if has_base else np.nan
-    return [full, sub], [b, mean_only], n_pairs
+    return [curves[0], curves[1]], [b, mean_only], n_pairs
 
 
-def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray, params: dict[str, Any],
-                motion_limit: int = 1 << 18) -> ShardFit:
-    """`RidgeHuberEstimator(**params).fit` on the concatenation of the shards (``n_eps``
-    episodes each, in collection order), computed with ``run`` pass by pass; at most
-    ``motion_limit`` motion values travel (`percentile_exact`)."""
-    alpha = float(params.get("alpha", 0.01))
-    delta = float(params.get("delta", 1.0))
-    pct = params.get("motion_percentile", 60.0)
-    train_frac = float(params.get("train_frac", 0.7))
-    seed = params.get("seed", 0)
-    n_splits = int(params.get("n_splits", 1))
-    lags = int(params.get("action_lags", 0))
-    target = params.get("action_model", "delta") == "target"
-    velocity_cov = bool(params.get("velocity_covariate", False))
-    ensemble = bool(params.get("ensemble", True))
-    if not alpha >= 0 or not delta > 0 or n_splits < 1 or lags < 0:
-        raise ConfigError(f"invalid ridge parameters: alpha {alpha}, delta {delta}, "
-                          f"n_splits {n_splits}, action_lags {lags}")
+def _with_training(held: EpisodeLosses, run: RunShards, spec: FitSpec,
+                   train_eps: list[BoolArray], std: Standard, sol: Solution, delta: float
+                   ) -> Callable[[], EpisodeLosses]:
+    """The held-out evidence completed with the training rows' (computed once, on call:
+    the change-point search needs every episode's evidence only when the held-out episodes
+    already suggest a change)."""
+    done: list[EpisodeLosses] = []
+
+    def complete() -> EpisodeLosses:
+        if not done:
+            parts = run(training_losses, [(spec, t, std, sol, delta) for t in train_eps])
+            loss = np.concatenate([p[0] for p in parts], axis=1)[:len(held.loss)]
+            rows = np.concatenate([p[1] for p in parts], axis=0)
+            done.append(EpisodeLosses(held.loss + loss, held.rows + rows, held.held_out,
+                                      held.dy))
+        return done[0]
+
+    return complete
+
+
+def _fit_splits(run: RunShards, n_eps: Sequence[int], spec: FitSpec, params: RidgeParams,
+                with_training: bool) -> RidgeFit:
+    """Every split's fit and scores through ``run``, averaged over the splits."""
+    total = int(sum(n_eps))
+    comps: list[FloatArray] = []
+    bases: list[FloatArray] = []
+    n_pairs = 0
+    evidence: list[EpisodeLosses] = []
+    seed = None if params.seed is None else int(params.seed)
+    for k in range(params.n_splits):
+        train = demo_split(total, params.train_frac, seed, k)
+        c, b, n_pairs = _score_split(run, spec, _split_masks(n_eps, train), params.alpha,
+                                     params.delta, evidence if k == 0 else None,
+                                     with_training)
+        comps.append(np.array(c))
+        bases.append(np.array(b))
+    # Average over splits (a shift not finite in every split is not finite).
+    components = np.mean(np.stack(comps), axis=0)
+    baselines = np.mean(np.stack(bases), axis=0)
+    return RidgeFit(shifts_=spec.shifts, scores_=combine_curves(components),
+                    components_=components, component_baselines_=baselines,
+                    baseline_=float(baselines[0]) if len(components) == 1 else None,
+                    n_pairs=n_pairs, episode_losses_=evidence[0] if evidence else None)
+
+
+def _spec(params: RidgeParams, shifts: IntArray, exponents: tuple[IntArray, IntArray] | None,
+          motion_sd: FloatArray | None, threshold: float | None) -> FitSpec:
+    return FitSpec(shifts=shifts, exponents=exponents, motion_sd=motion_sd,
+                   threshold=threshold, target=params.target, lags=params.action_lags,
+                   state_covariate=params.state_covariate, velocity=params.velocity,
+                   submodel=params.submodel)
+
+
+def _cut(pct: float | None) -> float | None:
+    """The motion percentile, or None when every observed step is kept."""
+    return None if pct is None or float(pct) <= 0 else float(pct)
+
+
+def fit_design(design: ShiftDesign, shifts: IntArray, params: RidgeParams | dict[str, Any]
+               ) -> RidgeFit:
+    """The ridge fit of every shift on one design in memory: `fit_sharded` on a single
+    shard whose design is already built, its motion cut numpy's percentile of its rows
+    (`ShiftDesign.motion_mask`). The evidence completes with the training rows on call."""
+    p = _params_of(params)
+    if design.n_rows == 0:
+        raise ConfigError("the design has no rows")
+    pct = _cut(p.motion_percentile)
+    threshold = (None if pct is None
+                 else float(np.percentile(design.motion[design.has_delta], pct)))
+
+    prepared: dict[tuple[int, int], _Prepared] = {}
+
+    def run(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        if fn is train_moments:
+            return [fn(design, *a) for a in args]
+        out = []
+        for spec_, train_ep, std, *rest in args:   # one split's rows prepared once
+            key = (id(train_ep), id(std))
+            if key not in prepared:
+                prepared[key] = _Prepared(design, spec_, train_ep, std)
+            out.append(fn(prepared[key], spec_, train_ep, std, *rest))
+        return out
+
+    return _fit_splits(run, [design.n_episodes], _spec(p, shifts, None, None, threshold), p,
+                       with_training=True)
+
+
+def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray,
+                params: RidgeParams | dict[str, Any], motion_limit: int = 1 << 18
+                ) -> RidgeFit:
+    """`fit_design` on the concatenation of the shards (``n_eps`` episodes each, in
+    collection order), computed with ``run`` pass by pass; at most ``motion_limit`` motion
+    values travel (`percentile_exact`). ``params``: a `RidgeParams`, or its fields by name."""
+    p = _params_of(params)
     mx = run(maxima, [() for _ in n_eps])
     a_big = np.max([m[0] for m in mx], axis=0)
     s_big = np.max([m[1] for m in mx], axis=0)
-    from .design import tame_exponents
-
     exps = (tame_exponents(a_big), tame_exponents(s_big))
     dm = merge_all(run(delta_moments, [(exps,) for _ in n_eps]))
     if dm.n == 0:
         raise CorpusError("no episode has an observed state change")
     sd = dm.std()
     sd = np.where(sd > 0, sd, 1.0)
-    threshold: float | None = None
-    if pct is not None and float(pct) > 0:
-        if not 0 <= float(pct) < 100:
-            raise ConfigError(f"motion_percentile must lie in [0, 100), got {pct}")
-        threshold = percentile_exact(run, len(n_eps), exps, sd, float(pct), limit=motion_limit)
-    spec = FitSpec(shifts=shifts, exponents=exps, motion_sd=sd, threshold=threshold,
-                   target=target, lags=lags,
-                   state_covariate=bool(params.get("state_covariate", False)),
-                   velocity=velocity_cov or target,
-                   submodel=velocity_cov and ensemble and not target)
-    total = int(sum(n_eps))
-    comps: list[FloatArray] = []
-    bases: list[FloatArray] = []
-    n_pairs = 0
-    evidence: list[EpisodeLosses] = []
-    for k in range(n_splits):
-        train = demo_split(total, train_frac, None if seed is None else int(seed), k)
-        c, b, n_pairs = _score_split(run, spec, _split_masks(n_eps, train), alpha, delta,
-                                     evidence if k == 0 else None)
-        comps.append(np.array(c))
-        bases.append(np.array(b))
-    components = np.mean(np.stack(comps), axis=0)
-    baselines = np.mean(np.stack(bases), axis=0)
-    return ShardFit(shifts_=shifts, scores_=combine_curves(components), components_=components,
-                    component_baselines_=baselines,
-                    baseline_=float(baselines[0]) if len(components) == 1 else None,
-                    n_pairs=n_pairs, episode_losses_=evidence[0] if evidence else None)
+    pct = _cut(p.motion_percentile)
+    threshold = (None if pct is None
+                 else percentile_exact(run, len(n_eps), exps, sd, pct, limit=motion_limit))
+    return _fit_splits(run, n_eps, _spec(p, shifts, exps, sd, threshold), p,
+                       with_training=False)

@@ -1,6 +1,7 @@
-"""The audit's fits from per-shift statistics equal the row-by-row fits they replace: the
-gripper's state-conditioned model against a per-shift refit kept here as the oracle, on
-several corpora, shifts and channel layouts (scores to 1e-9 relative)."""
+"""The audit's fits from per-shift statistics equal the row-by-row fits they replace: the ridge
+fit (in memory and shard by shard) and the gripper's state-conditioned model, each against a
+per-shift refit on that shift's own rows kept here as the oracle, on several corpora, shifts,
+channels, segments and the sub-frame grid (scores to 1e-9 relative)."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,10 +14,15 @@ from actsync_ros.core import Corpus, build_design, label_shift
 from actsync_ros.core.action_models import group_corpus
 from actsync_ros.core.channels import ActionGroup, label_shift_channels
 from actsync_ros.core.conditioned import MAX_FEATURES, ConditionedEstimator, _poly, _standardise
-from actsync_ros.core.design import ShiftDesign, demo_split, shift_grid
-from actsync_ros.core.estimators import huber
+from actsync_ros.core.config import AuditConfig
+from actsync_ros.core.design import ShiftDesign, action_changes, demo_split, shift_grid
+from actsync_ros.core.estimators import RidgeHuberEstimator, huber
+from actsync_ros.core.evidence import combine
+from actsync_ros.core.finegrid import fine_column
+from actsync_ros.core.stats import RidgeParams, fit_design, fit_sharded
 from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.data import sample_path
+from actsync_ros.eval.reference import reference_scores
 
 GRIP = ActionGroup("gripper", (6,), (), ("robot0_gripper_qpos",))
 
@@ -118,3 +124,153 @@ def test_conditioned_scores_from_statistics_equal_the_per_shift_refit(make, max_
     assert np.isfinite(est.scores_).sum() >= len(est.scores_) - 1
     assert _rel(est.scores_, scores) < 1e-9
     assert est.baseline_ is not None and abs(est.baseline_ - base) <= 1e-9 * abs(base)
+
+
+# --- the ridge fit --------------------------------------------------------------------------
+
+def _std(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    if not rows.any():
+        return x - 0.0
+    mu, sd = x[rows].mean(axis=0), x[rows].std(axis=0)
+    return (x - mu) / np.where(sd > 1e-12, sd, 1.0)
+
+
+def ridge_oracle(design: ShiftDesign, max_shift: int, p: RidgeParams
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ridge estimator refit on each shift's own rows: the combined scores, the C x S
+    component curves, and split 0's held-out loss per episode (C x E x S)."""
+    shifts = shift_grid(max_shift)
+    moving = design.motion_mask(p.motion_percentile)
+    lt, ln = design.local_t, design.ep_len
+    min_local = 1 if p.target else 0
+    comps, evidence = [], None
+    for k in range(p.n_splits):
+        train = demo_split(design.n_episodes, p.train_frac, p.seed, k)[design.episode]
+        a = _std(action_changes(design) if p.target else design.actions, train)
+        y = _std(design.deltas, train & moving)
+        cov, usable = [], moving
+        if p.state_covariate:
+            cov.append(_std(design.states, train))
+        if p.velocity:
+            usable = moving & (lt >= 1)
+            v = np.zeros_like(y)
+            v[1:] = y[:-1]
+            cov.append(v)
+        models = [True] + ([False] if p.submodel else [])   # with covariates, actions only
+        curves = np.full((len(models), len(shifts)), np.nan)
+        per = np.zeros((len(models), design.n_episodes, len(shifts)))
+        for j, r in enumerate(shifts):
+            ok = usable & (lt + r - p.action_lags >= min_local) & (lt + r < ln)
+            t_rows, v_rows = np.flatnonzero(ok & train), np.flatnonzero(ok & ~train)
+            for c, full in enumerate(models):
+                def X(rows: np.ndarray, full: bool = full, r: int = int(r), a: np.ndarray = a,
+                      cov: list[np.ndarray] = cov) -> np.ndarray:
+                    cols = [a[rows + r - lag] for lag in range(p.action_lags + 1)]
+                    return np.concatenate(cols + ([m[rows] for m in cov] if full else []),
+                                          axis=1)
+                width = X(t_rows[:1], True).shape[1]
+                if len(t_rows) <= width + 1 or len(v_rows) == 0:
+                    per[c, :, j] = np.nan
+                    continue
+                Xt, Yt = X(t_rows), y[t_rows]
+                xm, ym = Xt.mean(axis=0), Yt.mean(axis=0)
+                W = np.linalg.solve((Xt - xm).T @ (Xt - xm) + p.alpha * np.eye(Xt.shape[1]),
+                                    (Xt - xm).T @ (Yt - ym))
+                e = y[v_rows] - ((X(v_rows) - xm) @ W + ym)
+                curves[c, j] = huber(e, p.delta)
+                q = np.minimum(np.abs(e), p.delta)
+                rows_loss = (q * (np.abs(e) - q / 2)).sum(axis=1)
+                per[c, :, j] = np.bincount(design.episode[v_rows], weights=rows_loss,
+                                           minlength=design.n_episodes)
+        comps.append(curves)
+        if k == 0:
+            evidence = per
+    components = np.mean(np.stack(comps), axis=0)
+    return combine(components[None])[0], components, evidence
+
+
+def _arm(c: Corpus) -> Corpus:
+    return group_corpus(c, ActionGroup("arm", tuple(range(6)), (), ("robot0_eef_pos",)))
+
+
+def _sub_frame(c: Corpus) -> Corpus:
+    """The state re-gridded half a period after each command (the sub-frame grid's column)."""
+    eps = []
+    for e in c.episodes:
+        s = {k: np.asarray(v, dtype=float) for k, v in e.states.items()}
+        sub = {k: np.stack([v, np.vstack([(v[1:] + v[:-1]) / 2, v[-1:]])], axis=1)
+               for k, v in s.items()}
+        eps.append(dataclasses.replace(e, substates=sub))
+    return fine_column(c.with_episodes(eps), 1)
+
+
+_SYN = label_shift(synthetic_corpus(80, seed=11, min_len=60, max_len=140), 3)
+_CORPORA = {
+    "synthetic": lambda: _SYN,
+    "arm channel of the sample": lambda: _arm(_sample()),
+    "arm channel shifted": lambda: _arm(label_shift_channels(_sample(), {tuple(range(6)): -2})),
+    "segment": lambda: _SYN.subset(_SYN.episodes[20:61]),
+    "sub-frame column": lambda: _sub_frame(_SYN),
+}
+_PARAMS = {
+    "audit default": RidgeParams.from_config(AuditConfig()),
+    "target": RidgeParams.from_config(AuditConfig(), "target"),
+    "paper": RidgeParams(),
+    "lags, state, two splits": RidgeParams(action_lags=2, state_covariate=True, n_splits=2,
+                                           velocity_covariate=True, seed=4),
+    "no motion cut": RidgeParams(motion_percentile=None, alpha=0.5, delta=0.4),
+}
+
+
+@pytest.mark.parametrize("params", list(_PARAMS), ids=list(_PARAMS))
+@pytest.mark.parametrize("corpus", list(_CORPORA), ids=list(_CORPORA))
+def test_ridge_scores_from_lagged_statistics_equal_the_per_shift_refit(corpus, params):
+    design = build_design(_CORPORA[corpus]())
+    p = _PARAMS[params]
+    K = 6
+    fit = fit_design(design, shift_grid(K), p)
+    scores, components, per = ridge_oracle(design, K, p)
+    assert np.isfinite(fit.scores_).all()
+    assert _rel(fit.scores_, scores) < 1e-9
+    assert _rel(fit.components_.ravel(), components.ravel()) < 1e-9
+    got = fit.episode_losses_.loss
+    held = fit.episode_losses_.held_out
+    assert _rel(got[:, held].ravel(), per[:, held].ravel()) < 1e-9
+    assert np.all(got[:, ~held] == 0.0)
+
+
+@pytest.mark.parametrize("corpus", ["synthetic", "segment", "sub-frame column"])
+def test_default_ridge_scores_equal_the_reference_implementation(corpus):
+    c = _CORPORA[corpus]()
+    cfg = AuditConfig(max_shift=8)
+    est = RidgeHuberEstimator(**cfg.estimator_params()).fit(build_design(c), 8)
+    assert _rel(est.scores_, reference_scores(c, cfg)) < 1e-9
+
+
+def test_sharded_fit_equals_the_in_memory_fit_and_sends_statistics_only():
+    c = _SYN
+    p = RidgeParams.from_config(AuditConfig())
+    shards = [c.subset(c.episodes[i:i + 20]) for i in range(0, c.n_episodes, 20)]
+    sent: list[int] = []
+
+    def run(fn, args):  # type: ignore[no-untyped-def]
+        out = [fn(s, *a) for s, a in zip(shards, args)]
+        sent.extend(_nbytes(o) for o in out)
+        return out
+
+    local = fit_design(build_design(c), shift_grid(10), p)
+    sharded = fit_sharded(run, [s.n_episodes for s in shards], shift_grid(10), p)
+    assert _rel(sharded.scores_, local.scores_) < 1e-9
+    assert _rel(sharded.components_.ravel(), local.components_.ravel()) < 1e-9
+    rows_bytes = sum(s.n_samples for s in shards) * 8 * 10 // len(shards)
+    assert max(sent) < rows_bytes
+
+
+def _nbytes(x: object) -> int:
+    if isinstance(x, np.ndarray):
+        return int(x.nbytes)
+    if isinstance(x, (tuple, list)):
+        return sum(_nbytes(v) for v in x)
+    if dataclasses.is_dataclass(x):
+        return sum(_nbytes(getattr(x, f.name)) for f in dataclasses.fields(x))
+    return 8

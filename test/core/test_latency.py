@@ -62,15 +62,15 @@ def test_a_flat_curve_is_not_stable():
 def test_a_corpus_below_half_the_coupling_floor_is_not_searched_for_runs(monkeypatch):
     import importlib
 
-    est = importlib.import_module("actsync_ros.core.estimators")
+    est = importlib.import_module("actsync_ros.core.stats")
     calls: list[int] = []
-    scored = est._episode_losses
+    scored = est.training_losses
 
     def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
         calls.append(1)
         return scored(*args, **kwargs)
 
-    monkeypatch.setattr(est, "_episode_losses", spy)
+    monkeypatch.setattr(est, "training_losses", spy)
     rng = np.random.default_rng(1)
     c = synthetic_corpus(60, seed=1)
     eps = [type(e)(states=e.states, actions=rng.permutation(e.actions), episode_id=e.episode_id)

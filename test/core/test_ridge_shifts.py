@@ -1,12 +1,38 @@
-"""The all-shifts ridge engine against a plain per-shift fit on the valid rows of each shift."""
+"""The all-shifts ridge statistics (every shift's Gram blocks, the solves, the held-out losses)
+against a plain per-shift fit on the valid rows of each shift."""
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from actsync_ros.core.corpus import Corpus, Episode
 from actsync_ros.core.design import ShiftDesign, build_design
-from actsync_ros.core.estimators import _ridge_scores_all_shifts
+from actsync_ros.core.stats import FitSpec, _shift_gram, _row_losses, _solve
+
+
+def _ridge_scores_all_shifts(d, a, z, y, tr, va, shifts, lags, alpha, delta, with_submodel,
+                             min_local):
+    """Held-out scores of every shift from `core.stats`'s passes on given rows."""
+    pr = SimpleNamespace(design=d, a_std=a, z_std=z, y_std=y, tr=tr, min_local=min_local)
+    q = z.shape[1]
+    spec = FitSpec(shifts=shifts, exponents=None, motion_sd=None, threshold=None,
+                   target=min_local == 1, lags=lags, state_covariate=False, velocity=q > 0,
+                   submodel=with_submodel and q > 0)
+    M, s, n = _shift_gram(pr, spec)
+    base = (np.zeros(q), np.zeros(y.shape[1]), np.zeros((q, q)), np.zeros((q, y.shape[1])))
+    sol = _solve(M, s, n, base, 0, a.shape[1] * (lags + 1), q, y.shape[1], alpha,
+                 spec.submodel)
+    loss, loss_sub, counts = _row_losses(pr, va, spec, sol, delta)
+    nv = counts.sum(axis=0)
+    scored = sol.ok & (nv > 0)
+
+    def curve(x):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(scored, np.nansum(x, axis=0) / (nv * y.shape[1]), np.nan)
+
+    return curve(loss), None if loss_sub is None else curve(loss_sub)
 
 
 def _huber_mean(e: np.ndarray, delta: float) -> float:
