@@ -3,15 +3,20 @@
     .venv/bin/python benchmarks/bench_audit.py [--repeats 21] \
         [--out benchmarks/results/bench_audit.json]
 
-A 200-episode, ~30,000-step synthetic corpus, K = 10, the default ridge estimator. Prints the
-median wall time of each, their ratio, and checks that the scores are equal. The audit's time
-is the whole report: the sub-frame estimate with its resampled interval, the stability and the
-change-point search included. A second corpus of the same size whose latency changes once
-(episodes 0-119 aligned, 120-199 logged 3 frames late) times the audit when that search finds
-and refits two segments."""
+A 200-episode, ~30,000-step synthetic corpus of 7-D delta-pose + gripper commands, K = 10, as
+the RoboMimic reader gives it: the default channels (``arm=0-5:robot0_eef_pos;gripper=6:
+robot0_gripper_qpos``), so the audit is the arm's ridge fit and the gripper's
+state-conditioned model. Prints the median wall time of that audit and of the reference, their
+ratio, and checks that the ridge scores are equal. The audit's time is the whole report: the
+echo screen, the sub-frame estimate with its resampled interval, the stability, the
+change-point search and every channel included. The same corpus without channels (all seven
+action dims against the end effector, what the reference scores) is timed as ``arm_only``.
+A second corpus of the same size whose latency changes once (episodes 0-119 aligned, 120-199
+logged 3 frames late) times the audit when that search finds and refits two segments."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import statistics
@@ -28,6 +33,13 @@ from actsync_ros.eval.reference import reference_scores
 
 
 DRIFT_AT, DRIFT_SHIFT = 120, 3
+#: the channels the RoboMimic reader names (``io/robomimic.py``)
+ROBOMIMIC_CHANNELS = "arm=0-5:robot0_eef_pos;gripper=6:robot0_gripper_qpos"
+
+
+def as_robomimic(corpus: Corpus) -> Corpus:
+    """The corpus as the RoboMimic reader gives it: its default channels named."""
+    return dataclasses.replace(corpus, meta={**corpus.meta, "channels": ROBOMIMIC_CHANNELS})
 
 
 def drift_corpus(corpus: Corpus) -> Corpus:
@@ -63,7 +75,9 @@ def main() -> int:
     cfg = AuditConfig(max_shift=10)
     print(f"corpus: {corpus.n_episodes} episodes, {corpus.n_samples} steps, K={cfg.max_shift}",
           file=sys.stderr)
-    med_fast, report = timed(corpus, cfg, args.repeats)
+    robomimic = as_robomimic(corpus)
+    med_fast, report = timed(robomimic, cfg, args.repeats)
+    med_arm, arm_report = timed(corpus, cfg, args.repeats)
     drift = drift_corpus(clean)
     med_drift, drift_report = timed(drift, cfg, args.repeats)
     ref = []
@@ -78,6 +92,7 @@ def main() -> int:
     interval = None if report.shift_interval is None else [_num(x) for x in report.shift_interval]
     result = {
         "command": "python benchmarks/bench_audit.py",
+        "audited": "default channels (arm ridge, gripper state-conditioned)",
         "machine": f"{platform.machine()} {platform.python_version()}",
         "n_episodes": corpus.n_episodes, "n_samples": corpus.n_samples, "max_shift": 10,
         "audit_median_s": round(med_fast, 5), "audit_runs": args.repeats,
@@ -87,6 +102,11 @@ def main() -> int:
         "decision": report.decision, "shift_subframe": _num(report.shift_subframe),
         "shift_interval": interval, "stability": _num(report.stability),
         "segments": len(report.segments),
+        "channels": [{"name": ch["name"], "shift": ch["shift"], "decision": ch["decision"],
+                      "action_model": ch["action_model"]} for ch in report.channels],
+        "arm_only": {"audit_median_s": round(med_arm, 5), "audit_runs": args.repeats,
+                     "speedup": round(med_ref / med_arm, 1), "shift": arm_report.shift,
+                     "decision": arm_report.decision},
         "drift": {
             "n_episodes": drift.n_episodes, "n_samples": drift.n_samples,
             "changed_at_episode": DRIFT_AT, "repair_shifts": [0, -DRIFT_SHIFT],
@@ -95,8 +115,13 @@ def main() -> int:
             "segments": [{"episodes": sg["episodes"], "shift": sg["shift"]}
                          for sg in drift_report.segments]},
     }
+    chans = ", ".join(f"{ch['name']} {ch['shift']:+d} ({ch['decision']})"
+                      for ch in report.channels)
     print(f"audit      median {med_fast * 1e3:8.1f} ms over {args.repeats} runs "
-          f"(shift_subframe {_num(report.shift_subframe)}, interval {interval})")
+          f"(channels {chans}; shift_subframe {_num(report.shift_subframe)}, "
+          f"interval {interval})")
+    print(f"arm only   median {med_arm * 1e3:8.1f} ms over {args.repeats} runs "
+          f"({med_ref / med_arm:.1f}x the reference)")
     print(f"reference  median {med_ref * 1e3:8.1f} ms over {args.reference_repeats} runs")
     print(f"speedup {med_ref / med_fast:.1f}x; scores equal: {equal} (max rel diff {max_rel:.2e});"
           f" estimate {report.shift:+d} ({report.decision})")

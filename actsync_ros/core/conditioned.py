@@ -184,6 +184,8 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
     ys_0 = Yt.sum(axis=0)
     local_tr, len_tr = design.local_t[tr], design.ep_len[tr]
     W = np.zeros((S, p, dy))
+    G = np.zeros((S, p, p))
+    B = np.zeros((S, p, dy))
     xm = np.zeros((S, p))
     ym = np.zeros((S, dy))
     fitted = np.zeros(S, dtype=bool)
@@ -211,8 +213,10 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
                 S2 = S2 + Xb.T @ Xb
                 S1 = S1 + Xb.sum(axis=0)
                 SY = SY + Xb.T @ Yt[back]
-        W[j], xm[j], ym[j] = _centred_solve(S2, S1, SY, ys, n, lam_floor * n)
+        G[j], B[j], xm[j], ym[j] = _centred(S2, S1, SY, ys, n, lam_floor * n)
         fitted[j] = True
+    if fitted.any():
+        W[fitted] = np.linalg.solve(G[fitted], B[fitted])
     scores = np.full(S, np.nan)
     if len(va):
         # Z_t W_i for every held-out row, shift and command block: one product
@@ -234,18 +238,19 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
     # the command-blind baseline: the Z block of the shift-0 moments, every usable row
     base = float("nan")
     if len(tr) >= 3 and len(va):
-        Wb, xb, yb = _centred_solve(S2_0[:nz, :nz], S1_0[:nz], SY_0[:nz], ys_0, len(tr),
-                                    lam_floor * len(tr))
+        Gb, Bb, xb, yb = _centred(S2_0[:nz, :nz], S1_0[:nz], SY_0[:nz], ys_0, len(tr),
+                                  lam_floor * len(tr))
+        Wb = np.linalg.solve(Gb, Bb)
         base = huber(y[va] - ((Z[va] - xb) @ Wb + yb), delta)
     return scores, base
 
 
-def _centred_solve(S2: FloatArray, S1: FloatArray, SY: FloatArray, ys: FloatArray, n: int,
-                   lam: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Ridge on centred features from uncentred moments (sum x x^T, sum x, sum x y^T, sum y
-    over n rows): the weights and the feature and target means."""
+def _centred(S2: FloatArray, S1: FloatArray, SY: FloatArray, ys: FloatArray, n: int,
+             lam: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The ridge system of centred features from uncentred moments (sum x x^T, sum x,
+    sum x y^T, sum y over n rows): G (with the penalty), the right-hand side, and the
+    feature and target means."""
     xm, ym = S1 / n, ys / n
     G = S2 - n * np.outer(xm, xm)
     G[np.diag_indices_from(G)] += lam
-    W: FloatArray = np.linalg.solve(G, SY - n * np.outer(xm, ym))
-    return W, xm, ym
+    return G, SY - n * np.outer(xm, ym), xm, ym

@@ -108,15 +108,31 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     lags: dict[int, int] = {}
     st = _stacked(corpus)
     abs_a = np.vstack([np.abs(st.a), np.zeros((1, st.a.shape[1]))])
+    small = abs_a.max(axis=0) <= 1.0    # columns whose scale is 1 whatever the rows
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
-        rs, ra = _aligned(st, lag)
-        if len(rs) == 0:
+        lo = max(0, lag)
+        n = np.maximum(np.minimum(st.s_len, st.a_len + lag) - lo, 0)
+        total = int(n.sum())
+        if total == 0:
             continue
-        scale = np.maximum(_largest(abs_a, ra), 1.0)
-        rows = np.unique(np.linspace(0, len(rs) - 1, min(len(rs), _SCREEN)).astype(np.int64))
-        screen = _close(st.s[rs[rows]][:, :, None], st.a[ra[rows]][:, None, :],
+        aligned: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
+        if small.all():
+            scale = np.ones(st.a.shape[1])
+        else:
+            aligned = _aligned(st, lag)
+            scale = np.maximum(_largest(abs_a, aligned[1]), 1.0)
+        # the screened rows of the aligned pairs, found without laying out the others
+        rows = np.unique(np.linspace(0, total - 1, min(total, _SCREEN)).astype(np.int64))
+        cum = np.cumsum(n)
+        ep = np.searchsorted(cum, rows, side="right")
+        within = rows - (cum[ep] - n[ep])
+        screen = _close(st.s[st.s_start[ep] + lo + within][:, :, None],
+                        st.a[st.a_start[ep] + (lo - lag) + within][:, None, :],
                         scale[None, None, :])
         for j, i in zip(*np.nonzero(screen.mean(axis=0) >= ECHO_SHARE / 2)):
+            if aligned is None:
+                aligned = _aligned(st, lag)
+            rs, ra = aligned
             m = st.changed[ra, i]
             if m.sum() < _MIN_CHANGES:
                 continue
