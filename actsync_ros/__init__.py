@@ -2,10 +2,11 @@
 
 ``load(*inputs, state_keys=None, state_topic=None, action_topic=None, sessions=None,
 bag_config=None)`` reads any supported input into a ``Corpus``;
-``audit(corpus, max_shift=None, estimator=None, tau=None, seed=None, config=None, ...)``
-returns an ``AuditReport``. ``help(actsync_ros.load)`` and ``help(actsync_ros.audit)`` list
-every keyword with its default. Bad input raises only ``ReaderError`` (actsync_ros.io),
-``CorpusError`` or ``ConfigError`` (actsync_ros.core), all subclasses of ``CoreError``.
+``audit(corpus, config=None, **settings)`` returns an ``AuditReport`` (``settings``: any
+``AuditConfig`` field by name, e.g. ``max_shift=10``). ``help(actsync_ros.load)`` and
+``help(actsync_ros.audit)`` list every keyword with its default. Bad input raises only
+``ReaderError`` (actsync_ros.io), ``CorpusError`` or ``ConfigError`` (actsync_ros.core), all
+subclasses of ``CoreError``.
 """
 from __future__ import annotations
 

@@ -418,23 +418,12 @@ def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     return dataclasses.replace(rep, reasons=(*rep.reasons, note))
 
 
-def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = None,
-          tau: float | None = None, seed: int | None = None,
-          config: AuditConfig | None = None, *,
-          action_model: str | None = None, max_shift_s: float | None = None,
-          expected_shift: int | None = None, expected_shift_s: float | None = None,
-          alpha: float | None = None, huber_delta: float | None = None,
-          motion_percentile: float | None = None, train_frac: float | None = None,
-          n_splits: int | None = None, action_lags: int | None = None,
-          state_covariate: bool | None = None, velocity_covariate: bool | None = None,
-          ensemble: bool | None = None, abstain_confidence: float | None = None,
-          min_episodes: int | None = None, min_pairs: int | None = None,
-          min_coupling: float | None = None, low_data_episodes: int | None = None,
-          repair_min_episodes: int | None = None, **settings: Any) -> AuditReport:
+def audit(corpus: Corpus, config: AuditConfig | None = None, **settings: Any) -> AuditReport:
     """Audit a corpus: search the repair shift, per corpus and per session, and decide.
 
-    Every keyword left at None takes its value from ``config`` (default ``AuditConfig()``,
-    the values of ``config/audit.yaml``); a given one overrides it:
+    ``settings`` are `AuditConfig` fields by name; each overrides ``config`` (default
+    ``AuditConfig()``, the values of ``config/audit.yaml``) and is checked by the config's
+    own rules (`AuditConfig.from_mapping`); one given as None is left as configured:
 
     - ``max_shift`` (10): search repair shifts -K..K frames; ``max_shift_s`` (0.5 s) sets the
       range in seconds when the period is known, and an explicit ``max_shift`` overrides it.
@@ -451,26 +440,12 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     - the decision ladder: ``min_episodes`` (2), ``min_pairs`` (50), ``min_coupling`` (0.05),
       ``low_data_episodes`` (20), ``repair_min_episodes`` (100).
 
-    Further `AuditConfig` fields may be given by name. Raises `ConfigError` for an unknown
+    Every other `AuditConfig` field may be given too. Raises `ConfigError` for an unknown
     setting or a value of the wrong type or range, `CorpusError` for a corpus the search
     cannot use (NaN/inf values, episodes no longer than the shift range, inconsistent
     shapes). Does no file I/O and no printing.
     """
-    given = {"max_shift": max_shift, "estimator": estimator, "tau": tau, "seed": seed,
-             "action_model": action_model, "max_shift_s": max_shift_s,
-             "expected_shift": expected_shift, "expected_shift_s": expected_shift_s,
-             "alpha": alpha, "huber_delta": huber_delta,
-             "motion_percentile": motion_percentile, "train_frac": train_frac,
-             "n_splits": n_splits, "action_lags": action_lags,
-             "state_covariate": state_covariate, "velocity_covariate": velocity_covariate,
-             "ensemble": ensemble, "abstain_confidence": abstain_confidence,
-             "min_episodes": min_episodes, "min_pairs": min_pairs,
-             "min_coupling": min_coupling, "low_data_episodes": low_data_episodes,
-             "repair_min_episodes": repair_min_episodes}
-    overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
-    overrides.update(settings)
-    if "max_shift" in overrides and "max_shift_s" not in overrides:
-        overrides["max_shift_s"] = None  # an explicit range in frames wins over seconds
+    overrides = {k: v for k, v in settings.items() if v is not None}
     if config is not None and not isinstance(config, AuditConfig):
         raise ConfigError(f"config expects an AuditConfig, got {type(config).__name__}")
     if not isinstance(corpus, Corpus):

@@ -9,6 +9,7 @@ by `core.audit.audit` itself; the shards are still read in parallel and cached.
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ from ..core.design import shift_grid
 from ..core.echo import Echo, find_echoes
 from ..core.errors import CorpusError
 from ..core.report import AuditReport, SessionEstimate
-from ..core.stats import fit_sharded
+from ..core.stats import RidgeParams, fit_sharded
 from ..io.errors import ReaderError
 from .shards import (LoadJob, ShardInfo, ShardLost, at_fine_column, session_estimate,
                      validate_shard)
@@ -50,6 +51,44 @@ class _Shard:
     info: ShardInfo
     handle: Any
     job: LoadJob
+
+
+class _Metered:
+    """The engine with what each shard sends back weighed: the pickled bytes of every
+    statistics pass's result (what Ray moves from a worker to the driver), and of the rows
+    of a shard the audit has to gather whole."""
+
+    def __init__(self, engine: Any, shards: Sequence[_Shard]) -> None:
+        self.engine = engine
+        self.name, self.workers = engine.name, engine.workers
+        self._index = {id(s.handle): k for k, s in enumerate(shards)}
+        self.sent = [0] * len(shards)
+        self.gathered = False
+
+    def _add(self, handles: Sequence[Any], results: Sequence[Any]) -> None:
+        for h, out in zip(handles, results):
+            k = self._index.get(id(h))
+            if k is not None:
+                self.sent[k] += len(pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def run(self, handles: Sequence[Any], views: Sequence[tuple[int, ...] | None],
+            fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        out = list(self.engine.run(handles, views, fn, args))
+        self._add(handles, out)
+        return out
+
+    def fetch(self, handles: Sequence[Any]) -> list[Corpus]:
+        out = list(self.engine.fetch(handles))
+        self.gathered = True
+        self._add(handles, out)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The report's ``engine`` entries on transfers: what travelled (``statistics``, or
+        ``rows`` for a corpus audited in memory after gathering) and how many bytes per shard."""
+        return {"transfer": "rows" if self.gathered else "statistics",
+                "transfer_bytes": [int(b) for b in self.sent],
+                "transfer_bytes_max": int(max(self.sent, default=0))}
 
 
 class _Summary:
@@ -119,8 +158,9 @@ def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions
         hits = sum(s.info.cache == "hit" for s in shards)
         misses = sum(s.info.cache == "miss" for s in shards)
         while True:
+            metered = _Metered(engine, shards)
             try:
-                report = _audit_shards(engine, shards, config, skipped, opts.skip_bad,
+                report = _audit_shards(metered, shards, config, skipped, opts.skip_bad,
                                        len(jobs), several)
                 break
             except ShardLost as lost:
@@ -132,7 +172,7 @@ def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions
                 skipped.append({"input": bad.info.input, "reason": reason})
                 shards = [s for s in shards if s is not bad]
         summary = {"name": engine.name, "workers": int(engine.workers),
-                   "cache_hits": int(hits), "cache_misses": int(misses)}
+                   "cache_hits": int(hits), "cache_misses": int(misses), **metered.summary()}
         rows = None
         if per_episode:
             rows = [{"id": i, "session": sid, "n_steps": n}
@@ -343,8 +383,6 @@ def _estimate(run: _Runner, corpus: Corpus, config: AuditConfig) -> Estimate | N
 
 def _fit(run: _Runner, config: AuditConfig, model: str) -> Estimate:
     """`core.audit._fit` for the ridge estimator, shard by shard."""
-    params = config.estimator_params()
-    if model == "target":
-        params["action_model"] = "target"
-    est = fit_sharded(run, run.n_eps, shift_grid(config.max_shift), params)
-    return estimate_of(est, est.n_pairs, config.seed)
+    fit = fit_sharded(run, run.n_eps, shift_grid(config.max_shift),
+                      RidgeParams.from_config(config, model))
+    return estimate_of(fit, fit.n_pairs, config.seed)

@@ -143,10 +143,13 @@ def validate_shard(corpus: Corpus, max_shift: int) -> str | None:
 
 
 def session_estimate(corpus: Corpus, config: Any) -> Any:
-    """A session held by one shard is estimated there, by the local audit's own code."""
+    """A session held by one shard is estimated there, by the local audit's own code (its
+    estimate travels back without the per-episode evidence)."""
     from ..core.audit import estimate
 
     try:
-        return estimate(corpus, config)
+        est = estimate(corpus, config)
     except CorpusError:  # as the local audit does for a session
         return None
+    # the driver reads the session's shift and confidence: its per-episode evidence stays
+    return None if est is None else est._replace(evidence=None)

@@ -65,10 +65,24 @@ def test_ray_with_two_workers_equals_the_local_audit_on_six_inputs(six, ray_runt
     report, engine, _ = _engine(six[:6], EngineOptions(engine="ray", workers=2))
     assert local.shift == -2 and local.decision == "repair"
     _same(local, report)
-    assert engine == {"name": "ray", "workers": 2, "cache_hits": 0, "cache_misses": 0}
+    assert {k: engine[k] for k in ("name", "workers", "cache_hits", "cache_misses")} == \
+        {"name": "ray", "workers": 2, "cache_hits": 0, "cache_misses": 0}
+    _weighed(engine, 6)
     pooled, engine, _ = _engine(six[:6], EngineOptions(engine="local", workers=2))
     _same(local, pooled)
     assert engine["name"] == "local"
+    _weighed(engine, 6)
+
+
+def _weighed(engine: dict, n_shards: int) -> None:  # type: ignore[type-arg]
+    """The engine block names what travelled and its bytes per shard: statistics are a few
+    kilobytes; a corpus gathered for the in-memory audit moves its rows."""
+    sent = engine["transfer_bytes"]
+    assert len(sent) == n_shards and all(b > 0 for b in sent)
+    assert engine["transfer_bytes_max"] == max(sent)
+    assert engine["transfer"] in ("statistics", "rows")
+    if engine["transfer"] == "statistics":
+        assert max(sent) < 512 * 1024
 
 
 def test_sessions_spanning_inputs_are_reduced_across_shards(six, tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
@@ -143,7 +157,8 @@ def test_cache_reads_only_the_new_input_and_gives_the_cold_result(six, tmp_path)
     _cli(["audit", *six, "--cache", cache, "--json", second], six, [second])
     _cli(["audit", *six, "--json", cold], six, [cold])
     rep, ref = json.loads(second.read_text()), json.loads(cold.read_text())
-    assert rep["engine"] == {"name": "local", "workers": 1, "cache_hits": 6, "cache_misses": 1}
+    assert {k: rep["engine"][k] for k in ("name", "workers", "cache_hits", "cache_misses")} \
+        == {"name": "local", "workers": 1, "cache_hits": 6, "cache_misses": 1}
     assert ref["engine"]["cache_hits"] == 0
     for key in ("shift", "decision", "confidence", "scores", "sessions", "n_samples",
                 "input_meta", "reasons"):

@@ -75,9 +75,10 @@ def test_load_and_audit_show_their_keywords_in_help():
         assert load_params[name].default is None
         assert f"``{name}``" in (actsync_ros.load.__doc__ or "")
     audit_params = inspect.signature(actsync_ros.audit).parameters
-    for name in ("max_shift", "estimator", "tau", "seed", "config", "alpha",
+    assert audit_params["config"].default is None
+    assert audit_params["settings"].kind is inspect.Parameter.VAR_KEYWORD
+    for name in ("max_shift", "estimator", "tau", "seed", "alpha",
                  "motion_percentile", "min_pairs", "repair_min_episodes"):
-        assert audit_params[name].default is None
         assert f"``{name}``" in (actsync_ros.audit.__doc__ or "")
     assert "(10)" in (actsync_ros.audit.__doc__ or "")  # defaults are documented
 
