@@ -425,12 +425,33 @@ def train_moments(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArra
     return a, s, y, counts
 
 
+#: shifts gathered together: at most this many numbers per block of shifted actions
+_BLOCK = 1 << 21
+
+
+def _shift_blocks(S: int, rows: int, width: int) -> list[slice]:
+    """Consecutive shifts in blocks whose gathered actions stay within ``_BLOCK`` numbers."""
+    step = max(1, _BLOCK // max(1, rows * width))
+    return [slice(j, min(j + step, S)) for j in range(0, S, step)]
+
+
+def _gather_block(a_pad: FloatArray, rows: IntArray, valid: BoolArray, shifts: IntArray,
+                  lags: int) -> FloatArray:
+    """B x N x (lags + 1) da: a_{t+r-lag} of every row t for each shift r of the block and
+    every lag (the zero row of ``a_pad`` where ``valid`` is False)."""
+    zero = len(a_pad) - 1
+    cols = [np.take(a_pad, np.where(valid, rows[None, :] + (shifts[:, None] - lag), zero),
+                    axis=0, mode="clip") for lag in range(lags + 1)]
+    return cols[0] if lags == 0 else np.concatenate(cols, axis=2)
+
+
 def _shift_gram(pr: _Prepared, spec: FitSpec) -> tuple[FloatArray, FloatArray, IntArray]:
     """Per shift j: M_j = X^T X and s_j = X^T 1 over the valid training rows, with
     X = [a_{t+r}, .., a_{t+r-lags}, z_t, y_t], and their count. [z, y] is the same for every
     shift, so its block is that of every training row less the few rows the shift leaves
     unpaired (whose shifted action leaves the episode); the shifted actions are gathered
-    with a zero row in place of the unpaired ones, so their cross blocks need no mask."""
+    for a block of shifts at once, with a zero row in place of the unpaired ones, so their
+    blocks are batched products that need no mask."""
     shifts, lags = spec.shifts, spec.lags
     S, da = len(shifts), pr.a_std.shape[1]
     pa = da * (lags + 1)
@@ -444,30 +465,31 @@ def _shift_gram(pr: _Prepared, spec: FitSpec) -> tuple[FloatArray, FloatArray, I
         return M, s, n
     valid = _valid_rows(pr.design, tr, shifts, lags, pr.min_local)       # S x Ntr
     n[:] = valid.sum(axis=1)
-    zy_mm, zy_s = ZY.T @ ZY, ZY.sum(axis=0)
     a_pad = _zero_padded(pr.a_std)
-    A = np.empty((len(tr), pa))
-    Al = A if lags == 0 else np.empty((len(tr), da))
     ones = np.ones(len(tr))
-    for j in range(S):
-        mj = valid[j]
-        _gather_shifted(A, Al, a_pad, tr, mj, int(shifts[j]), lags, len(a_pad) - 1)
-        M[j, :pa, :pa] = A.T @ A
-        M[j, :pa, pa:] = A.T @ ZY
-        M[j, pa:, :pa] = M[j, :pa, pa:].T
-        s[j, :pa] = ones @ A
-        bad = np.flatnonzero(~mj)
-        if 2 * len(bad) > len(tr):          # mostly unpaired: the paired rows directly
-            Zi = ZY[mj]
-            M[j, pa:, pa:] = Zi.T @ Zi
-            s[j, pa:] = Zi.sum(axis=0)
-        elif len(bad):
-            Zi = ZY[bad]
-            M[j, pa:, pa:] = zy_mm - Zi.T @ Zi
-            s[j, pa:] = zy_s - Zi.sum(axis=0)
-        else:
-            M[j, pa:, pa:] = zy_mm
-            s[j, pa:] = zy_s
+    for blk in _shift_blocks(S, len(tr), pa):
+        A = _gather_block(a_pad, tr, valid[blk], shifts[blk], lags)       # B x Ntr x pa
+        At = A.transpose(0, 2, 1)
+        M[blk, :pa, :pa] = np.matmul(At, A)
+        M[blk, :pa, pa:] = np.matmul(At, ZY)
+        s[blk, :pa] = np.matmul(ones, A)
+    M[:, pa:, :pa] = M[:, :pa, pa:].transpose(0, 2, 1)
+    # the [z, y] block: every training row's, less each shift's unpaired rows
+    unpaired = ~valid
+    n_bad = unpaired.sum(axis=1)
+    M[:, pa:, pa:] = ZY.T @ ZY
+    s[:, pa:] = ZY.sum(axis=0)
+    some = np.flatnonzero(n_bad > 0)
+    if len(some):
+        U = unpaired[some].astype(np.float64)                             # few ones per row
+        qy = ZY.shape[1]
+        outer = (ZY[:, :, None] * ZY[:, None, :]).reshape(len(tr), qy * qy)
+        M[some, pa:, pa:] -= (U @ outer).reshape(len(some), qy, qy)
+        s[some, pa:] -= U @ ZY
+    for j in np.flatnonzero(2 * n_bad > len(tr)):   # mostly unpaired: the paired rows directly
+        Zi = ZY[valid[j]]
+        M[j, pa:, pa:] = Zi.T @ Zi
+        s[j, pa:] = Zi.sum(axis=0)
     return M, s, n
 
 
