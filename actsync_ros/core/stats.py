@@ -876,11 +876,13 @@ def fit_design(design: ShiftDesign, shifts: IntArray, params: RidgeParams | dict
 
 
 def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray,
-                params: RidgeParams | dict[str, Any], motion_limit: int = 1 << 18
-                ) -> RidgeFit:
+                params: RidgeParams | dict[str, Any], motion_limit: int = 4096,
+                motion_bins: int = 512) -> RidgeFit:
     """`fit_design` on the concatenation of the shards (``n_eps`` episodes each, in
-    collection order), computed with ``run`` pass by pass; at most ``motion_limit`` motion
-    values travel (`percentile_exact`). ``params``: a `RidgeParams`, or its fields by name."""
+    collection order), computed with ``run`` pass by pass. The motion cut is found in
+    histogram rounds of ``motion_bins`` cells until at most ``motion_limit`` motion values
+    are left to travel (`percentile_exact`): a few kilobytes per shard, whatever its size.
+    ``params``: a `RidgeParams`, or its fields by name."""
     p = _params_of(params)
     mx = run(maxima, [() for _ in n_eps])
     a_big = np.max([m[0] for m in mx], axis=0)
@@ -893,6 +895,7 @@ def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray,
     sd = np.where(sd > 0, sd, 1.0)
     pct = _cut(p.motion_percentile)
     threshold = (None if pct is None
-                 else percentile_exact(run, len(n_eps), exps, sd, pct, limit=motion_limit))
+                 else percentile_exact(run, len(n_eps), exps, sd, pct, limit=motion_limit,
+                                       bins=motion_bins))
     return _fit_splits(run, n_eps, _spec(p, shifts, exps, sd, threshold), p,
                        with_training=False)
