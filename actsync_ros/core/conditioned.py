@@ -37,6 +37,8 @@ from .stats import _huber_rows_inplace, check_fit_params, mean_huber as huber
 __all__ = ["ConditionedEstimator", "command_changes"]
 
 FloatArray = NDArray[np.float64]
+#: held-out predictions of this many numbers are made at a time (a cache-sized block)
+_CACHE = 1 << 16
 #: above this many features the state polynomial drops to degree 1 (a wide state would make
 #: the quadratic terms outnumber the steps)
 MAX_FEATURES = 600
@@ -219,22 +221,28 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
         W[fitted] = np.linalg.solve(G[fitted], B[fitted])
     scores = np.full(S, np.nan)
     if len(va):
-        # Z_t W_i for every held-out row, shift and command block: one product
+        Zv, yv = Z[va], y[va]
+        lt, ln = design.local_t[va], design.ep_len[va]
+        off = ym - np.einsum("sp,spy->sy", xm, W)                    # ym - xm W per shift
         Wz = W.reshape(S, c, nz, dy).transpose(2, 0, 1, 3).reshape(nz, S * c * dy)
-        ZW = (Z[va] @ Wz).reshape(len(va), S, c, dy).transpose(1, 2, 0, 3)  # S x c x Nv x dy
-        r = shifts[:, None]
-        ok = (design.local_t[va] + r >= 0) & (design.local_t[va] + r < design.ep_len[va])
-        ar = a[np.where(ok, va + r, va)]                              # S x Nv x da
-        pred = ZW[:, 0].copy()
-        for i in range(1, c):
-            pred += ar[:, :, i - 1:i] * ZW[:, i]
-        pred += (ym - np.einsum("sp,spy->sy", xm, W))[:, None, :]    # + ym - xm W
-        pred -= y[va]
-        h = _huber_rows_inplace(pred, delta)
-        h[~ok] = 0.0
-        nv = ok.sum(axis=1)
-        done = fitted & (nv > 0)
-        scores[done] = h.sum(axis=1)[done] / (nv[done] * dy)
+        step = max(1, _CACHE // max(1, len(va) * c * dy))
+        for j0 in range(0, S, step):      # a few shifts at a time: temporaries stay cached
+            sl = slice(j0, min(j0 + step, S))
+            B = sl.stop - sl.start
+            # Z_t W_i for every held-out row, shift of the block and command block
+            ZW = (Zv @ Wz[:, sl.start * c * dy:sl.stop * c * dy]).reshape(len(va), B, c, dy)
+            r = shifts[sl][None, :]
+            ok = (lt[:, None] + r >= 0) & (lt[:, None] + r < ln[:, None])    # Nv x B
+            ar = a[np.where(ok, va[:, None] + r, va[:, None])]              # Nv x B x da
+            pred = ZW[:, :, 0] + off[sl][None]
+            for i in range(1, c):
+                pred += ar[:, :, i - 1:i] * ZW[:, :, i]
+            pred -= yv[:, None, :]
+            h = _huber_rows_inplace(pred, delta)                            # Nv x B
+            h[~ok] = 0.0
+            nv = ok.sum(axis=0)
+            done = fitted[sl] & (nv > 0)
+            scores[sl][done] = h.sum(axis=0)[done] / (nv[done] * dy)
     # the command-blind baseline: the Z block of the shift-0 moments, every usable row
     base = float("nan")
     if len(tr) >= 3 and len(va):
