@@ -107,14 +107,12 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
 def _fit(design: ShiftDesign, config: AuditConfig, model: str) -> Estimate:
     """Every shift scored under one action model: the ridge fit (`core/stats.py`) or a
     baseline estimator."""
-    # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
-    with threadpool_limits(limits=1, user_api="blas"):
-        if config.estimator == "ridge":
-            fit = fit_design(design, shift_grid(config.max_shift),
-                             RidgeParams.from_config(config, model))
-            return estimate_of(fit, fit.n_pairs, config.seed)
-        est = make_estimator(config.estimator, **config.estimator_params())
-        est.fit(design, config.max_shift)
+    if config.estimator == "ridge":
+        fit = fit_design(design, shift_grid(config.max_shift),
+                         RidgeParams.from_config(config, model))
+        return estimate_of(fit, fit.n_pairs, config.seed)
+    est = make_estimator(config.estimator, **config.estimator_params())
+    est.fit(design, config.max_shift)
     n_pairs = int((design.pair_mask(0) & design.motion_mask(config.motion_percentile)).sum())
     return estimate_of(est, n_pairs, config.seed)
 
@@ -301,7 +299,7 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
             if g.kind == GRIPPER and cfg.estimator == "ridge":
                 reports.append(_audit_conditioned(sub, gcfg))
             else:
-                reports.append(audit(sub, config=gcfg))
+                reports.append(_audit(sub, gcfg))
         except CorpusError as err:
             reports.append(_abstained(corpus, gcfg, f"channel {g.name}: {err}"))
     channels = tuple({"name": g.name, "action_dims": list(g.action_dims),
@@ -345,8 +343,7 @@ def _conditioned_estimate(corpus: Corpus, cfg: AuditConfig) -> Estimate | None:
     est = ConditionedEstimator(alpha=cfg.gripper_alpha, delta=cfg.gripper_huber_delta,
                                train_frac=cfg.train_frac, seed=cfg.seed,
                                n_splits=cfg.n_splits)
-    with threadpool_limits(limits=1, user_api="blas"):
-        est.fit(build_design(corpus), cfg.max_shift)
+    est.fit(build_design(corpus), cfg.max_shift)
     why = ("gripper channel: state-conditioned model (the command interacting with the "
            "gripper state and its previous change)")
     return estimate_of(est, est.n_informative_, cfg.seed)._replace(
@@ -385,7 +382,7 @@ def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     alone, and group the confident ones around the shift they show most confidently (summed
     confidence; the main group, the top level) apart from the rest."""
     whole_corpus = dataclasses.replace(corpus, meta={**corpus.meta, "group": "all"})
-    whole = audit(whole_corpus, config=cfg)
+    whole = _audit(whole_corpus, cfg)
     if whole.confidence >= cfg.tau:
         return dataclasses.replace(whole, extras={**whole.extras,
                                                   "input_meta": dict(corpus.meta)})
@@ -453,6 +450,14 @@ def audit(corpus: Corpus, config: AuditConfig | None = None, **settings: Any) ->
                           f"{type(corpus).__name__}")
     cfg = (AuditConfig.from_mapping(overrides, base=config) if overrides
            else (config or AuditConfig()))
+    # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _audit(corpus, cfg)
+
+
+def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
+    """`audit` with its configuration checked (each channel, the echo-free corpus and the
+    dimension groups are audited through here as well)."""
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
@@ -521,7 +526,7 @@ def _audit_echoed(corpus: Corpus, cfg: AuditConfig, echoes: Sequence[Echo]) -> A
     if rest is None:
         rep = _abstained(corpus, cfg, only_echoes_reason(echoes))
     else:
-        rep = audit(rest, config=cfg)
+        rep = _audit(rest, cfg)
         rep = dataclasses.replace(rep, reasons=(*rep.reasons, echo_note(echoes)))
     extras = {**rep.extras, "echo": echo_entries(echoes)}
     if corpus.meta:
