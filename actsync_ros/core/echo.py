@@ -109,27 +109,38 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     st = _stacked(corpus)
     abs_a = np.vstack([np.abs(st.a), np.zeros((1, st.a.shape[1]))])
     small = abs_a.max(axis=0) <= 1.0    # columns whose scale is 1 whatever the rows
+    # the screened rows of every lag's aligned pairs, found without laying out the others,
+    # then compared in one pass
+    plan: list[tuple[int, NDArray[np.float64], tuple[NDArray[np.int64], ...] | None]] = []
+    idx_s, idx_a, scales = [], [], []
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
         lo = max(0, lag)
         n = np.maximum(np.minimum(st.s_len, st.a_len + lag) - lo, 0)
         total = int(n.sum())
         if total == 0:
             continue
-        aligned: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
+        aligned: tuple[NDArray[np.int64], ...] | None = None
         if small.all():
             scale = np.ones(st.a.shape[1])
         else:
             aligned = _aligned(st, lag)
             scale = np.maximum(_largest(abs_a, aligned[1]), 1.0)
-        # the screened rows of the aligned pairs, found without laying out the others
         rows = np.unique(np.linspace(0, total - 1, min(total, _SCREEN)).astype(np.int64))
         cum = np.cumsum(n)
         ep = np.searchsorted(cum, rows, side="right")
         within = rows - (cum[ep] - n[ep])
-        screen = _close(st.s[st.s_start[ep] + lo + within][:, :, None],
-                        st.a[st.a_start[ep] + (lo - lag) + within][:, None, :],
-                        scale[None, None, :])
-        for j, i in zip(*np.nonzero(screen.mean(axis=0) >= ECHO_SHARE / 2)):
+        idx_s.append(st.s_start[ep] + lo + within)
+        idx_a.append(st.a_start[ep] + (lo - lag) + within)
+        scales.append(np.broadcast_to(scale, (len(rows), len(scale))))
+        plan.append((lag, scale, aligned))
+    if not plan:
+        return ()
+    sizes = np.array([len(x) for x in idx_s])
+    close = _close(st.s[np.concatenate(idx_s)][:, :, None],
+                   st.a[np.concatenate(idx_a)][:, None, :], np.concatenate(scales)[:, None, :])
+    shares = np.add.reduceat(close, np.cumsum(sizes) - sizes, axis=0) / sizes[:, None, None]
+    for (lag, scale, aligned), share_at in zip(plan, shares):
+        for j, i in zip(*np.nonzero(share_at >= ECHO_SHARE / 2)):
             if aligned is None:
                 aligned = _aligned(st, lag)
             rs, ra = aligned
