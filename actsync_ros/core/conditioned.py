@@ -228,17 +228,17 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
         step = max(1, _CACHE // max(1, len(va) * c * dy))
         for j0 in range(0, S, step):      # a few shifts at a time: temporaries stay cached
             sl = slice(j0, min(j0 + step, S))
-            B = sl.stop - sl.start
+            nb = sl.stop - sl.start
             # Z_t W_i for every held-out row, shift of the block and command block
-            ZW = (Zv @ Wz[:, sl.start * c * dy:sl.stop * c * dy]).reshape(len(va), B, c, dy)
+            ZW = (Zv @ Wz[:, sl.start * c * dy:sl.stop * c * dy]).reshape(len(va), nb, c, dy)
             r = shifts[sl][None, :]
-            ok = (lt[:, None] + r >= 0) & (lt[:, None] + r < ln[:, None])    # Nv x B
-            ar = a[np.where(ok, va[:, None] + r, va[:, None])]              # Nv x B x da
+            ok = (lt[:, None] + r >= 0) & (lt[:, None] + r < ln[:, None])    # Nv x nb
+            ar = a[np.where(ok, va[:, None] + r, va[:, None])]              # Nv x nb x da
             pred = ZW[:, :, 0] + off[sl][None]
             for i in range(1, c):
                 pred += ar[:, :, i - 1:i] * ZW[:, :, i]
             pred -= yv[:, None, :]
-            h = _huber_rows_inplace(pred, delta)                            # Nv x B
+            h = _huber_rows_inplace(pred, delta)                            # Nv x nb
             h[~ok] = 0.0
             nv = ok.sum(axis=0)
             done = fitted[sl] & (nv > 0)

@@ -749,7 +749,7 @@ def _score_split(run: RunShards, spec: FitSpec, train_eps: list[BoolArray], alph
     a_mu, a_sd = merge_all([x[0] for x in tm]).scale()
     s_mu = s_sd = None
     if spec.state_covariate:
-        s_mu, s_sd = merge_all([x[1] for x in tm]).scale()  # type: ignore[arg-type]
+        s_mu, s_sd = merge_all([x[1] for x in tm]).scale()
     y_mu, y_sd = merge_all([x[2] for x in tm]).scale()
     counts = np.sum([x[3] for x in tm], axis=0)
     n_pairs, n_tr, n_va, n_tr0, n_va0 = (int(c) for c in counts)
