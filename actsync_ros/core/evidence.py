@@ -138,14 +138,14 @@ def _resample_weights(held_out: NDArray[np.bool_], n: int, seed: int | None) -> 
     from .design import make_rng
 
     idx = np.flatnonzero(held_out)
-    w = np.zeros((n, len(held_out)))
+    E = len(held_out)
     if idx.size == 0:
-        return w
+        return np.zeros((n, E))
     rng = make_rng(seed, 7919)
     draws = rng.integers(0, idx.size, size=(n, idx.size))
-    for b in range(n):
-        w[b] = np.bincount(idx[draws[b]], minlength=len(held_out))
-    return w
+    # every resample's counts in one pass: resample b counts episode e in cell b * E + e
+    cells = (np.arange(n)[:, None] * E + idx[draws]).ravel()
+    return np.bincount(cells, minlength=n * E).reshape(n, E).astype(np.float64)
 
 
 def _resampled_picks(shifts: IntArray, curves: FloatArray) -> IntArray:
