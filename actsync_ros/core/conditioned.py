@@ -47,8 +47,9 @@ MAX_FEATURES = 600
 def _standardise(x: FloatArray, rows: NDArray[np.bool_]) -> FloatArray:
     if not rows.any():
         return np.zeros_like(x)
-    mu = x[rows].mean(axis=0)
-    sd = x[rows].std(axis=0)
+    xr = x[rows]
+    mu = xr.mean(axis=0)
+    sd = xr.std(axis=0)
     out: FloatArray = (x - mu) / np.where(sd > 1e-12, sd, 1.0)
     return out
 
