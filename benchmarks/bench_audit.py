@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import statistics
 import sys
@@ -70,6 +71,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/bench_audit.json"))
     args = ap.parse_args()
 
+    load0 = os.getloadavg()   # the machine's load (shared machines): beside the timings
     clean = synthetic_corpus(200, seed=42, min_len=100, max_len=200)
     corpus = label_shift(clean, 4)
     cfg = AuditConfig(max_shift=10)
@@ -94,6 +96,8 @@ def main() -> int:
         "command": "python benchmarks/bench_audit.py",
         "audited": "default channels (arm ridge, gripper state-conditioned)",
         "machine": f"{platform.machine()} {platform.python_version()}",
+        "loadavg_at_end": [round(x, 2) for x in os.getloadavg()],
+        "loadavg_at_start": [round(x, 2) for x in load0],
         "n_episodes": corpus.n_episodes, "n_samples": corpus.n_samples, "max_shift": 10,
         "audit_median_s": round(med_fast, 5), "audit_runs": args.repeats,
         "reference_median_s": round(med_ref, 4), "reference_runs": args.reference_repeats,
