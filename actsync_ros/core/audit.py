@@ -465,12 +465,11 @@ def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
-    echoes = find_echoes(corpus, cfg.max_shift)
+    echoes = find_echoes(corpus, cfg.max_shift)   # validates the corpus (Corpus.validate)
     if echoes:
         return _audit_echoed(corpus, cfg, echoes)
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)
-    corpus.validate(cfg.max_shift)
     shortest = min((e.n_deltas for e in corpus.episodes), default=0)
     est, cfg, searched = search(cfg, corpus.period_s, shortest,
                                 lambda c: estimate(corpus, c))
