@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .action_models import (ACTION_MODELS, ActionGroup, action_groups, expected_frames,
                             group_corpus, group_state_keys, resolve_max_shift,
@@ -451,8 +452,15 @@ def audit(corpus: Corpus, config: AuditConfig | None = None, **settings: Any) ->
     cfg = (AuditConfig.from_mapping(overrides, base=config) if overrides
            else (config or AuditConfig()))
     # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas().limit(limits=1, user_api="blas"):
         return _audit(corpus, cfg)
+
+
+@functools.lru_cache(maxsize=1)
+def _blas() -> ThreadpoolController:
+    """The process's BLAS libraries, found once (looking them up takes milliseconds, a
+    good part of a small audit)."""
+    return ThreadpoolController()
 
 
 def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
