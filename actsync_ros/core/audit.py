@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .action_models import (ACTION_MODELS, ActionGroup, action_groups, expected_frames,
                             group_corpus, group_state_keys, resolve_max_shift,
@@ -16,17 +17,18 @@ from .channels import GRIPPER
 from .conditioned import ConditionedEstimator
 from .config import AuditConfig
 from .corpus import Corpus
-from .design import build_design
+from .design import ShiftDesign, build_design, shift_grid
 from .echo import Echo, echo_entries, echo_note, find_echoes, in_channel, only_echoes_reason
 from .echo import without_echoes
 from .errors import ConfigError, CorpusError
-from .estimators import make_estimator
+from .estimators import RidgeHuberEstimator, ShiftEstimator, make_estimator
 from .evidence import EpisodeLosses, Subframe, episode_costs, pick_counts, subframe, vertex
 from .finegrid import fine_column, fine_fits, fine_width
 from .pseudo import pseudo_episodes
 from .report import AuditReport, Decision, SessionEstimate, ShiftScore
 from .search import Search, peak, peak_confidence, select_shift, widen_steps
 from .segments import MIN_RUN, Run, best_split, find_runs
+from .stats import RidgeFit, RidgeParams, fit_design
 
 __all__ = ["audit", "estimate", "Estimate", "decide", "estimate_of", "on_edge", "search"]
 
@@ -103,38 +105,37 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
         action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
 
 
-def _fit(design: Any, config: AuditConfig, model: str) -> Estimate:
-    params = config.estimator_params()
-    if model == "target":
-        params["action_model"] = "target"
+def _fit(design: ShiftDesign, config: AuditConfig, model: str) -> Estimate:
+    """Every shift scored under one action model: the ridge fit (`core/stats.py`) or a
+    baseline estimator."""
     if config.estimator == "ridge":
-        params["per_episode"] = True
-    est = make_estimator(config.estimator, **params)
-    # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
-    with threadpool_limits(limits=1, user_api="blas"):
-        est.fit(design, config.max_shift)
+        fit = fit_design(design, shift_grid(config.max_shift),
+                         RidgeParams.from_config(config, model))
+        return estimate_of(fit, fit.n_pairs, config.seed)
+    est = make_estimator(config.estimator, **config.estimator_params())
+    est.fit(design, config.max_shift)
     n_pairs = int((design.pair_mask(0) & design.motion_mask(config.motion_percentile)).sum())
     return estimate_of(est, n_pairs, config.seed)
 
 
-def estimate_of(est: Any, n_pairs: int, seed: int | None) -> Estimate:
-    """The `Estimate` of a fitted estimator (``shifts_``, ``scores_``, ``baseline_``; the ridge
-    fit's ``components_``, ``component_baselines_`` and ``episode_losses_`` when it has them):
-    the pick, both confidences (`core/search.py`) and the coupling."""
+def estimate_of(est: RidgeFit | ShiftEstimator | ConditionedEstimator, n_pairs: int,
+                seed: int | None) -> Estimate:
+    """The `Estimate` of a fit: the pick, both confidences (`core/search.py`) and the
+    coupling (the ridge fit's own, `RidgeFit.coupling_at`; else the gain of the best score
+    over the estimator's ``baseline_``). The ridge fit's per-episode evidence gives the
+    gate's confidence and the peak around the pick."""
     sel = select_shift(est.shifts_, est.scores_)
     if sel is None:
         return Estimate(est.shifts_, est.scores_, 0, 0.0, None, n_pairs)
     coupling = explained = None
-    comps = getattr(est, "components_", None)
-    if comps is not None:  # several models: the best coupling any of them shows at the estimate
-        j = int(np.flatnonzero(est.shifts_ == sel.shift)[0])
-        gains = [float(1.0 - c[j] / b) if np.isfinite(c[j]) and np.isfinite(b) and b > 0
-                 else None for c, b in zip(comps, est.component_baselines_)]
-        coupling = max((g for g in gains if g is not None), default=None)
-        explained = gains[0] if gains else None
+    evidence: EpisodeLosses | None = None
+    if isinstance(est, RidgeHuberEstimator):
+        est = est.fit_
+    if isinstance(est, RidgeFit):  # several models: the best coupling any shows at the pick
+        coupling, explained = est.coupling_at(sel.shift), est.explained_at(sel.shift)
+        evidence = est.episode_losses_
     elif est.baseline_ is not None and np.isfinite(est.baseline_) and est.baseline_ > 0:
         coupling = float(1.0 - sel.best / est.baseline_)
-    evidence = getattr(est, "episode_losses_", None)
     confidence, lo, hi = sel.confidence, sel.shift, sel.shift
     if evidence is not None:
         picked = pick_counts(est.shifts_, evidence, seed=seed)
@@ -299,7 +300,7 @@ def _audit_groups(corpus: Corpus, cfg: AuditConfig, groups: list[ActionGroup]
             if g.kind == GRIPPER and cfg.estimator == "ridge":
                 reports.append(_audit_conditioned(sub, gcfg))
             else:
-                reports.append(audit(sub, config=gcfg))
+                reports.append(_audit(sub, gcfg))
         except CorpusError as err:
             reports.append(_abstained(corpus, gcfg, f"channel {g.name}: {err}"))
     channels = tuple({"name": g.name, "action_dims": list(g.action_dims),
@@ -343,8 +344,7 @@ def _conditioned_estimate(corpus: Corpus, cfg: AuditConfig) -> Estimate | None:
     est = ConditionedEstimator(alpha=cfg.gripper_alpha, delta=cfg.gripper_huber_delta,
                                train_frac=cfg.train_frac, seed=cfg.seed,
                                n_splits=cfg.n_splits)
-    with threadpool_limits(limits=1, user_api="blas"):
-        est.fit(build_design(corpus), cfg.max_shift)
+    est.fit(build_design(corpus), cfg.max_shift)
     why = ("gripper channel: state-conditioned model (the command interacting with the "
            "gripper state and its previous change)")
     return estimate_of(est, est.n_informative_, cfg.seed)._replace(
@@ -383,7 +383,7 @@ def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     alone, and group the confident ones around the shift they show most confidently (summed
     confidence; the main group, the top level) apart from the rest."""
     whole_corpus = dataclasses.replace(corpus, meta={**corpus.meta, "group": "all"})
-    whole = audit(whole_corpus, config=cfg)
+    whole = _audit(whole_corpus, cfg)
     if whole.confidence >= cfg.tau:
         return dataclasses.replace(whole, extras={**whole.extras,
                                                   "input_meta": dict(corpus.meta)})
@@ -416,23 +416,12 @@ def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     return dataclasses.replace(rep, reasons=(*rep.reasons, note))
 
 
-def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = None,
-          tau: float | None = None, seed: int | None = None,
-          config: AuditConfig | None = None, *,
-          action_model: str | None = None, max_shift_s: float | None = None,
-          expected_shift: int | None = None, expected_shift_s: float | None = None,
-          alpha: float | None = None, huber_delta: float | None = None,
-          motion_percentile: float | None = None, train_frac: float | None = None,
-          n_splits: int | None = None, action_lags: int | None = None,
-          state_covariate: bool | None = None, velocity_covariate: bool | None = None,
-          ensemble: bool | None = None, abstain_confidence: float | None = None,
-          min_episodes: int | None = None, min_pairs: int | None = None,
-          min_coupling: float | None = None, low_data_episodes: int | None = None,
-          repair_min_episodes: int | None = None, **settings: Any) -> AuditReport:
+def audit(corpus: Corpus, config: AuditConfig | None = None, **settings: Any) -> AuditReport:
     """Audit a corpus: search the repair shift, per corpus and per session, and decide.
 
-    Every keyword left at None takes its value from ``config`` (default ``AuditConfig()``,
-    the values of ``config/audit.yaml``); a given one overrides it:
+    ``settings`` are `AuditConfig` fields by name; each overrides ``config`` (default
+    ``AuditConfig()``, the values of ``config/audit.yaml``) and is checked by the config's
+    own rules (`AuditConfig.from_mapping`); one given as None is left as configured:
 
     - ``max_shift`` (10): search repair shifts -K..K frames; ``max_shift_s`` (0.5 s) sets the
       range in seconds when the period is known, and an explicit ``max_shift`` overrides it.
@@ -449,26 +438,12 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     - the decision ladder: ``min_episodes`` (2), ``min_pairs`` (50), ``min_coupling`` (0.05),
       ``low_data_episodes`` (20), ``repair_min_episodes`` (100).
 
-    Further `AuditConfig` fields may be given by name. Raises `ConfigError` for an unknown
+    Every other `AuditConfig` field may be given too. Raises `ConfigError` for an unknown
     setting or a value of the wrong type or range, `CorpusError` for a corpus the search
     cannot use (NaN/inf values, episodes no longer than the shift range, inconsistent
     shapes). Does no file I/O and no printing.
     """
-    given = {"max_shift": max_shift, "estimator": estimator, "tau": tau, "seed": seed,
-             "action_model": action_model, "max_shift_s": max_shift_s,
-             "expected_shift": expected_shift, "expected_shift_s": expected_shift_s,
-             "alpha": alpha, "huber_delta": huber_delta,
-             "motion_percentile": motion_percentile, "train_frac": train_frac,
-             "n_splits": n_splits, "action_lags": action_lags,
-             "state_covariate": state_covariate, "velocity_covariate": velocity_covariate,
-             "ensemble": ensemble, "abstain_confidence": abstain_confidence,
-             "min_episodes": min_episodes, "min_pairs": min_pairs,
-             "min_coupling": min_coupling, "low_data_episodes": low_data_episodes,
-             "repair_min_episodes": repair_min_episodes}
-    overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
-    overrides.update(settings)
-    if "max_shift" in overrides and "max_shift_s" not in overrides:
-        overrides["max_shift_s"] = None  # an explicit range in frames wins over seconds
+    overrides = {k: v for k, v in settings.items() if v is not None}
     if config is not None and not isinstance(config, AuditConfig):
         raise ConfigError(f"config expects an AuditConfig, got {type(config).__name__}")
     if not isinstance(corpus, Corpus):
@@ -476,6 +451,21 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
                           f"{type(corpus).__name__}")
     cfg = (AuditConfig.from_mapping(overrides, base=config) if overrides
            else (config or AuditConfig()))
+    # The per-shift systems are tiny (d x d): BLAS threads only add contention there.
+    with _blas().limit(limits=1, user_api="blas"):
+        return _audit(corpus, cfg)
+
+
+@functools.lru_cache(maxsize=1)
+def _blas() -> ThreadpoolController:
+    """The process's BLAS libraries, found once (looking them up takes milliseconds, a
+    good part of a small audit)."""
+    return ThreadpoolController()
+
+
+def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
+    """`audit` with its configuration checked (each channel, the echo-free corpus and the
+    dimension groups are audited through here as well)."""
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
@@ -483,12 +473,11 @@ def audit(corpus: Corpus, max_shift: int | None = None, estimator: str | None = 
     groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
-    echoes = find_echoes(corpus, cfg.max_shift)
+    echoes = find_echoes(corpus, cfg.max_shift)   # validates the corpus (Corpus.validate)
     if echoes:
         return _audit_echoed(corpus, cfg, echoes)
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)
-    corpus.validate(cfg.max_shift)
     shortest = min((e.n_deltas for e in corpus.episodes), default=0)
     est, cfg, searched = search(cfg, corpus.period_s, shortest,
                                 lambda c: estimate(corpus, c))
@@ -544,7 +533,7 @@ def _audit_echoed(corpus: Corpus, cfg: AuditConfig, echoes: Sequence[Echo]) -> A
     if rest is None:
         rep = _abstained(corpus, cfg, only_echoes_reason(echoes))
     else:
-        rep = audit(rest, config=cfg)
+        rep = _audit(rest, cfg)
         rep = dataclasses.replace(rep, reasons=(*rep.reasons, echo_note(echoes)))
     extras = {**rep.extras, "echo": echo_entries(echoes)}
     if corpus.meta:

@@ -32,11 +32,13 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .estimators import check_fit_params, huber
+from .stats import _huber_rows_inplace, check_fit_params, mean_huber as huber
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 
 FloatArray = NDArray[np.float64]
+#: held-out predictions of this many numbers are made at a time (a cache-sized block)
+_CACHE = 1 << 16
 #: above this many features the state polynomial drops to degree 1 (a wide state would make
 #: the quadratic terms outnumber the steps)
 MAX_FEATURES = 600
@@ -45,8 +47,9 @@ MAX_FEATURES = 600
 def _standardise(x: FloatArray, rows: NDArray[np.bool_]) -> FloatArray:
     if not rows.any():
         return np.zeros_like(x)
-    mu = x[rows].mean(axis=0)
-    sd = x[rows].std(axis=0)
+    xr = x[rows]
+    mu = xr.mean(axis=0)
+    sd = xr.std(axis=0)
     out: FloatArray = (x - mu) / np.where(sd > 1e-12, sd, 1.0)
     return out
 
@@ -148,28 +151,115 @@ class ConditionedEstimator:
         s = _standardise(design.states, fit_rows)
         a = _standardise(design.actions, train)
         Z = _poly(np.concatenate([s, v], axis=1), degree)
-        scores = np.full(len(shifts), np.nan)
-        for j, r in enumerate(shifts):
-            ok = usable & (design.local_t + r >= 0) & (design.local_t + r < design.ep_len)
-            rows = np.flatnonzero(ok)
-            A = np.concatenate([np.ones((len(rows), 1)), a[rows + int(r)]], axis=1)
-            X = (A[:, :, None] * Z[rows][:, None, :]).reshape(len(rows), -1)
-            scores[j] = self._held_out(X, y[rows], train[rows])
-        rows0 = np.flatnonzero(usable)
-        base = self._held_out(Z[rows0], y[rows0], train[rows0])
-        return scores, base
+        return _scores_from_moments(Z, y, a, design, shifts, usable, train,
+                                    float(self.alpha), float(self.delta))
 
-    def _held_out(self, X: FloatArray, Y: FloatArray, train: NDArray[np.bool_]) -> float:
-        """Ridge on the training rows, mean Huber loss on the others (NaN if either side is
-        too small)."""
-        Xt, Yt = X[train], Y[train]
-        if len(Xt) < 3 or not (~train).any():
-            return float("nan")
-        xm, ym = Xt.mean(axis=0), Yt.mean(axis=0)
-        Xc = Xt - xm
-        # (the constant feature is a zero column once centred: a tiny floor keeps G regular)
-        lam = max(float(self.alpha), 1e-9) * len(Xt)
-        G = Xc.T @ Xc + lam * np.eye(X.shape[1])
-        W = np.linalg.solve(G, Xc.T @ (Yt - ym))
-        pred = (X[~train] - xm) @ W + ym
-        return huber(Y[~train] - pred, float(self.delta))
+
+def _command_block(a: FloatArray, rows: NDArray[np.int64], Z: FloatArray) -> FloatArray:
+    """The features [1, a_rows] x Z_rows of the given rows (n x (1 + da) * nz)."""
+    P = np.concatenate([np.ones((len(rows), 1)), a[rows]], axis=1)
+    out: FloatArray = (P[:, :, None] * Z[:, None, :]).reshape(len(rows), -1)
+    return out
+
+
+def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: ShiftDesign,
+                         shifts: NDArray[np.int64], usable: NDArray[np.bool_],
+                         train: NDArray[np.bool_], alpha: float, delta: float
+                         ) -> tuple[FloatArray, float]:
+    """Every shift's held-out score, and the command-blind baseline's, from the training
+    rows' moments: ridge on the centred features X_t = [1, a_{t+r}] x Z_t, then the mean
+    Huber loss of the held-out rows (what fitting each shift on its own rows gives).
+
+    The moments of a shift are those of shift 0 corrected on the few rows whose features
+    differ: rows whose shifted command leaves the episode, or differs from the unshifted
+    one (a gripper command holds still between its changes). Held-out predictions are
+    Z_t W_0 + sum_i a_{t+r,i} Z_t W_i, with Z W computed once for every shift."""
+    S, nz, dy = len(shifts), Z.shape[1], y.shape[1]
+    c = 1 + a.shape[1]
+    p = c * nz
+    lam_floor = max(alpha, 1e-9)
+    fit_rows = usable & train
+    tr = np.flatnonzero(fit_rows)
+    va = np.flatnonzero(usable & ~train)
+    X0 = _command_block(a, tr, Z[tr])                    # every training row, shift 0
+    Yt = y[tr]
+    S2_0, S1_0, SY_0 = X0.T @ X0, X0.sum(axis=0), X0.T @ Yt
+    ys_0 = Yt.sum(axis=0)
+    local_tr, len_tr = design.local_t[tr], design.ep_len[tr]
+    W = np.zeros((S, p, dy))
+    G = np.zeros((S, p, p))
+    B = np.zeros((S, p, dy))
+    xm = np.zeros((S, p))
+    ym = np.zeros((S, dy))
+    fitted = np.zeros(S, dtype=bool)
+    for j, r in enumerate(shifts):
+        r = int(r)
+        ok = (local_tr + r >= 0) & (local_tr + r < len_tr)
+        src = np.where(ok, tr + r, tr)
+        moved = ~ok | np.any(a[src] != a[tr], axis=1)
+        n = int(ok.sum())
+        if n < 3:
+            continue
+        d = np.flatnonzero(moved)
+        if 2 * len(d) > len(tr):          # most rows differ: the valid rows directly
+            keep = tr[ok]
+            Xr = _command_block(a, keep + r, Z[keep])
+            S2, S1, SY = Xr.T @ Xr, Xr.sum(axis=0), Xr.T @ y[keep]
+            ys = y[keep].sum(axis=0)
+        else:
+            Xd = X0[d]
+            S2, S1, SY = S2_0 - Xd.T @ Xd, S1_0 - Xd.sum(axis=0), SY_0 - Xd.T @ Yt[d]
+            ys = ys_0 - Yt[d[~ok[d]]].sum(axis=0)
+            back = d[ok[d]]
+            if len(back):
+                Xb = _command_block(a, tr[back] + r, Z[tr[back]])
+                S2 = S2 + Xb.T @ Xb
+                S1 = S1 + Xb.sum(axis=0)
+                SY = SY + Xb.T @ Yt[back]
+        G[j], B[j], xm[j], ym[j] = _centred(S2, S1, SY, ys, n, lam_floor * n)
+        fitted[j] = True
+    if fitted.any():
+        W[fitted] = np.linalg.solve(G[fitted], B[fitted])
+    scores = np.full(S, np.nan)
+    if len(va):
+        Zv, yv = Z[va], y[va]
+        lt, ln = design.local_t[va], design.ep_len[va]
+        off = ym - np.einsum("sp,spy->sy", xm, W)                    # ym - xm W per shift
+        Wz = W.reshape(S, c, nz, dy).transpose(2, 0, 1, 3).reshape(nz, S * c * dy)
+        step = max(1, _CACHE // max(1, len(va) * c * dy))
+        for j0 in range(0, S, step):      # a few shifts at a time: temporaries stay cached
+            sl = slice(j0, min(j0 + step, S))
+            nb = sl.stop - sl.start
+            # Z_t W_i for every held-out row, shift of the block and command block
+            ZW = (Zv @ Wz[:, sl.start * c * dy:sl.stop * c * dy]).reshape(len(va), nb, c, dy)
+            r = shifts[sl][None, :]
+            ok = (lt[:, None] + r >= 0) & (lt[:, None] + r < ln[:, None])    # Nv x nb
+            ar = a[np.where(ok, va[:, None] + r, va[:, None])]              # Nv x nb x da
+            pred = ZW[:, :, 0] + off[sl][None]
+            for i in range(1, c):
+                pred += ar[:, :, i - 1:i] * ZW[:, :, i]
+            pred -= yv[:, None, :]
+            h = _huber_rows_inplace(pred, delta)                            # Nv x nb
+            h[~ok] = 0.0
+            nv = ok.sum(axis=0)
+            done = fitted[sl] & (nv > 0)
+            scores[sl][done] = h.sum(axis=0)[done] / (nv[done] * dy)
+    # the command-blind baseline: the Z block of the shift-0 moments, every usable row
+    base = float("nan")
+    if len(tr) >= 3 and len(va):
+        Gb, Bb, xb, yb = _centred(S2_0[:nz, :nz], S1_0[:nz], SY_0[:nz], ys_0, len(tr),
+                                  lam_floor * len(tr))
+        Wb = np.linalg.solve(Gb, Bb)
+        base = huber(y[va] - ((Z[va] - xb) @ Wb + yb), delta)
+    return scores, base
+
+
+def _centred(S2: FloatArray, S1: FloatArray, SY: FloatArray, ys: FloatArray, n: int,
+             lam: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The ridge system of centred features from uncentred moments (sum x x^T, sum x,
+    sum x y^T, sum y over n rows): G (with the penalty), the right-hand side, and the
+    feature and target means."""
+    xm, ym = S1 / n, ys / n
+    G = S2 - n * np.outer(xm, xm)
+    G[np.diag_indices_from(G)] += lam
+    return G, SY - n * np.outer(xm, ym), xm, ym
