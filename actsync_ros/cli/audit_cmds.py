@@ -8,7 +8,8 @@ from pathlib import Path
 from ..core.report import with_engine
 from .common import (add_audit_options, add_engine_options, add_input_options,
                      add_overwrite_option, audit_config, baseline_refusal, check_paths,
-                     engine_options, info, load_inputs, reader_settings, refusal, write_json)
+                     engine_options, info, load_inputs, reader_settings, refusal,
+                     stream_plan, write_json)
 from .gate import add_gate_options, finish, gate_options
 
 __all__ = ["register"]
@@ -22,7 +23,13 @@ def cmd_audit(args: argparse.Namespace) -> int:
     check_paths(args, args.inputs, writes=[args.json, args.html, summary])
     cfg = audit_config(args)
     opts = engine_options(args)
-    if (opts.engine, opts.workers, opts.cache_dir, opts.skip_bad) == ("local", 1, None, False):
+    stream = stream_plan(args, opts)
+    if stream is not None:  # one input larger than memory: part by part (docs/scale.md)
+        from ..engine.stream import audit_stream
+
+        report, engine, episodes = audit_stream(stream, cfg, opts.workers,
+                                                per_episode=args.per_episode)
+    elif (opts.engine, opts.workers, opts.cache_dir, opts.skip_bad) == ("local", 1, None, False):
         from ..core import audit
         from ..engine import engine_summary
 

@@ -13,7 +13,7 @@ from ..core.errors import ConfigError
 __all__ = ["add_audit_options", "add_input_options", "audit_config", "load_inputs",
            "read_config_file", "refusal", "write_json", "info", "add_overwrite_option",
            "check_paths", "baseline_refusal", "DEFAULT_ESTIMATOR", "add_engine_options",
-           "engine_options", "reader_settings"]
+           "engine_options", "reader_settings", "stream_plan"]
 
 CONFIG_SECTIONS = ("audit", "bags")
 #: the one estimator whose confidence the decision ladder is calibrated for
@@ -89,6 +89,14 @@ def add_engine_options(p: argparse.ArgumentParser) -> None:
                         "report (input_meta.skipped); default: stop with exit 2")
     p.add_argument("--per-episode", action="store_true",
                    help="include one row per episode in the JSON report (id, session, steps)")
+    p.add_argument("--stream", choices=("auto", "on", "off"), default="auto",
+                   help="audit one LeRobot dataset or RoboMimic HDF5 file part by part, "
+                        "reading row groups (demos) again for each pass, so that memory "
+                        "does not grow with the corpus (auto, the default: when its state and "
+                        "action values exceed 256 MiB as float64)")
+    p.add_argument("--part-frames", type=int, default=None, metavar="N",
+                   help="with a streamed audit: frames per part (default 262144; memory "
+                        "grows with it)")
 
 
 def engine_options(args: argparse.Namespace) -> Any:
@@ -109,6 +117,44 @@ def engine_options(args: argparse.Namespace) -> Any:
                          ray_address=getattr(args, "ray_address", None),
                          cache_dir=getattr(args, "cache", None), cache_max_gb=gb,
                          skip_bad=bool(getattr(args, "skip_bad", False)))
+
+
+def stream_plan(args: argparse.Namespace, opts: Any) -> Any:
+    """The streamed read of ``actsync audit``'s input (`io.stream.open_stream`), or None when
+    the corpus is read into memory: ``--stream on``, or ``auto`` and a single LeRobot or
+    RoboMimic input larger than `io.stream.STREAM_BYTES`, with the local engine and no
+    cache."""
+    mode = getattr(args, "stream", "off")
+    if mode == "off":
+        return None
+    from ..io.formats import detect_format
+    from ..io.load import _input_path
+    from ..io.stream import (PART_FRAMES, STREAM_BYTES, STREAM_FORMATS, decoded_bytes,
+                             open_stream)
+
+    why = None
+    if len(args.inputs) != 1:
+        why = "a single input"
+    elif opts.engine != "local" or opts.cache_dir is not None:
+        why = "the local engine and no --cache"
+    path = _input_path(args.inputs[0]) if why is None else None
+    if path is not None and detect_format(path) not in STREAM_FORMATS:
+        why = "a LeRobot dataset or a RoboMimic HDF5 file"
+    if why is not None:
+        if mode == "on":
+            raise ConfigError(f"--stream on needs {why}; leave --stream out (auto) or pass "
+                              f"--stream off")
+        return None
+    if path is None:
+        return None
+    reader, smap = reader_settings(args)
+    settings = {"state_keys": reader["state_keys"], "action_key": reader["action_key"]}
+    frames = getattr(args, "part_frames", None)
+    if frames is not None and frames < 1:
+        raise ConfigError(f"--part-frames expects an integer >= 1, got {frames}")
+    if mode == "auto" and (decoded_bytes(path, settings) or 0) < STREAM_BYTES:
+        return None
+    return open_stream(path, settings, part_frames=frames or PART_FRAMES, session_map=smap)
 
 
 def reader_settings(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:

@@ -26,7 +26,7 @@ from .errors import ReaderError
 __all__ = ["DEFAULT_STATE_KEYS", "open_hdf5", "demo_names", "is_robomimic", "is_raw_robosuite",
            "read_robomimic", "robomimic_header", "MIN_STEPS", "period_from_env_args",
            "control_period", "member", "has_member", "members", "numeric_array", "read_attr",
-           "attr_text", "json_attr", "check_masks", "check_tree"]
+           "attr_text", "json_attr", "check_masks", "check_tree", "file_header"]
 
 DEFAULT_STATE_KEYS = ("robot0_eef_pos",)
 #: the fewest steps a demo may hold: one step has no state change after it
@@ -524,6 +524,25 @@ def robomimic_header(path: Path) -> tuple[str | None, tuple[str, ...]]:
         return env, tuple(members(obs, f"{where}: data/{name}/obs"))
 
 
+def file_header(f: h5py.File, where: str, state_keys: Sequence[str] | None
+                ) -> tuple[h5py.Group, list[str], float | None, tuple[str, ...]]:
+    """A RoboMimic file's ``data`` group, demo names, control period and state features
+    (the first demo's observations, checked)."""
+    data = _data_group(f, where, "RoboMimic dataset")
+    names = demo_names(data, f"{where}: data")
+    if not names:
+        raise ReaderError(f"{where}: 'data' holds no demo_N groups")
+    check_masks(f, names, where)
+    period = period_from_env_args(data, where)
+    first = member(data, names[0], "group", f"{where}: data")
+    if not has_member(first, "obs", f"{where}: data/{names[0]}"):
+        raise ReaderError(f"{where}: {names[0]} has no 'obs' group; a raw robosuite demo "
+                          f"needs forward kinematics (actsync convert it first)")
+    obs0 = member(first, "obs", "group", f"{where}: data/{names[0]}")
+    keys = _pick_state_keys(members(obs0, f"{where}: data/{names[0]}/obs"), state_keys, where)
+    return data, names, period, keys
+
+
 def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
                    session: str | None = None, optional: Sequence[str] = ()) -> Corpus:
     """Read a RoboMimic HDF5 file. The session of an episode is its ``session`` attribute when
@@ -536,19 +555,7 @@ def read_robomimic(path: Path, state_keys: Sequence[str] | None = None,
     path = Path(path)
     where = str(path)
     with open_hdf5(path) as f:
-        data = _data_group(f, where, "RoboMimic dataset")
-        names = demo_names(data, f"{where}: data")
-        if not names:
-            raise ReaderError(f"{where}: 'data' holds no demo_N groups")
-        check_masks(f, names, where)
-        period = period_from_env_args(data, where)
-        first = member(data, names[0], "group", f"{where}: data")
-        if not has_member(first, "obs", f"{where}: data/{names[0]}"):
-            raise ReaderError(f"{where}: {names[0]} has no 'obs' group; a raw robosuite demo "
-                              f"needs forward kinematics (actsync convert it first)")
-        obs0 = member(first, "obs", "group", f"{where}: data/{names[0]}")
-        keys = _pick_state_keys(members(obs0, f"{where}: data/{names[0]}/obs"), state_keys,
-                                where)
+        data, names, period, keys = file_header(f, where, state_keys)
         default_session = session or path.stem
         widths: dict[str, int] = {}
         extra = [k for k in dict.fromkeys(optional) if k not in keys]

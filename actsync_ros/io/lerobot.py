@@ -29,8 +29,8 @@ from ..core.corpus import Corpus, Episode
 from ..core.joints import match_joints
 from .errors import ReaderError
 
-__all__ = ["LeRobotInfo", "is_lerobot", "read_info", "read_lerobot", "episode_files",
-           "episode_list", "count_warnings", "template_warnings", "read_table",
+__all__ = ["LeRobotInfo", "Selection", "selection", "is_lerobot", "read_info", "read_lerobot",
+           "episode_files", "episode_list", "count_warnings", "template_warnings", "read_table",
            "column_matrix", "DEFAULT_STATE", "DEFAULT_ACTION", "VERSIONS"]
 
 DEFAULT_STATE = "observation.state"
@@ -343,6 +343,17 @@ def episode_files(info: LeRobotInfo, episodes: Sequence[tuple[int, int]]) -> lis
     if not isinstance(tmpl, str):
         tmpl = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
     chunks = max(_int(info.raw.get("chunks_size")) or 1000, 1)
+    root = info.root.resolve()
+    dirs: dict[Path, Path] = {}
+
+    def real(p: Path) -> Path:
+        """``p.resolve()``, resolving each directory once (hundreds of files per chunk)."""
+        if p.name in ("", ".", "..") or p.is_symlink():
+            return p.resolve()
+        if p.parent not in dirs:
+            dirs[p.parent] = p.parent.resolve()
+        return dirs[p.parent] / p.name
+
     out = []
     for e, _ in episodes:
         chunk = e // chunks
@@ -356,7 +367,7 @@ def episode_files(info: LeRobotInfo, episodes: Sequence[tuple[int, int]]) -> lis
                                   f"not a usable template ({err})") from err
         paths = [info.root / rel for rel in dict.fromkeys(rels)]
         p = next((q for q in paths if q.is_file()), paths[0])
-        if not p.resolve().is_relative_to(info.root.resolve()):
+        if not real(p).is_relative_to(root):
             raise ReaderError(f"{info.root / 'meta' / 'info.json'}: data_path {tmpl!r} leaves "
                               f"the dataset directory")
         out.append(p)
@@ -373,106 +384,153 @@ def _check_rows(m: NDArray[np.float64], path: Path, name: str, ep: int) -> None:
 def read_lerobot(root: Path, state_keys: Sequence[str] | None = None,
                  action_key: str | None = None, session: str | None = None) -> Corpus:
     """A LeRobot dataset directory as one corpus (one session, named by the directory)."""
-    pa = arrow()
-
     root = Path(root)
-    info = read_info(root)
-    s_specs = list(state_keys) if state_keys else [DEFAULT_STATE]
-    a_spec = action_key or DEFAULT_ACTION
-    sel_s = [_select(info, k) for k in s_specs]
-    a_key, a_dims, a_names = _select(info, a_spec)
-    s_cols = list(dict.fromkeys(k for k, _, _ in sel_s))
+    sel = selection(root, state_keys, action_key)
+    info = sel.info
     eps = episode_list(info)
     want = {e: n for e, n in eps}
     sess = session or root.resolve().name
-    state_names: list[str] | None = []
-    for _, _, names in sel_s:
-        state_names = None if names is None or state_names is None else state_names + names
-    columns = list(dict.fromkeys([*s_cols, a_key]))
-    widths = {k: info.width(k) for k in columns}
     episodes: list[Episode] = []
-
-    def make(ep: int, mats: Mapping[str, NDArray[np.float64]], path: Path) -> Episode:
-        for k, m in mats.items():
-            _check_rows(m, path, k, ep)
-        states = {spec: mats[k][:, dims] for spec, (k, dims, _) in zip(s_specs, sel_s)}
-        return Episode(states=states, actions=mats[a_key][:, a_dims],
-                       episode_id=f"episode_{ep:06d}", session=sess)
-
-    def selected(mats: Mapping[str, NDArray[np.float64]]
-                 ) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
-        """The selected state features and action dimensions of a whole file."""
-        def pick(m: NDArray[np.float64], dims: list[int]) -> NDArray[np.float64]:
-            # row-major, so that each episode's row slice is contiguous
-            return m if dims == list(range(m.shape[1])) else np.ascontiguousarray(m[:, dims])
-
-        return ({spec: pick(mats[k], dims) for spec, (k, dims, _) in zip(s_specs, sel_s)},
-                pick(mats[a_key], a_dims))
-
     if info.major == 2:
         for (ep, n), path in zip(eps, episode_files(info, eps)):
-            t = read_table(path, columns)
+            t = read_table(path, sel.columns)
             if t.num_rows != n:
                 raise ReaderError(f"{path}: {t.num_rows} rows, meta/episodes.jsonl says episode "
                                   f"{ep} has {n}")
-            episodes.append(make(ep, {k: column_matrix(t, k, widths[k], path)
-                                      for k in columns}, path))
+            episodes.append(sel.episode(ep, sel.matrices(t, path), path, sess))
     else:
         files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
         if not files:
             raise ReaderError(f"{root / 'data'}: no chunk-*/file-*.parquet data files")
         seen: dict[int, Episode] = {}
         for path in files:
-            t = read_table(path, [*columns, "episode_index"])
-            col = t.column("episode_index")
-            if not pa.types.is_integer(col.type) or col.null_count:
-                raise ReaderError(f"{path}: column 'episode_index' must hold integers without "
-                                  f"nulls, got {col.type}")
-            idx = np.asarray(col.to_numpy(), dtype=np.int64)
-            mats = {k: column_matrix(t, k, widths[k], path) for k in columns}
-            if len(idx) and (np.diff(idx) < 0).any():
-                order = np.argsort(idx, kind="stable")
-                idx = idx[order]
-                mats = {k: v[order] for k, v in mats.items()}
-            starts = (np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]]) if len(idx)
-                      else np.zeros(0, dtype=np.int64))
-            bounds = [*map(int, starts), len(idx)]
-            # Finiteness and the dimension selection once per file; each episode is then a
-            # row slice (the per-episode check only runs when the file has a bad row).
-            clean = all(bool(np.isfinite(v).all()) for v in mats.values())
-            f_states, f_actions = selected(mats)
-            for a, b in zip(bounds[:-1], bounds[1:]):
-                ep = int(idx[a])
-                if ep not in want:
-                    raise ReaderError(f"{path}: episode_index {ep} is not listed in "
-                                      f"meta/episodes")
+            t = read_table(path, [*sel.columns, "episode_index"])
+            for ep, e in sel.split(t, path, want, sess):
                 if ep in seen:
                     raise ReaderError(f"{path}: episode {ep} is split across data files")
-                if b - a != want[ep]:
-                    raise ReaderError(f"{path}: episode {ep} has {b - a} rows, meta/episodes "
-                                      f"says {want[ep]}")
-                if not clean:
-                    seen[ep] = make(ep, {k: v[a:b] for k, v in mats.items()}, path)
-                    continue
-                seen[ep] = Episode(states={s: v[a:b] for s, v in f_states.items()},
-                                   actions=f_actions[a:b], episode_id=f"episode_{ep:06d}",
-                                   session=sess)
+                seen[ep] = e
         missing = [e for e, _ in eps if e not in seen]
         if missing:
             raise ReaderError(f"{root / 'data'}: no rows for episode(s) "
                               f"{', '.join(map(str, missing[:5]))} listed in meta/episodes")
         episodes = [seen[e] for e, _ in eps]
-    meta: dict[str, object] = {
-        "lerobot": {"codebase_version": info.version, "fps": info.fps,
-                    "state_keys": s_specs, "action_key": a_spec},
-    }
-    warnings = [*template_warnings(info), *count_warnings(info, eps)]
-    if warnings:
-        meta["warnings"] = [f"{root}: {w}" for w in warnings]
-    if state_names is not None and a_names is not None:  # tuples: kept whole when merged
-        meta["state_names"] = tuple(state_names)
-        meta["action_names"] = tuple(a_names)
-        match = match_joints(a_names, state_names)
-        if match is not None:  # the report's input_meta.joints (nothing is dropped here)
-            meta["joints"] = match.record()
-    return Corpus(tuple(episodes), tuple(s_specs), info.period_s, (str(root),), meta)
+    return Corpus(tuple(episodes), tuple(sel.s_specs), info.period_s, (str(root),),
+                  sel.meta(eps))
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What a read takes from a dataset: the state features and the action dimensions
+    (``feature`` or ``feature:PATTERN``), the parquet columns holding them and their widths."""
+
+    info: LeRobotInfo
+    s_specs: list[str]
+    sel_s: list[tuple[str, list[int], list[str] | None]]
+    a_spec: str
+    a_key: str
+    a_dims: list[int]
+    a_names: list[str] | None
+    columns: list[str]
+    widths: dict[str, int]
+
+    def matrices(self, t: Any, path: Path) -> dict[str, NDArray[np.float64]]:
+        """The read columns of a table as (rows, width) float64 arrays."""
+        return {k: column_matrix(t, k, self.widths[k], path) for k in self.columns}
+
+    def episode(self, ep: int, mats: Mapping[str, NDArray[np.float64]], path: Path,
+                session: str) -> Episode:
+        """One episode from its rows of the read columns (each checked finite)."""
+        for k, m in mats.items():
+            _check_rows(m, path, k, ep)
+        states = {spec: mats[k][:, dims] for spec, (k, dims, _) in zip(self.s_specs, self.sel_s)}
+        return Episode(states=states, actions=mats[self.a_key][:, self.a_dims],
+                       episode_id=f"episode_{ep:06d}", session=session)
+
+    def split(self, t: Any, path: Path, want: Mapping[int, int], session: str,
+              only: Any = None) -> list[tuple[int, Episode]]:
+        """The episodes of a table of v3.0 rows (with ``episode_index``), in episode order;
+        each must be listed in ``want`` with its length. ``only`` (an integer array): keep
+        the rows of those episodes alone (a part of a file)."""
+        pa = arrow()
+
+        col = t.column("episode_index")
+        if not pa.types.is_integer(col.type) or col.null_count:
+            raise ReaderError(f"{path}: column 'episode_index' must hold integers without "
+                              f"nulls, got {col.type}")
+        idx = np.asarray(col.to_numpy(), dtype=np.int64)
+        if only is not None:
+            keep = np.isin(idx, only)
+            if not keep.all():
+                t = t.filter(pa.array(keep))
+                idx = idx[keep]
+        mats = self.matrices(t, path)
+        if len(idx) and (np.diff(idx) < 0).any():
+            order = np.argsort(idx, kind="stable")
+            idx = idx[order]
+            mats = {k: v[order] for k, v in mats.items()}
+        starts = (np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]]) if len(idx)
+                  else np.zeros(0, dtype=np.int64))
+        bounds = [*map(int, starts), len(idx)]
+        # Finiteness and the dimension selection once per table; each episode is then a row
+        # slice (the per-episode check only runs when the table has a bad row).
+        clean = all(bool(np.isfinite(v).all()) for v in mats.values())
+
+        def pick(m: NDArray[np.float64], dims: list[int]) -> NDArray[np.float64]:
+            # row-major, so that each episode's row slice is contiguous
+            return m if dims == list(range(m.shape[1])) else np.ascontiguousarray(m[:, dims])
+
+        f_states = {spec: pick(mats[k], dims) for spec, (k, dims, _) in zip(self.s_specs,
+                                                                              self.sel_s)}
+        f_actions = pick(mats[self.a_key], self.a_dims)
+        eps = idx[starts].tolist()
+        rows = np.diff(bounds)
+        listed = np.array([want.get(e, -1) for e in eps], dtype=np.int64)
+        bad = np.flatnonzero(listed != rows)
+        if len(bad):  # the first episode the index does not list, or lists with another length
+            ep, n = eps[int(bad[0])], int(rows[bad[0]])
+            if ep not in want:
+                raise ReaderError(f"{path}: episode_index {ep} is not listed in meta/episodes")
+            raise ReaderError(f"{path}: episode {ep} has {n} rows, meta/episodes says "
+                              f"{want[ep]}")
+        if not clean:
+            return [(ep, self.episode(ep, {k: v[a:b] for k, v in mats.items()}, path, session))
+                    for ep, a, b in zip(eps, bounds[:-1], bounds[1:])]
+        items = list(f_states.items())
+        return [(ep, Episode(states={s: v[a:b] for s, v in items}, actions=f_actions[a:b],
+                             episode_id=f"episode_{ep:06d}", session=session))
+                for ep, a, b in zip(eps, bounds[:-1], bounds[1:])]
+
+    def meta(self, eps: Sequence[tuple[int, int]]) -> dict[str, object]:
+        """The corpus metadata of a read of the episodes ``eps``."""
+        info = self.info
+        meta: dict[str, object] = {
+            "lerobot": {"codebase_version": info.version, "fps": info.fps,
+                        "state_keys": self.s_specs, "action_key": self.a_spec},
+        }
+        warnings = [*template_warnings(info), *count_warnings(info, eps)]
+        if warnings:
+            meta["warnings"] = [f"{info.root}: {w}" for w in warnings]
+        state_names: list[str] | None = []
+        for _, _, names in self.sel_s:
+            state_names = None if names is None or state_names is None else state_names + names
+        if state_names is not None and self.a_names is not None:  # tuples: kept whole
+            meta["state_names"] = tuple(state_names)
+            meta["action_names"] = tuple(self.a_names)
+            match = match_joints(self.a_names, state_names)
+            if match is not None:  # the report's input_meta.joints (nothing is dropped here)
+                meta["joints"] = match.record()
+        return meta
+
+
+def selection(root: Path, state_keys: Sequence[str] | None = None,
+              action_key: str | None = None) -> Selection:
+    """The features a read of ``root`` takes (defaults: ``observation.state``, ``action``)."""
+    info = read_info(Path(root))
+    s_specs = list(state_keys) if state_keys else [DEFAULT_STATE]
+    a_spec = action_key or DEFAULT_ACTION
+    sel_s = [_select(info, k) for k in s_specs]
+    a_key, a_dims, a_names = _select(info, a_spec)
+    s_cols = list(dict.fromkeys(k for k, _, _ in sel_s))
+    columns = list(dict.fromkeys([*s_cols, a_key]))
+    return Selection(info, s_specs, sel_s, a_spec, a_key, a_dims, a_names, columns,
+                     {k: info.width(k) for k in columns})
