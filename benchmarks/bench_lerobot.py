@@ -8,7 +8,9 @@ Two datasets, each timed in the same run (median of --repeat runs, frames per se
 
 "bare" is ``pyarrow.parquet.read_table`` of exactly the columns the reader needs (state,
 action, and ``episode_index`` for v3.0) with the conversion to float arrays; "read" is
-``actsync_ros.io.load``; "audit path" is ``load`` plus ``audit`` with the defaults.
+``actsync_ros.io.load``; "audit path" is ``load`` plus ``audit`` with the defaults. Beside each
+median wall time, ``cpu_seconds`` holds the median CPU time of the process (pyarrow's threads
+included), which a loaded machine inflates less.
 
     .venv/bin/python benchmarks/bench_lerobot.py --out benchmarks/results/bench_lerobot.json
 """
@@ -58,12 +60,18 @@ def bare_read(root: Path) -> int:
     return n
 
 
-def timed(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
-    times, out = [], None
+def timed(fn: Callable[[], Any], repeat: int, cpu: list[float] | None = None
+          ) -> tuple[float, Any]:
+    """The median wall time of ``repeat`` runs and the last result; ``cpu`` gets the median
+    CPU time of this process (all threads), which a loaded machine inflates less."""
+    times, cpus, out = [], [], None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    if cpu is not None:
+        cpu.append(statistics.median(cpus))
     return statistics.median(times), out
 
 
@@ -89,14 +97,16 @@ def synthetic(root: Path, n_ep: int, seed: int = 0) -> Path:
 
 
 def measure(root: Path, repeat: int) -> dict[str, Any]:
-    bare_s, n = timed(lambda: bare_read(root), repeat)
-    read_s, corpus = timed(lambda: load(root), repeat)
+    cpu: list[float] = []
+    bare_s, n = timed(lambda: bare_read(root), repeat, cpu)
+    read_s, corpus = timed(lambda: load(root), repeat, cpu)
 
     def path() -> Any:
         return audit(load(root))
 
-    path_s, report = timed(path, repeat)
-    audit_s, _ = timed(lambda: audit(corpus), repeat)
+    path_s, report = timed(path, repeat, cpu)
+    audit_s, _ = timed(lambda: audit(corpus), repeat, cpu)
+    bare_c, read_c, path_c, audit_c = cpu
     return {
         "dataset": str(root.name), "codebase_version": read_info(root).version,
         "frames": int(n), "episodes": corpus.n_episodes,
@@ -106,6 +116,10 @@ def measure(root: Path, repeat: int) -> dict[str, Any]:
         "audit_path": {"seconds": round(path_s, 4), "frames_per_s": round(n / path_s)},
         "read_vs_bare": round(bare_s / read_s, 3),
         "audit_path_vs_bare": round(bare_s / path_s, 3),
+        "cpu_seconds": {"bare_read": round(bare_c, 4), "read": round(read_c, 4),
+                        "audit_only": round(audit_c, 4), "audit_path": round(path_c, 4)},
+        "cpu_read_vs_bare": round(bare_c / read_c, 3),
+        "cpu_audit_path_vs_bare": round(bare_c / path_c, 3),
         "report": {"shift": report.shift, "confidence": round(report.confidence, 4),
                    "decision": report.decision, "action_model": report.action_model,
                    "max_shift": report.max_shift,

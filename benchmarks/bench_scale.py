@@ -245,8 +245,10 @@ def plot(results: dict[str, Any], png: Path) -> None:
     bx.set_ylim(bottom=0)
     bx.legend(fontsize=8)
     bx.set_title("peak memory")
-    fig.suptitle(f"bench_scale ({results['machine']['cpus']} CPUs; "
-                 f"workers {results['workers']})", fontsize=10)
+    loads = [p["audit"]["load_average_1m_before"] for p in pts]
+    fig.suptitle(f"bench_scale ({results['machine']['cpus']} CPUs, load average "
+                 f"{min(loads):.1f}-{max(loads):.1f}; workers {results['workers']})",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
 

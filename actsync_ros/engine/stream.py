@@ -17,11 +17,13 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus
 from ..core.report import AuditReport
+from ..io.errors import ReaderError
 from ..io.stream import EpisodeStream, StreamedPart
 from .shards import LoadJob, ShardInfo, call
 
@@ -48,9 +50,6 @@ class StreamEngine:
         self.workers = max(1, int(workers))
         self._pool: Executor | None = None
 
-    def load(self, jobs: Sequence[LoadJob]) -> list[tuple[ShardInfo, Corpus | None]]:
-        raise NotImplementedError("a streamed audit plans its parts with io.stream")
-
     def _executor(self) -> Executor | None:
         if self.workers == 1:
             return None
@@ -65,7 +64,12 @@ class StreamEngine:
         if pool is None:
             return [_apply(h, v, fn, a) for h, v, a in zip(handles, views, args)]
         futures = [pool.submit(_apply, h, v, fn, a) for h, v, a in zip(handles, views, args)]
-        return [f.result() for f in futures]
+        try:
+            return [f.result() for f in futures]
+        except BrokenProcessPool as err:
+            raise ReaderError(f"{handles[0].stream.input}: a worker reading its parts died (out "
+                              f"of memory?); rerun with a smaller --part-frames or --workers 1"
+                              ) from err
 
     def fetch(self, handles: Sequence[StreamedPart]) -> list[Corpus]:
         return [h.read() for h in handles]

@@ -315,10 +315,10 @@ def _lerobot_stream(root: Path, settings: Mapping[str, Any], part_frames: int
         for c in _chunks(n_steps, part_frames, clean):
             reads: dict[int, set[int]] = {}
             for pos in c:
-                for f, groups in where[index[pos]].items():
-                    reads.setdefault(f, set()).update(groups)
-            built.append(Part(tuple(c), tuple((f, tuple(sorted(g)))
-                                              for f, g in sorted(reads.items()))))
+                for fi, groups in where[index[pos]].items():
+                    reads.setdefault(fi, set()).update(groups)
+            built.append(Part(tuple(c), tuple((fi, tuple(sorted(g)))
+                                              for fi, g in sorted(reads.items()))))
         parts = tuple(built)
         n_groups = sum(len(g) for p in parts for _, g in p.reads)
     plan = _LeRobotPlan(sel, index, want, session)
@@ -415,7 +415,7 @@ def decoded_bytes(path: Path, settings: Mapping[str, Any] | None = None) -> int 
         return 8 * width * sum(n for _, n in episode_list(sel.info))
     if fmt == "robomimic":
         stream = open_stream(path, settings)
-        return 8 * stream.source.value_width() * sum(stream.n_steps)
+        return 8 * int(stream.source.value_width()) * sum(stream.n_steps)
     return None
 
 
