@@ -15,7 +15,7 @@ from actsync_ros.core.config import AuditConfig
 from actsync_ros.engine.stream import audit_stream
 from actsync_ros.io.stream import open_stream
 from test.conftest import run_cli
-from test.io.test_stream import _drop_action, _truncate, streaming_dataset
+from test.io.test_stream import DAMAGE, streaming_dataset
 
 
 @pytest.fixture(scope="module")
@@ -81,10 +81,7 @@ def _nan_late(root) -> None:  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize("mutate, pattern", [
-    (_truncate, r"file-001\.parquet: not a readable parquet file"),
-    (_drop_action, r"file-001\.parquet: missing column\(s\) action"),
-    (_nan_late, r"file-001\.parquet: episode \d+, column 'action': 1 row\(s\) with NaN"),
-])
+    *DAMAGE, (_nan_late, r"file-001\.parquet: episode \d+, column 'action': 1 row\(s\) with NaN")])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, mutate, pattern):  # type: ignore[no-untyped-def]
     root = streaming_dataset(tmp_path / "ds", "v3.0")
     mutate(root)
@@ -102,3 +99,14 @@ def test_stream_on_refuses_what_it_cannot_stream(dataset, tmp_path):  # type: ig
     assert proc.returncode == 2 and "--stream on needs a single input" in proc.stderr
     proc = run_cli("audit", str(dataset), "--stream", "on", "--part-frames", "0")
     assert proc.returncode == 2 and "--part-frames expects an integer >= 1" in proc.stderr
+
+
+def test_streamed_hdf5_audit_equals_the_in_memory_audit():
+    from test.io.test_stream import LIFT
+
+    keys = ["robot0_eef_pos", "robot0_gripper_qpos"]  # one state: no channels, reduced
+    mem = audit(load(LIFT, state_keys=keys))
+    stream = open_stream(LIFT, {"state_keys": keys}, part_frames=300)
+    report, engine, _ = audit_stream(stream, AuditConfig())
+    assert engine["stream"]["parts"] > 1
+    _same_audit(report, mem)

@@ -153,11 +153,13 @@ def _short_episode(root: Path) -> None:
                                 pa.array(lengths, pa.int64())), meta)
 
 
+#: damage that planning finds, and what it says
+DAMAGE = [(_truncate, r"file-001\.parquet: not a readable parquet file"),
+          (_drop_action, r"file-001\.parquet: missing column\(s\) action")]
+
+
 @pytest.mark.parametrize("mutate, pattern", [
-    (_truncate, r"file-001\.parquet: not a readable parquet file"),
-    (_drop_action, r"file-001\.parquet: missing column\(s\) action"),
-    (_short_episode, r"episode 5 has \d+ rows, meta/episodes says \d+"),
-])
+    *DAMAGE, (_short_episode, r"episode 5 has \d+ rows, meta/episodes says \d+")])
 def test_planning_refuses_what_the_reader_refuses(tmp_path, mutate, pattern):  # type: ignore[no-untyped-def]
     root = streaming_dataset(tmp_path / "ds", "v3.0")
     mutate(root)
