@@ -82,13 +82,7 @@ class StreamEngine:
 
 def stream_infos(stream: EpisodeStream) -> list[ShardInfo]:
     """What the driver knows of each part before reading it (the metadata on the first)."""
-    widths: tuple[int, ...] = ()
-    action_width = 0
-    if stream.parts:  # the widths, from the first part
-        first = stream.read(0).episodes[0]
-        widths = tuple(int(first.states[k].reshape(len(first.states[k]), -1).shape[1])
-                       for k in stream.state_keys)
-        action_width = int(first.actions.shape[1])
+    widths, action_width = stream.widths
     out = []
     for i, p in enumerate(stream.parts):
         pos = p.episodes

@@ -70,6 +70,12 @@ class EpisodeStream:
     def n_episodes(self) -> int:
         return len(self.episode_ids)
 
+    @property
+    def widths(self) -> tuple[tuple[int, ...], int]:
+        """The width of each state feature and of the action, from the plan."""
+        out: tuple[tuple[int, ...], int] = self.source.shapes()
+        return out
+
     def read(self, i: int) -> Corpus:
         part = self.parts[i]
         spill = None if self.spill_dir is None else Path(self.spill_dir)
@@ -171,8 +177,13 @@ class _LeRobotPlan:
     want: Mapping[int, int]
     session: str
 
+    def shapes(self) -> tuple[tuple[int, ...], int]:
+        """The width of each state feature and of the action."""
+        return tuple(len(d) for _, d, _ in self.sel.sel_s), len(self.sel.a_dims)
+
     def value_width(self) -> int:
-        return sum(len(d) for _, d, _ in self.sel.sel_s) + len(self.sel.a_dims)
+        states, action = self.shapes()
+        return sum(states) + action
 
     def read(self, stream: EpisodeStream, part: Part) -> list[Episode]:
         from .lerobot import read_table
@@ -336,6 +347,10 @@ class _Hdf5Plan:
     widths: Mapping[str, int]
     session: str
     extra: tuple[str, ...]                 # the gripper state, read when every demo has it
+
+    def shapes(self) -> tuple[tuple[int, ...], int]:
+        """The width of each state feature and of the action (the first demo's)."""
+        return tuple(self.widths[k] for k in self.keys), self.widths["actions"]
 
     def value_width(self) -> int:
         return sum(self.widths.values())

@@ -85,6 +85,7 @@ def test_parts_hold_the_whole_file_readers_episodes_in_order(tmp_path, version, 
     assert first.period_s == whole.period_s and first.inputs == whole.inputs
     assert stream.episode_ids == tuple(e.episode_id for e in whole.episodes)
     assert stream.n_steps == tuple(e.n_steps for e in whole.episodes)
+    assert stream.widths == ((4,), 4)
 
 
 def test_v30_parts_read_row_groups_not_whole_files(tmp_path):  # type: ignore[no-untyped-def]
@@ -119,6 +120,9 @@ def test_hdf5_parts_hold_the_robomimic_readers_demos_and_channels():
     got = [e for i in range(len(stream.parts)) for e in stream.read(i).episodes]
     _same_episodes(got, whole.episodes)
     assert stream.read(0).meta == whole.meta  # the arm and gripper channels
+    e = whole.episodes[0]
+    assert stream.widths == (tuple(e.states[k].shape[1] for k in whole.state_keys),
+                             e.actions.shape[1])
 
 
 def test_session_map_names_the_streamed_episodes(tmp_path):  # type: ignore[no-untyped-def]
