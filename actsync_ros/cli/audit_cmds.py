@@ -28,7 +28,8 @@ def cmd_audit(args: argparse.Namespace) -> int:
         from ..engine.stream import audit_stream
 
         report, engine, episodes = audit_stream(stream, cfg, opts.workers,
-                                                per_episode=args.per_episode)
+                                                per_episode=args.per_episode,
+                                                inputs=args.inputs)
     elif (opts.engine, opts.workers, opts.cache_dir, opts.skip_bad) == ("local", 1, None, False):
         from ..core import audit
         from ..engine import engine_summary

@@ -113,13 +113,16 @@ def _spill_dir(stream: EpisodeStream, spill: bool) -> str | None:
 
 
 def audit_stream(stream: EpisodeStream, config: AuditConfig, workers: int = 1,
-                 per_episode: bool = False, spill: bool = True
+                 per_episode: bool = False, spill: bool = True,
+                 inputs: Sequence[str] | None = None
                  ) -> tuple[AuditReport, dict[str, Any], list[dict[str, Any]] | None]:
     """Audit a planned stream part by part: the report, the engine's summary (``engine`` of
     the report, with ``stream``: parts, row groups and files of the input) and, with
     ``per_episode``, one row per episode. ``spill``: the first pass keeps each part's decoded
     values in a temporary directory (memory-mapped by the later passes, removed at the
-    end), where the disk has room; the values are the same either way."""
+    end), where the disk has room; the values are the same either way. ``inputs``: the
+    input as the user named it (an ``hf://`` name; default the stream's path), for the
+    report."""
     from .driver import _audit_shards, _Shard
 
     engine = StreamEngine(workers)
@@ -135,7 +138,7 @@ def audit_stream(stream: EpisodeStream, config: AuditConfig, workers: int = 1,
         engine.close()
         if where is not None:
             shutil.rmtree(where, ignore_errors=True)
-    report = dataclasses.replace(report, inputs=(stream.input,))
+    report = dataclasses.replace(report, inputs=tuple(inputs or (stream.input,)))
     summary = {"name": engine.name, "workers": engine.workers, "cache_hits": 0,
                "cache_misses": 0,
                "stream": {"parts": len(stream.parts), "row_groups": stream.n_row_groups,
