@@ -19,9 +19,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
+from ..io.hdf5_read import read_robomimic
 from ..monitor.config import parse_parameters
 from ..monitor.session import ERROR, SessionMonitor, run_audit
 
@@ -39,11 +39,10 @@ Event = tuple[float, str, np.ndarray]            # (stamp, "state" | "command", 
 
 
 def load_episodes(path: str | Path) -> list[Episode]:
-    with h5py.File(path, "r") as f:
-        data = f["data"]
-        names = sorted(data, key=lambda k: int(k.split("_")[-1]))
-        return [(data[k]["obs"]["robot0_eef_pos"][()], data[k]["actions"][()])
-                for k in names]
+    """Each demo's end-effector positions (one row per action) and actions, read by the
+    RoboMimic reader (so a malformed file is the same one-line ReaderError as for ``audit``)."""
+    corpus = read_robomimic(Path(path), state_keys=("robot0_eef_pos",))
+    return [(e.states["robot0_eef_pos"][:len(e.actions)], e.actions) for e in corpus.episodes]
 
 
 def teleop_stream(episodes: Sequence[Episode], order: Sequence[int],
