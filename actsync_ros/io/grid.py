@@ -1,5 +1,5 @@
-"""Timestamped streams onto one control grid, cut into episodes: the one path shared by bags,
-the live monitor's window and any reader with timestamps.
+"""Timestamped streams onto one control grid, cut into episodes: :func:`grid_episodes`, the
+one path of the bag reader and the live monitor's window.
 
 The command stream defines the grid: action a_j is the command stamped t_j (missing ticks
 of a run filled by holding the last command), state s_j is each state stream interpolated at
@@ -8,26 +8,36 @@ command of a run, one period later). A grid point is usable when every state str
 it without a silence; runs of usable points are cut into blocks, the pseudo-episodes of the
 audit's held-out split.
 
-State streams can be far longer than the grid (1 kHz against 20 Hz); they are consumed in
-blocks by :class:`Sampler`, so nothing here holds a whole high-rate stream.
+State streams can be far longer than the grid (1 kHz against 20 Hz); :class:`Sampler` takes
+them in blocks, so nothing here holds a whole high-rate stream.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.corpus import Episode
 from .errors import ReaderError
 
 __all__ = ["StreamCounts", "Cleaner", "Sampler", "Segment", "GridPlan", "GridPolicy",
            "EpisodeSpan", "plan_grid", "cut_blocks", "nearest", "hold_last", "split_by_gaps",
            "sample_all", "grid_rows", "SUBFRAME_N", "SUBFRAME_MAX_ROWS", "Subgrid",
-           "subgrid_times", "sample_subgrid", "span_rows", "subgrid_rows", "fast_enough"]
+           "subgrid_times", "sample_subgrid", "span_rows", "subgrid_rows", "fast_enough",
+           "median_period", "GridStream", "SampledStream", "Subframe", "GridEpisodes",
+           "grid_episodes", "subframe_skipped"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+
+def median_period(t: FloatArray) -> float | None:
+    """The median interval between increasing stamps (None with fewer than two)."""
+    d = np.diff(np.asarray(t, dtype=np.float64))
+    d = d[d > 0]
+    return float(np.median(d)) if len(d) else None
 
 
 class StreamCounts(NamedTuple):
@@ -79,7 +89,7 @@ class Sampler:
     instead (nothing interpolated across a silence; past the end, once :meth:`finish` is
     called, the last sample). The stream's median sample interval is kept as it passes
     (:attr:`median_period`: exact for one block, else the count-weighted median of the
-    blocks' medians), so its rate is known after the one pass."""
+    blocks' :func:`median_period`), so its rate is known after the one pass."""
 
     def __init__(self, times: FloatArray, gap_s: float, hold: bool = False) -> None:
         self.times = np.asarray(times, dtype=np.float64)
@@ -121,7 +131,9 @@ class Sampler:
         self._prev = (float(t[-1]), x[-1].copy())
         if len(t) < 2:
             return
-        self._steps.append((float(np.median(np.diff(t))), len(t) - 1))
+        step = median_period(t)   # cleaned: every interval is positive
+        if step is not None:
+            self._steps.append((step, len(t) - 1))
         k1 = int(np.searchsorted(self.times, t[-1], side="right"))
         g = self.times[self._k:k1]
         if len(g):
@@ -305,10 +317,8 @@ def sample_all(times: FloatArray, blocks: Iterable[tuple[FloatArray, FloatArray]
 
 def grid_rows(sampler: Sampler, plan: GridPlan, span: EpisodeSpan) -> FloatArray:
     """A state stream at the grid points of one block and the point after it."""
-    seg = plan.segments[span.segment]
     assert sampler.values is not None
-    return sampler.values[seg.offset + span.start:seg.offset + span.stop + 1]
-
+    return sampler.values[span_rows(plan, span)]
 
 
 # --- the finer grid where the state is sampled faster than the commands -----------------------
@@ -374,3 +384,117 @@ def fast_enough(state_period: float | None, period: float) -> bool:
     """Whether a state stream is sampled at least twice per control period (the finer grid
     then holds real samples between the control ticks, not interpolation alone)."""
     return state_period is not None and state_period <= 0.5 * period * (1 + 1e-3)
+
+
+# --- the one path from streams to episodes ----------------------------------------------------
+
+class GridStream(NamedTuple):
+    """One stream to put on the grid: its rows as blocks in arrival order (read once), whether
+    it may get a finer grid (a state stream; observations never do) and, when it is known
+    before the pass (a window held in memory), its median sample interval: a stream slower
+    than half a period is then not sampled on the finer grid at all."""
+
+    key: str
+    blocks: Iterable[tuple[FloatArray, FloatArray]]
+    fine: bool = True
+    period: float | None = None
+
+
+class SampledStream(NamedTuple):
+    sampler: Sampler          # the stream at the grid points (or the subgrid's, column 0)
+    counts: StreamCounts      # what cleaning dropped
+    subgrid: Subgrid | None   # the finer grid, when it was sampled
+
+
+class Subframe(NamedTuple):
+    """The finer grid's size and why the episodes have none (``skipped``; None: they have)."""
+
+    n_sub: int
+    rows: int                        # grid points x n_sub x fine streams
+    max_rows: int
+    state_period: float | None       # the slowest fine stream's median interval
+    held: int                        # fine samples that repeat the last state (not covered)
+    skipped: str | None
+
+
+class GridEpisodes(NamedTuple):
+    episodes: list[Episode]
+    spans: list[EpisodeSpan]         # where each episode lies on the plan
+    streams: dict[str, SampledStream]
+    subframe: Subframe
+    uncovered: int                   # steps not covered by every stream
+    short: int                       # steps in blocks shorter than min_steps
+
+
+def subframe_skipped(n_sub: int, rows: int, max_rows: int,
+                     periods: Mapping[str, float | None], period: float,
+                     prefix: str = "bags.") -> str | None:
+    """Why there is no finer grid (None: there is one): the one test of the bags and the
+    live window. ``periods`` are the fine streams' (name, median interval)."""
+    slow = [name for name, p in periods.items() if not fast_enough(p, period)]
+    if n_sub <= 1:
+        return f"{prefix}subframe_n is 1"
+    if slow:
+        return (f"state on {', '.join(slow)} is not sampled at least twice per command "
+                f"period ({period:g} s)")
+    if rows > max_rows:
+        return (f"the finer grid would hold {rows} rows, more than {prefix}subframe_max_rows "
+                f"= {max_rows}")
+    return None
+
+
+def grid_episodes(plan: GridPlan, policy: GridPolicy, streams: Sequence[GridStream],
+                  session: str, id_prefix: str, n_sub: int = SUBFRAME_N,
+                  max_rows: int = SUBFRAME_MAX_ROWS, usable: BoolArray | None = None,
+                  names: Sequence[str] | None = None) -> GridEpisodes:
+    """Every stream on the plan's grid, in one pass each, cut into episodes.
+
+    A grid point is usable when every stream (and ``usable``, when given) covers it. The fine
+    streams are sampled at ``j / n_sub`` of a period after each grid point in the same pass
+    when ``grid points x n_sub x fine streams`` fits in ``max_rows`` (the grid points are
+    its column 0, so ``states`` are the same bit for bit); the episodes keep these
+    ``substates`` when every fine stream turns out at least twice as fast as the commands
+    (``subframe_skipped``). ``names`` label the fine streams in that test's reason."""
+    period = plan.period
+    fine_keys = [s.key for s in streams if s.fine]
+    rows = len(plan.times) * n_sub * len(fine_keys)
+    known = {s.key: s.period for s in streams if s.fine and s.period is not None}
+    try_fine = subframe_skipped(n_sub, rows, max_rows, known, period) is None
+    ok = np.ones(len(plan.times), dtype=bool) if usable is None else usable.copy()
+    sampled: dict[str, SampledStream] = {}
+    for s in streams:
+        if try_fine and s.fine:
+            smp, cl, sub = sample_subgrid(plan.times, period, n_sub, s.blocks, policy.gap_s)
+            sampled[s.key] = SampledStream(smp, cl.counts, sub)
+            ok &= sub.covered[:, 0]
+        else:
+            smp, cl = sample_all(plan.times, s.blocks, policy.gap_s)
+            sampled[s.key] = SampledStream(smp, cl.counts, None)
+            ok &= smp.covered
+    labels = dict(zip(fine_keys, names or fine_keys))
+    periods = {labels[k]: sampled[k].sampler.median_period for k in fine_keys}
+    skipped = subframe_skipped(n_sub, rows, max_rows, periods, period)
+    spans, uncovered, short = cut_blocks(plan, ok, policy)
+    episodes: list[Episode] = []
+    held = 0
+    for span in spans:
+        seg = plan.segments[span.segment]
+        states: dict[str, FloatArray] = {}
+        substates: dict[str, FloatArray] = {}
+        for key, st in sampled.items():
+            if st.subgrid is not None:
+                fine_rows = subgrid_rows(st.subgrid, plan, span)
+                states[key] = np.ascontiguousarray(fine_rows[:, 0])
+                if skipped is None:
+                    substates[key] = fine_rows
+                    held += int((~st.subgrid.covered[span_rows(plan, span)]).sum())
+            else:
+                states[key] = grid_rows(st.sampler, plan, span)
+        episodes.append(Episode(
+            states=states, actions=np.ascontiguousarray(seg.actions[span.start:span.stop]),
+            episode_id=f"{id_prefix}{len(episodes)}", session=session,
+            timestamps=seg.grid[span.start:span.stop].copy(), substates=substates or None))
+    known_p = [p for p in periods.values() if p]
+    slowest = max(known_p) if known_p and len(known_p) == len(periods) else None
+    sub = Subframe(n_sub, rows, max_rows, slowest, held, skipped)
+    return GridEpisodes(episodes, spans, sampled, sub, uncovered, short)

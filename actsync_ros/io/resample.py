@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .grid import Cleaner, StreamCounts, split_by_gaps
+from .grid import Cleaner, StreamCounts, median_period, split_by_gaps
 
 __all__ = ["StreamStats", "clean_stream", "median_period", "split_by_gaps"]
 
@@ -28,10 +28,3 @@ def _rows(x: FloatArray, n: int) -> FloatArray:
     if x.size % n:
         raise ValueError(f"{x.size} values do not form {n} rows")
     return x.reshape(n, -1)
-
-
-def median_period(t: FloatArray) -> float | None:
-    d = np.diff(np.asarray(t, dtype=np.float64))
-    d = d[d > 0]
-    return float(np.median(d)) if len(d) else None
-

@@ -9,9 +9,9 @@ serve as the pseudo-episodes the audit's demo-level held-out split needs.
 
 When the state stream is sampled at least twice per control period (median interval), the
 episodes also carry ``substates``: the state at ``j / n_sub`` of a period after each grid
-point, taken by ``io.grid.sample_subgrid`` in the same pass (column 0 is ``states``), so the
-audit can search the latency below one frame. This happens only when a window is audited,
-never in the subscription callbacks.
+point, taken in the same pass (column 0 is ``states``; ``io.grid.grid_episodes``, the bag
+reader's path), so the audit can search the latency below one frame. This happens only when a
+window is audited, never in the subscription callbacks.
 """
 from __future__ import annotations
 
@@ -20,10 +20,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core import Corpus, Episode
-from ..io.grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, GridPolicy, cut_blocks, fast_enough,
-                       grid_rows, plan_grid, sample_all, sample_subgrid, subgrid_rows)
-from ..io.resample import clean_stream, median_period
+from ..core import Corpus
+from ..io.grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, GridPolicy, GridStream, grid_episodes,
+                       median_period, plan_grid)
+from ..io.resample import clean_stream
 
 __all__ = ["WindowCorpus", "window_corpus", "STATE_KEY"]
 
@@ -77,30 +77,11 @@ def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
     policy = GridPolicy(gap_factor * period, block_steps, min_run_steps or block_steps,
                         fixed_blocks=True)
     plan = plan_grid(t_c, x_c, period, policy)
-    fine = (n_sub > 1 and len(plan.times) * n_sub <= max_sub_rows
-            and fast_enough(median_period(t_s), period))
-    if fine:   # one pass: the grid points are the finer grid's column 0
-        _, _, sub = sample_subgrid(plan.times, period, n_sub, [(t_s, x_s)], policy.gap_s)
-        covered = sub.covered[:, 0]
-    else:
-        smp, _ = sample_all(plan.times, [(t_s, x_s)], policy.gap_s)
-        covered = smp.covered
-    spans, _, _ = cut_blocks(plan, covered, policy)
-    episodes: list[Episode] = []
-    n_steps = 0
-    for span in spans:
-        seg = plan.segments[span.segment]
-        if fine:
-            rows = subgrid_rows(sub, plan, span)
-            states, substates = np.ascontiguousarray(rows[:, 0]), {STATE_KEY: rows}
-        else:
-            states, substates = grid_rows(smp, plan, span), None
-        episodes.append(Episode(
-            states={STATE_KEY: states},
-            actions=np.ascontiguousarray(seg.actions[span.start:span.stop]),
-            episode_id=f"{session}/{len(episodes)}", session=session,
-            timestamps=seg.grid[span.start:span.stop].copy(), substates=substates))
-        n_steps += span.stop - span.start
+    state = GridStream(STATE_KEY, [(t_s, x_s)], period=median_period(t_s))
+    got = grid_episodes(plan, policy, [state], session, f"{session}/", n_sub, max_sub_rows)
+    episodes = got.episodes
+    n_steps = sum(sp.stop - sp.start for sp in got.spans)
+    fine = got.subframe.skipped is None
     if len(episodes) < min_blocks:
         return WindowCorpus(None, period, n_steps, len(episodes),
                             f"collecting data: {len(episodes)} of {min_blocks} blocks of "

@@ -7,7 +7,7 @@ from __future__ import annotations
 import gc
 import sys
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,7 @@ from ...core.errors import ConfigError
 from ..bag_sources import NotFast
 from ..errors import ReaderError
 from ..msgtypes import fell_back
-from ..rawdecode import BatchDecoder, RawBatch
+from ..rawdecode import BatchDecoder
 from .assembly import assemble
 from .config import BagConfig, Stream
 from .containers import OpenBag, _why, open_bag, read_errors
@@ -84,6 +84,14 @@ def _velocity_commands(bag: OpenBag, sinks: list[_Sink]) -> None:
                 break
 
 
+@dataclass
+class _ReadTally:
+    """Bytes read so far (for the progress bar) and messages rosbags had to decode."""
+
+    bytes: int = 0
+    one_by_one: int = 0
+
+
 def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
           progress: bool = True) -> None:
     """Every wanted topic's messages decoded into its sinks: the container's fast path where
@@ -111,20 +119,15 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
     bar = tqdm(total=total, unit="msg", unit_scale=True, desc=f"reading {path.name}",
                file=sys.stderr, disable=None if progress else True, mininterval=0.5,
                delay=2.0, leave=False)
-    read = [0]
-
-    def tick(batch: RawBatch) -> None:
-        read[0] += int(batch.sizes.sum())
-        bar.set_postfix_str(f"{read[0] / 1e6:.0f} MB", refresh=False)
-        bar.update(len(batch.log_ns))
-
-    counted = [0]
+    tally = _ReadTally()
 
     def drain(fast: bool) -> None:
         for batch in bag.batches(list(by_topic), fast=fast):
             for s in by_topic[batch.topic]:
-                counted[0] += s.add(batch, origin)
-            tick(batch)
+                tally.one_by_one += s.add(batch, origin)
+            tally.bytes += int(batch.sizes.sum())
+            bar.set_postfix_str(f"{tally.bytes / 1e6:.0f} MB", refresh=False)
+            bar.update(len(batch.log_ns))
 
     # the sqlite3 and generic paths hold a batch of row tuples at a time: with the cycle
     # collector running, each new batch makes it rescan the live ones (slower than linear)
@@ -137,7 +140,7 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
             except NotFast:
                 for s in sinks:  # start again on the generic path
                     s.reset()
-                counted[0] = read[0] = 0
+                tally.bytes = tally.one_by_one = 0
                 bar.reset()
                 drain(False)
         except errors as err:
@@ -151,6 +154,5 @@ def _fill(bag: OpenBag, sinks: list[_Sink], path: Path, reference: bool = False,
         bar.close()
         if gc_was:
             gc.enable()
-    fallback = counted[0]
-    bag.decoded_one_by_one = fallback
+    bag.decoded_one_by_one = tally.one_by_one
 

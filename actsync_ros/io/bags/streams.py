@@ -268,16 +268,33 @@ class _TfSink(_Sink):
                      "topics": [self.topic, *self.extra_topics], "samples": len(t)}
 
 
-def _counts(sink: _Sink, c: StreamCounts, kept: int) -> dict[str, int]:
-    return {"received": c.received + sink.buf.malformed, "non_finite": c.non_finite,
-            "out_of_order": c.out_of_order, "duplicates": c.duplicates,
-            "malformed": sink.buf.malformed, "kept": kept}
+@dataclass(frozen=True)
+class StreamTally:
+    """What became of one stream's messages (the bag record's ``streams`` entry)."""
+
+    received: int
+    non_finite: int
+    out_of_order: int
+    duplicates: int
+    malformed: int
+    kept: int
+
+    @classmethod
+    def of(cls, sink: _Sink, c: StreamCounts, kept: int) -> StreamTally:
+        m = sink.buf.malformed
+        return cls(c.received + m, c.non_finite, c.out_of_order, c.duplicates, m, kept)
+
+    def dropped(self) -> list[str]:
+        """The nonzero drop counts as ``"3 non-finite"`` phrases."""
+        return [f"{v} {k.replace('_', '-')}" for k, v in
+                (("non_finite", self.non_finite), ("out_of_order", self.out_of_order),
+                 ("duplicates", self.duplicates), ("malformed", self.malformed)) if v]
 
 
 class _Cleaned(NamedTuple):
     t: FloatArray
     x: FloatArray
-    counts: dict[str, int]
+    tally: StreamTally
 
 
 def _clean(sink: _Sink) -> _Cleaned:
@@ -285,4 +302,4 @@ def _clean(sink: _Sink) -> _Cleaned:
     cl = Cleaner()
     t, x = sink.buf.arrays()
     t, x = cl(t, x)
-    return _Cleaned(t, x, _counts(sink, cl.counts, len(t)))
+    return _Cleaned(t, x, StreamTally.of(sink, cl.counts, len(t)))
