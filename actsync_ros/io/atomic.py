@@ -34,7 +34,8 @@ Kind = Literal["file", "dir", "name"]
 
 
 @contextlib.contextmanager
-def atomic_output(dst: Path, kind: Kind = "file", overwrite: bool = True) -> Iterator[Path]:
+def atomic_output(dst: Path, kind: Kind = "file", overwrite: bool = True,
+                  keep: str | None = None) -> Iterator[Path]:
     """Yield a temporary sibling of ``dst``; on success it takes the place of ``dst`` in one
     rename (after an fsync), on any error or interrupt it is removed and ``dst`` is untouched.
 
@@ -42,8 +43,12 @@ def atomic_output(dst: Path, kind: Kind = "file", overwrite: bool = True) -> Ite
     empty directory is made) or ``"name"`` (nothing is made: the writer creates a file or a
     directory there itself, such as a bag); those two replace an existing ``dst`` with
     ``replace_tree``. ``overwrite=False`` refuses an existing ``dst`` (an empty directory may
-    be filled)."""
+    be filled). With ``keep`` (``kind="dir"`` only), the yielded directory is a workspace and
+    only ``tmp / keep``, a file or directory the writer made in it, becomes ``dst`` (a bag
+    library that names its files after the directory it is given writes there)."""
     dst = Path(dst)
+    if keep is not None and kind != "dir":
+        raise ValueError("atomic_output: keep needs kind='dir'")
     parent = dst.parent if str(dst.parent) else Path(".")
     if not parent.is_dir():
         raise WriterError(f"output directory {parent} does not exist")
@@ -65,12 +70,19 @@ def atomic_output(dst: Path, kind: Kind = "file", overwrite: bool = True) -> Ite
         if kind != "name":  # mkstemp's 0600 / mkdtemp's 0700 would make outputs private
             os.chmod(tmp, (0o666 if kind == "file" else 0o777) & ~umask)
         yield tmp
-        _fsync(tmp)
+        done = tmp if keep is None else tmp / keep
+        if keep is not None and not os.path.lexists(done):
+            raise WriterError(f"{dst}: the writer made no {keep} to put in its place; "
+                              f"nothing was written")
+        _fsync(done)
         raise_if_interrupted()  # an interrupt swallowed by a C extension's cleanup stops here
         if kind == "file":
             os.replace(tmp, dst)
         else:
-            replace_tree(tmp, dst)
+            replace_tree(done, dst)
+        if keep is not None:
+            with signals_blocked():
+                _remove(tmp)
     except BaseException:
         with signals_blocked():
             _remove(tmp)

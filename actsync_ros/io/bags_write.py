@@ -1,21 +1,24 @@
 """Writing bags in every container the reader supports (for the recorder, tests, benchmarks):
 ROS 2 bag directories with MCAP or sqlite3 storage, bare ``.mcap`` files and ROS 1 ``.bag``.
 
-The bag is written next to the target under a temporary name and renamed into place when
-complete, so an interrupted recording never leaves a half-written bag at the target path.
+The bag is written through ``atomic.atomic_output``: under a hidden temporary name next to the
+target, flushed to disk and renamed into place when complete, with interrupts held back while
+the temporary name is made and removed. An interrupted or killed recording never leaves a
+half-written bag at the target path.
 """
 from __future__ import annotations
 
 import contextlib
-import shutil
-import tempfile
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .atomic import atomic_output
 from .errors import WriterError
 from .msgtypes import CONTROLLER_STATE, TF_MESSAGE, build_message
 
@@ -84,29 +87,37 @@ class BagWriter:
         self._conns: dict[str, Any] = {}
         self._writer: Any = None
         self._tmp: Path | None = None
+        self._output: contextlib.ExitStack | None = None
         self._serialize: Callable[[Any, str], bytes] = (
             self.typestore.serialize_ros1 if self.ros1 else self.typestore.serialize_cdr)
 
     def __enter__(self) -> BagWriter:
-        parent = self.path.parent if str(self.path.parent) else Path(".")
-        if not parent.is_dir():
-            raise WriterError(f"output directory {parent} does not exist")
-        if self.path.exists():
-            raise WriterError(f"{self.path} already exists; choose a new output path")
-        self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=parent))
-        if self.ros1:
-            from rosbags.rosbag1 import Writer as W1
+        # the bag library names a ROS 2 bag's files after its directory: the bag is made as
+        # ``bag`` inside a workspace, and only it (or its one .mcap file) takes the target's
+        # place; an existing target gets the message every writer gives
+        inner = "bag.bag" if self.ros1 else "bag/bag.mcap" if self.container == "bare-mcap" \
+            else "bag"
+        stack = contextlib.ExitStack()
+        work = stack.enter_context(atomic_output(self.path, "dir", overwrite=False,
+                                                 keep=inner))
+        try:
+            if self.ros1:
+                from rosbags.rosbag1 import Writer as W1
 
-            self._tmp = self._tmpdir / "bag.bag"
-            self._writer = W1(self._tmp)
-        else:
-            from rosbags.rosbag2 import StoragePlugin
-            from rosbags.rosbag2 import Writer as W2
+                self._tmp = work / inner
+                self._writer = W1(self._tmp)
+            else:
+                from rosbags.rosbag2 import StoragePlugin
+                from rosbags.rosbag2 import Writer as W2
 
-            self._tmp = self._tmpdir / "bag"
-            self._writer = W2(self._tmp, version=9,
-                              storage_plugin=getattr(StoragePlugin, str(self._plugin)))
-        self._writer.open()
+                self._tmp = work / "bag"
+                self._writer = W2(self._tmp, version=9,
+                                  storage_plugin=getattr(StoragePlugin, str(self._plugin)))
+            self._writer.open()
+        except BaseException:
+            stack.__exit__(*sys.exc_info())
+            raise
+        self._output = stack
         return self
 
     def add_topic(self, topic: str, msgtype: str) -> None:
@@ -179,19 +190,18 @@ class BagWriter:
                              np.array([p for _, p in points], dtype=np.float64), ros1=self.ros1,
                              names=names, points_s=[t for t, _ in points])
 
-    def __exit__(self, exc_type: object, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        """Close the bag; without an error it takes the target's place (``atomic_output``),
+        with one it is removed and the target stays as it was."""
+        assert self._output is not None
+        output, self._output = self._output, None
         try:
             self._writer.close()
-            if exc_type is None:
-                assert self._tmp is not None
-                src = self._tmp
-                if self.container == "bare-mcap":
-                    src = next(self._tmp.glob("*.mcap"))
-                if self.path.exists():
-                    raise WriterError(f"{self.path} appeared while writing; not replaced")
-                src.rename(self.path)
-        finally:
-            shutil.rmtree(self._tmpdir, ignore_errors=True)
+        except BaseException:
+            output.__exit__(*sys.exc_info())
+            raise
+        output.__exit__(exc_type, exc, tb)
 
 
 @contextlib.contextmanager
