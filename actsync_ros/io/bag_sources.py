@@ -167,8 +167,12 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
     return RawBatch(topic, log_ns, arr, starts, sizes)
 
 
-#: bytes of messages per sqlite3 block (each block's row count is sized from the last one's)
-SQLITE_BLOCK_BYTES = 64 << 20
+#: bytes of messages per sqlite3 block (each block's row count is sized from the last one's
+#: mean message size, down to one row: a bag of large messages, such as images, never makes
+#: SQLite build one value near its 1 GB limit)
+SQLITE_BLOCK_BYTES = 16 << 20
+#: rows in the first block, before any message size is known
+SQLITE_FIRST_ROWS = 64
 
 
 def _sqlite_block_query(ids: Sequence[int]) -> str:
@@ -203,7 +207,7 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
             if not enc or enc[0][0] != "UTF-8":   # blobs read as text would be converted
                 raise NotFast("sqlite3 database not in UTF-8")
             query = _sqlite_block_query(list(ids))
-            last, rows = (-(2 ** 63), -(2 ** 63)), 1024
+            last, rows = (-(2 ** 63), -(2 ** 63)), SQLITE_FIRST_ROWS
             while True:
                 n, *cols = next(con.execute(query, (last[0], last[0], last[1], rows)))
                 if not n:
@@ -219,7 +223,7 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
                     yield batch
                 if n < rows:
                     break
-                rows = int(np.clip(SQLITE_BLOCK_BYTES * n // max(nbytes, 1), 1024, BATCH))
+                rows = int(np.clip(SQLITE_BLOCK_BYTES * n // max(nbytes, 1), 1, BATCH))
         finally:
             con.close()
 

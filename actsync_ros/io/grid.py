@@ -8,8 +8,8 @@ command of a run, one period later). A grid point is usable when every state str
 it without a silence; runs of usable points are cut into blocks, the pseudo-episodes of the
 audit's held-out split.
 
-State streams can be far longer than the grid (1 kHz against 20 Hz); :class:`Sampler` takes
-them in blocks, so nothing here holds a whole high-rate stream.
+State streams can be far longer than the grid (1 kHz against 20 Hz); ``sampler.Sampler``
+takes them in blocks, so nothing here holds a whole high-rate stream.
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ..core.corpus import Episode
 from .errors import ReaderError
+from .sampler import Cleaner, Sampler, StreamCounts, median_period
 
 __all__ = ["StreamCounts", "Cleaner", "Sampler", "Segment", "GridPlan", "GridPolicy",
            "EpisodeSpan", "plan_grid", "cut_blocks", "nearest", "hold_last", "split_by_gaps",
@@ -31,132 +32,7 @@ __all__ = ["StreamCounts", "Cleaner", "Sampler", "Segment", "GridPlan", "GridPol
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-def median_period(t: FloatArray) -> float | None:
-    """The median interval between increasing stamps (None with fewer than two)."""
-    d = np.diff(np.asarray(t, dtype=np.float64))
-    d = d[d > 0]
-    return float(np.median(d)) if len(d) else None
-
-
-class StreamCounts(NamedTuple):
-    received: int
-    non_finite: int      # rows dropped for NaN/inf values
-    out_of_order: int    # rows dropped because their stamp went backwards
-    duplicates: int      # rows dropped for repeating the previous stamp
-
-
-class Cleaner:
-    """Drops non-finite rows, then rows whose stamp does not pass every earlier stamp (a
-    running maximum carried across blocks); counts each kind, never silently."""
-
-    def __init__(self) -> None:
-        self.last = -np.inf
-        self.received = self.non_finite = self.out_of_order = self.duplicates = 0
-
-    def __call__(self, t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        n = len(t)
-        self.received += n
-        finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
-        t, x = t[finite], x[finite]
-        self.non_finite += int(n - len(t))
-        before = np.empty(len(t))
-        if len(t):
-            before[0] = self.last
-            np.maximum.accumulate(t[:-1], out=before[1:])
-            np.maximum(before, self.last, out=before)
-            self.last = max(self.last, float(t.max()))
-        keep = t > before
-        dup = int(np.count_nonzero(t == before))
-        self.duplicates += dup
-        self.out_of_order += int(len(t) - keep.sum() - dup)
-        return t[keep], x[keep]
-
-    @property
-    def counts(self) -> StreamCounts:
-        return StreamCounts(self.received, self.non_finite, self.out_of_order,
-                            self.duplicates)
-
-
-class Sampler:
-    """One cleaned stream, fed in increasing blocks, sampled at sorted ``times``: the linear
-    interpolation and whether each time lies inside the stream without a silence longer
-    than ``gap_s`` or exactly on a sample (the same numbers ``np.interp`` over the whole
-    stream gives).
-
-    With ``hold``, a time the stream does not cover takes the last sample at or before it
-    instead (nothing interpolated across a silence; past the end, once :meth:`finish` is
-    called, the last sample). The stream's median sample interval is kept as it passes
-    (:attr:`median_period`: exact for one block, else the count-weighted median of the
-    blocks' :func:`median_period`), so its rate is known after the one pass."""
-
-    def __init__(self, times: FloatArray, gap_s: float, hold: bool = False) -> None:
-        self.times = np.asarray(times, dtype=np.float64)
-        self.gap_s = gap_s
-        self.hold = hold
-        self.values: FloatArray | None = None
-        self.covered = np.zeros(len(self.times), dtype=bool)
-        self._k = 0                       # times before this index are done
-        self._prev: tuple[float, FloatArray] | None = None
-        self.kept = 0
-        self.max_abs = 0.0
-        self._steps: list[tuple[float, int]] = []   # (median interval, intervals) per block
-
-    @property
-    def median_period(self) -> float | None:
-        """The median interval between the stream's samples (None with fewer than two)."""
-        if not self._steps:
-            return None
-        if len(self._steps) == 1:
-            return self._steps[0][0]
-        med = np.array([m for m, _ in self._steps])
-        n = np.array([c for _, c in self._steps], dtype=np.float64)
-        order = np.argsort(med, kind="stable")
-        cum = np.cumsum(n[order])
-        return float(med[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
-
-    def feed(self, t: FloatArray, x: FloatArray) -> None:
-        if len(t) == 0:
-            return
-        self.kept += len(t)
-        self.max_abs = max(self.max_abs, float(np.max(np.abs(x))) if x.size else 0.0)
-        if self.values is None:
-            self.values = np.zeros((len(self.times), x.shape[1]))
-        if self._prev is None:    # times before the stream starts stay uncovered
-            self._k = int(np.searchsorted(self.times, t[0], side="left"))
-        else:
-            t = np.r_[self._prev[0], t]
-            x = np.concatenate([self._prev[1][None, :], x])
-        self._prev = (float(t[-1]), x[-1].copy())
-        if len(t) < 2:
-            return
-        step = median_period(t)   # cleaned: every interval is positive
-        if step is not None:
-            self._steps.append((step, len(t) - 1))
-        k1 = int(np.searchsorted(self.times, t[-1], side="right"))
-        g = self.times[self._k:k1]
-        if len(g):
-            at = np.searchsorted(t, g, side="left")
-            i = np.clip(at, 1, len(t) - 1)
-            # inside the stream without a silence, or exactly on a sample (the first one
-            # after a pause needs no interpolation across it)
-            self.covered[self._k:k1] = ((t[i] - t[i - 1]) <= self.gap_s) | \
-                (t[np.minimum(at, len(t) - 1)] == g)
-            with np.errstate(over="ignore", invalid="ignore"):
-                for j in range(x.shape[1]):
-                    self.values[self._k:k1, j] = np.interp(g, t, x[:, j])
-            if self.hold:
-                out = np.flatnonzero(~self.covered[self._k:k1])
-                if len(out):
-                    last = np.searchsorted(t, g[out], side="right") - 1
-                    self.values[self._k + out] = x[last]
-        self._k = k1
-
-    def finish(self) -> None:
-        """With ``hold``: the times after the stream's last sample take that sample."""
-        if self.hold and self._prev is not None and self.values is not None:
-            self.values[self._k:] = self._prev[1]
+IntArray = NDArray[np.int64]
 
 
 class Segment(NamedTuple):
@@ -191,19 +67,22 @@ def hold_last(t_src: FloatArray, x_src: FloatArray, t: FloatArray) -> FloatArray
     return x_src[np.clip(i, 0, len(t_src) - 1)]
 
 
-def _fill_dropped(t: FloatArray, a: FloatArray, period: float
-                  ) -> tuple[FloatArray, FloatArray, int]:
-    """Insert the missing ticks of a run (interval ~k periods: k-1 dropped), holding the last
-    command; returns the new times, actions and the number filled."""
+def _fill_dropped(t: FloatArray, a: FloatArray, period: float, ends: IntArray
+                  ) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Insert the missing ticks of every run (interval ~k periods: k-1 dropped), holding the
+    last command, in one pass; ``ends`` are the runs' stop indices. Returns the new times,
+    actions, and where each run starts in them (and the end, last)."""
     d = np.diff(t)
     k = np.maximum(np.rint(d / period).astype(np.int64), 1)
-    if not np.any(k > 1):
-        return t, a, 0
+    k[ends[:-1] - 1] = 1          # nothing is filled across the silence between two runs
     reps = np.r_[k, 1]
+    starts = np.r_[0, np.cumsum(reps)]
+    if not np.any(k > 1):
+        return t, a, starts
     idx = np.repeat(np.arange(len(t)), reps)
-    within = np.arange(len(idx)) - np.repeat(np.cumsum(reps) - reps, reps)
+    within = np.arange(len(idx)) - np.repeat(starts[:-1], reps)
     step = np.r_[d / k, 0.0]
-    return t[idx] + within * step[idx], a[idx], int((k - 1).sum())
+    return t[idx] + within * step[idx], a[idx], starts
 
 
 def split_by_gaps(t: FloatArray, gap_s: float) -> list[tuple[int, int]]:
@@ -226,8 +105,8 @@ def plan_grid(t_cmd: FloatArray, actions: FloatArray, period: float, policy: Gri
         cuts = np.unique(np.searchsorted(t_cmd, markers, side="left"))
         split: list[tuple[int, int]] = []
         for a, b in runs:
-            edges = [a, *(int(c) for c in cuts if a < c < b), b]
-            split.extend(zip(edges[:-1], edges[1:]))
+            cut = [a, *(int(c) for c in cuts if a < c < b), b]
+            split.extend(zip(cut[:-1], cut[1:]))
         runs = split
     if policy.fill:
         d = np.diff(t_cmd)
@@ -238,20 +117,19 @@ def plan_grid(t_cmd: FloatArray, actions: FloatArray, period: float, policy: Gri
                               f"empty, more than {max_fill_ratio:g}x the {len(t_cmd)} "
                               f"received: the stamps are not a control rate (check them, or "
                               f"lower bags.gap_s)")
-    segments: list[Segment] = []
-    parts: list[FloatArray] = []
-    filled = offset = 0
-    for a, b in runs:
-        if policy.fill:
-            g, act, n = _fill_dropped(t_cmd[a:b], actions[a:b], period)
-            filled += n
-        else:
-            g, act = t_cmd[a:b], actions[a:b]
-        nxt = float(g[-1] + period)
-        segments.append(Segment(g, act, nxt, offset))
-        parts.extend([g, np.array([nxt])])
-        offset += len(g) + 1
-    times = np.concatenate(parts) if parts else np.empty(0)
+    if not runs:
+        return GridPlan(period, [], np.empty(0), 0)
+    bounds = np.array([a for a, _ in runs] + [runs[-1][1]], dtype=np.int64)
+    if policy.fill:
+        grid, acts, at = _fill_dropped(t_cmd, actions, period, bounds[1:])
+        edges = at[bounds]
+    else:
+        grid, acts, edges = t_cmd, actions, bounds
+    nxt = grid[edges[1:] - 1] + period
+    segments = [Segment(grid[s:e], acts[s:e], float(n), int(s) + i) for i, (s, e, n)
+                in enumerate(zip(edges[:-1].tolist(), edges[1:].tolist(), nxt))]
+    filled = int(edges[-1] - edges[0]) - (int(bounds[-1]) - int(bounds[0]))
+    times = np.insert(grid[edges[0]:edges[-1]], edges[1:] - edges[0], nxt)
     return GridPlan(period, segments, times, filled)
 
 
@@ -282,17 +160,27 @@ def cut_blocks(plan: GridPlan, usable: BoolArray, policy: GridPolicy
     """Blocks of usable steps (a step needs its grid point and the next one usable); returns
     them with the steps not usable and the steps in blocks shorter than ``min_steps``."""
     spans: list[EpisodeSpan] = []
-    uncovered = short = 0
-    for k, seg in enumerate(plan.segments):
-        cov = usable[seg.offset:seg.offset + len(seg.grid) + 1]
-        ok = cov[:-1] & cov[1:]
-        uncovered += int((~ok).sum())
-        for ra, rb in _runs(ok):
-            for ba, bb in _blocks(ra, rb, policy):
-                if bb - ba < policy.min_steps:
-                    short += bb - ba
-                    continue
-                spans.append(EpisodeSpan(k, ba, bb))
+    short = 0
+    if not plan.segments:
+        return spans, 0, 0
+    offsets = np.array([seg.offset for seg in plan.segments], dtype=np.int64)
+    # a step from each grid point to the next point; none from a segment's next point
+    step = np.ones(len(plan.times), dtype=bool)
+    step[offsets[1:] - 1] = False
+    step[-1] = False
+    ok = np.zeros(len(plan.times), dtype=bool)
+    ok[:-1] = usable[:-1] & usable[1:]
+    ok &= step
+    uncovered = int(step.sum() - ok.sum())
+    runs = _runs(ok)
+    seg_of = np.searchsorted(offsets, [a for a, _ in runs], side="right") - 1
+    for (ra, rb), k in zip(runs, seg_of.tolist()):
+        off = int(offsets[k])
+        for ba, bb in _blocks(ra - off, rb - off, policy):
+            if bb - ba < policy.min_steps:
+                short += bb - ba
+                continue
+            spans.append(EpisodeSpan(k, ba, bb))
     return spans, uncovered, short
 
 
@@ -496,5 +384,5 @@ def grid_episodes(plan: GridPlan, policy: GridPolicy, streams: Sequence[GridStre
             timestamps=seg.grid[span.start:span.stop].copy(), substates=substates or None))
     known_p = [p for p in periods.values() if p]
     slowest = max(known_p) if known_p and len(known_p) == len(periods) else None
-    sub = Subframe(n_sub, rows, max_rows, slowest, held, skipped)
-    return GridEpisodes(episodes, spans, sampled, sub, uncovered, short)
+    frame = Subframe(n_sub, rows, max_rows, slowest, held, skipped)
+    return GridEpisodes(episodes, spans, sampled, frame, uncovered, short)

@@ -144,3 +144,43 @@ def test_read_bag_gives_the_reference_corpus(varied_bag, monkeypatch, spill):
     assert 0 < mine["decoded_one_by_one"] < theirs["decoded_one_by_one"] // 2
     streams = fast.meta["bags"][0]["streams"]
     assert streams["/joints"]["malformed"] > 0    # the 5-joint messages are counted
+
+
+def test_sqlite_blocks_are_bounded_by_bytes_down_to_one_message(tmp_path, monkeypatch):
+    """The sqlite3 fast path sizes each block from the bytes of the last one, down to a single
+    message (large messages never make SQLite build one huge value): one message per block
+    reads the same corpus as the default blocks, and as rosbags."""
+    from actsync_ros.io import bag_sources
+
+    path = tmp_path / "b"
+    rng = np.random.default_rng(3)
+    with BagWriter(path, "sqlite3") as w:
+        for t, typ in TOPICS.items():
+            w.add_topic(t, typ)
+        for i in range(120):
+            for t, typ in (("/pose", TOPICS["/pose"]), ("/twist", TOPICS["/twist"])):
+                w.write(t, 10 ** 9 + i * 50_000_000, _varied(w, t, typ, i, rng))
+    seen: list[int] = []
+    blocks = bag_sources._sqlite_batch
+
+    def counted(*args):
+        batch, end = blocks(*args)
+        seen.append(len(batch.log_ns))
+        return batch, end
+
+    cfg = {"min_steps": 5, "min_s": 0.01, "block_s": 0.05}
+    whole = read_bag(path, state_topic="/pose", action_topic="/twist", config=cfg)
+    monkeypatch.setattr(bag_sources, "SQLITE_BLOCK_BYTES", 1)
+    monkeypatch.setattr(bag_sources, "SQLITE_FIRST_ROWS", 1)
+    monkeypatch.setattr(bag_sources, "_sqlite_batch", counted)
+    single = read_bag(path, state_topic="/pose", action_topic="/twist", config=cfg)
+    ref = read_bag(path, state_topic="/pose", action_topic="/twist", config=cfg,
+                   decode="rosbags")
+    assert seen and max(seen) == 1 and sum(seen) == 240
+    assert len(single.episodes) == len(whole.episodes) == len(ref.episodes) > 0
+    for a, b, c in zip(single.episodes, whole.episodes, ref.episodes):
+        assert np.array_equal(a.actions, b.actions) and np.array_equal(a.actions, c.actions)
+        for k in a.states:
+            assert np.array_equal(a.states[k], b.states[k])
+            assert np.array_equal(a.states[k], c.states[k])
+    assert single.meta["bags"][0]["streams"] == whole.meta["bags"][0]["streams"]

@@ -16,6 +16,10 @@ from .config import RECORDING_TOPIC, SIM_STATE_KEY, BagConfig, Stream
 from .containers import OpenBag, _topic_list, _why
 from .streams import _ROLES_SAMPLED, _Growing, _Sink, _TfSink
 
+#: buffers are first sized for the index's message count, up to this many rows (a damaged
+#: index can claim any count)
+_EXPECT_MAX = 1 << 22
+
 def _pick(topics: Mapping[str, tuple[str, int]], role: str, path: Path,
           taken: Sequence[str] = ()) -> str:
     """The one topic of the preferred types for ``role`` (not one of ``taken``), else a
@@ -102,7 +106,8 @@ def _sinks(cfg: BagConfig, topics: Mapping[str, tuple[str, int]], path: Path,
         if rows:
             assert t is not None
             ex = timed_field(t, ex)
-        return _Sink(role, topic, key, ex, hdr, typ, used, _Growing(role in _ROLES_SAMPLED),
+        buf = _Growing(role in _ROLES_SAMPLED, min(topics[topic][1], _EXPECT_MAX))
+        return _Sink(role, topic, key, ex, hdr, typ, used, buf,
                      joint_names=typ in MSG_TYPES and bool(MSG_TYPES[typ].names_path),
                      row_time=rows)
 

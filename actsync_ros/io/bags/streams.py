@@ -28,12 +28,14 @@ class _Growing:
     per-message objects). The width is that of the first non-empty row; rows of another width
     or empty ones are counted as malformed and dropped. With ``spill``, rows beyond
     ``SPILL_BYTES`` go to an anonymous temporary file, so memory stays flat however long the
-    stream; :meth:`blocks` gives them back in order."""
+    stream; :meth:`blocks` gives them back in order. ``expect`` (the bag index's message
+    count) sizes the first allocation, so a stream of one row per message is never copied."""
 
     SPILL_BYTES = 48 << 20
 
-    def __init__(self, spill: bool = False) -> None:
+    def __init__(self, spill: bool = False, expect: int = 0) -> None:
         self.spill = spill
+        self.expect = expect
         self._t = np.empty(0)
         self._x = np.empty((0, 0))
         self.n = 0                  # rows in memory
@@ -53,7 +55,7 @@ class _Growing:
         if self.spill and self.n and (self.n + k) * (x.shape[1] + 1) * 8 > self.SPILL_BYTES:
             self._to_disk()
         if self.n + k > len(self._t):
-            cap = max(2 * len(self._t), self.n + k, 1024)
+            cap = max(2 * len(self._t), self.n + k, 1024, self.expect)
             if self.spill:  # never more than a spill's worth (plus this batch) in memory
                 cap = min(cap, max(self.n + k, self.SPILL_BYTES // ((x.shape[1] + 1) * 8)))
             t2, x2 = np.empty(cap), np.empty((cap, x.shape[1]))
@@ -125,7 +127,7 @@ class _Sink:
     def reset(self) -> None:
         """Everything read so far dropped (the read starts again on the generic path)."""
         self.buf.close()
-        self.buf, self.names, self._pending = _Growing(self.buf.spill), None, None
+        self.buf, self.names, self._pending = _Growing(self.buf.spill, self.buf.expect), None, None
 
     def finish(self, path: Path) -> None:
         """Called once every message is in (streams built from several messages)."""
