@@ -125,10 +125,10 @@ def _copy_file(src: Path, dst: Path) -> None:
 
 
 def _jsonl(path: Path) -> list[dict[str, Any]]:
-    from .lerobot import _json_text
+    from .lerobot_meta import meta_text
 
     rows = []
-    for n, line in enumerate(_json_text(path, "LeRobot metadata").splitlines(), 1):
+    for n, line in enumerate(meta_text(path, "LeRobot metadata").splitlines(), 1):
         if line.strip():
             try:
                 row = json.loads(line)

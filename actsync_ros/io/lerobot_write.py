@@ -25,8 +25,9 @@ from numpy.typing import NDArray
 from ..core.repair import relabel_indices
 from .atomic import atomic_output
 from .errors import ReaderError, WriterError
-from .lerobot import (DEFAULT_ACTION, DEFAULT_STATE, LeRobotInfo, _int, arrow, episode_files,
+from .lerobot import (DEFAULT_ACTION, DEFAULT_STATE, LeRobotInfo, arrow, episode_files,
                       episode_list, read_info, read_table)
+from .lerobot_meta import strict_int
 from .lerobot_files import (LEROBOT_VERSIONS, _copy_file, _global_stats, _jsonl, _link_tree,
                             _values, _write_parquet, _write_text, episode_stats)
 
@@ -107,9 +108,9 @@ def _relabel_v2(info: LeRobotInfo, eps: Sequence[tuple[int, int]], tmp: Path, ac
     src = info.root
     files = episode_files(info, eps)
     stats_path = src / "meta" / "episodes_stats.jsonl"
-    old_stats = ({_int(r.get("episode_index")): r.get("stats")
+    old_stats = ({strict_int(r.get("episode_index")): r.get("stats")
                   for r in _jsonl(stats_path)} if stats_path.is_file() else {})
-    ep_rows = {_int(r.get("episode_index")): r for r in _jsonl(src / "meta" /
+    ep_rows = {strict_int(r.get("episode_index")): r for r in _jsonl(src / "meta" /
                                                                  "episodes.jsonl")}
     start = 0
     lines, stat_lines, tables = [], [], []
@@ -144,10 +145,10 @@ def _update_global_stats(src: Path, tmp: Path, tables: Sequence[Any], info: LeRo
     p = src / "meta" / "stats.json"
     if not p.is_file():
         return
-    from .lerobot import _json_text
+    from .lerobot_meta import meta_text
 
     try:
-        old = json.loads(_json_text(p, "LeRobot stats.json"))
+        old = json.loads(meta_text(p, "LeRobot stats.json"))
     except json.JSONDecodeError as err:
         raise ReaderError(f"{p}: not valid JSON ({err.msg})") from err
     if not isinstance(old, dict):
