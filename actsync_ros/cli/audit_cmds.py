@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..core.report import with_engine
 from .common import (add_audit_options, add_engine_options, add_input_options,
-                     add_overwrite_option, audit_config, baseline_refusal, check_paths,
+                     add_overwrite_option, baseline_refusal, check_paths, command_settings,
                      engine_options, info, load_inputs, reader_settings, refusal,
                      stream_plan, write_json)
 from .gate import add_gate_options, finish, gate_options
@@ -21,9 +21,10 @@ def cmd_audit(args: argparse.Namespace) -> int:
     gate = gate_options(args)
     summary = None if gate.append else gate.summary  # the step summary is appended to
     check_paths(args, args.inputs, writes=[args.json, args.html, summary])
-    cfg = audit_config(args)
+    settings = command_settings(args)
+    cfg = settings.audit_config()
     opts = engine_options(args)
-    stream = stream_plan(args, opts)
+    stream = stream_plan(args, opts, settings)
     if stream is not None:  # one input larger than memory: part by part (docs/scale.md)
         from ..engine.stream import audit_stream
 
@@ -34,7 +35,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
         from ..core import audit
         from ..engine import engine_summary
 
-        corpus = load_inputs(args, args.inputs)   # one process: the corpus in memory
+        corpus = load_inputs(settings, args.inputs)   # one process: the corpus in memory
         report = audit(corpus, config=cfg)
         engine = engine_summary()
         episodes = [{"id": e.episode_id, "session": e.session, "n_steps": e.n_steps}
@@ -43,7 +44,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
         from ..api import readers
         from ..engine import audit_inputs
 
-        reader, smap = reader_settings(args)
+        reader, smap = reader_settings(settings)
         report, engine, episodes = audit_inputs(args.inputs, cfg, opts, reader, smap,
                                                 per_episode=args.per_episode, readers=readers())
     report = with_engine(report, engine, episodes)
@@ -77,13 +78,14 @@ def cmd_repair(args: argparse.Namespace) -> int:
         raise WriterError("--force needs an explicit --shift N (the audit's estimate is only "
                           "written automatically when its decision is repair)")
     wanted = None if args.shift == "auto" else _int_shift(args.shift)
-    cfg = audit_config(args)
+    settings = command_settings(args)
+    cfg = settings.audit_config()
     if not forced:
         refused = baseline_refusal("repair", cfg)
         if refused is not None:
             info(refused)
             return EXIT_REFUSED
-    corpus = load_inputs(args, [args.input])
+    corpus = load_inputs(settings, [args.input])
     report, audit_error = None, None
     try:
         report = audit(corpus, config=cfg)
@@ -135,8 +137,9 @@ def _repair_parts(args: argparse.Namespace, src: Path, dst: Path) -> int:
     if is_lerobot(src):
         raise ConfigError(f"{src}: a repair by parts writes RoboMimic HDF5; for a LeRobot "
                           f"dataset repair one reviewed shift with --shift N --force")
-    cfg = audit_config(args)
-    corpus = load_inputs(args, [args.input])
+    settings = command_settings(args)
+    cfg = settings.audit_config()
+    corpus = load_inputs(settings, [args.input])
     report = audit(corpus, config=cfg)
     by = "segment" if args.per_segment else "session" if args.per_session else None
     plan = plan_parts(corpus, report, cfg, by=by, per_channel=args.per_channel,

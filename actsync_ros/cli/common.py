@@ -4,18 +4,22 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..core.config import AuditConfig
 from ..core.errors import ConfigError
 
-__all__ = ["add_audit_options", "add_input_options", "audit_config", "load_inputs",
+__all__ = ["add_audit_options", "add_input_options", "Settings", "command_settings", "load_inputs",
            "read_config_file", "refusal", "write_json", "info", "add_overwrite_option",
            "check_paths", "baseline_refusal", "DEFAULT_ESTIMATOR", "add_engine_options",
            "engine_options", "reader_settings", "stream_plan"]
 
 CONFIG_SECTIONS = ("audit", "bags")
+#: the audit options of the command line, named as the AuditConfig fields they set
+AUDIT_FLAGS = ("max_shift", "estimator", "tau", "seed", "action_model", "max_shift_s",
+               "expected_shift", "expected_shift_s", "channels")
 #: the one estimator whose confidence the decision ladder is calibrated for
 DEFAULT_ESTIMATOR = "ridge"
 
@@ -119,7 +123,49 @@ def engine_options(args: argparse.Namespace) -> Any:
                          skip_bad=bool(getattr(args, "skip_bad", False)))
 
 
-def stream_plan(args: argparse.Namespace, opts: Any) -> Any:
+@dataclass(frozen=True)
+class Settings:
+    """One command line's reader and audit settings, built once by `command_settings` from
+    the namespace and the ``--config`` file (read and validated once); the command functions
+    pass this record on, not the namespace."""
+
+    state_keys: tuple[str, ...] | None  # the state features to read (None: the reader's own)
+    state_topic: str | None
+    action_topic: str | None
+    action_key: str | None
+    sessions: Path | None               # the session map file
+    bag_config: dict[str, Any] | None   # the ``bags:`` section (checked by the bag reader)
+    progress: bool
+    audit: AuditConfig | None           # None: the command does not audit
+
+    def reader(self) -> dict[str, Any]:
+        """The readers' keyword arguments (as `load_inputs` passes them)."""
+        return {"state_keys": None if self.state_keys is None else list(self.state_keys),
+                "state_topic": self.state_topic, "action_topic": self.action_topic,
+                "bag_config": self.bag_config, "action_key": self.action_key}
+
+    def audit_config(self) -> AuditConfig:
+        if self.audit is None:
+            raise AssertionError("these settings were built without the audit's")
+        return self.audit
+
+
+def command_settings(args: argparse.Namespace, *, audit: bool = True) -> Settings:
+    """The `Settings` of a command line: its ``--config`` file read once, its audit settings
+    (when ``audit``) checked once, the state features its channels need."""
+    doc = read_config_file(getattr(args, "config", None))
+    section = doc.get("audit", {})
+    cfg = _audit_config(args, section) if audit else None
+    keys = _state_keys(args, section)
+    return Settings(state_keys=None if keys is None else tuple(keys),
+                    state_topic=getattr(args, "state_topic", None),
+                    action_topic=getattr(args, "action_topic", None),
+                    action_key=getattr(args, "action_key", None),
+                    sessions=getattr(args, "sessions", None), bag_config=doc.get("bags"),
+                    progress=not getattr(args, "quiet", False), audit=cfg)
+
+
+def stream_plan(args: argparse.Namespace, opts: Any, settings: Settings) -> Any:
     """The streamed read of ``actsync audit``'s input (`io.stream.open_stream`), or None when
     the corpus is read into memory: ``--stream on``, or ``auto`` and a single LeRobot or
     RoboMimic input larger than `io.stream.STREAM_BYTES`, with the local engine and no
@@ -147,28 +193,24 @@ def stream_plan(args: argparse.Namespace, opts: Any) -> Any:
         return None
     if path is None:
         return None
-    reader, smap = reader_settings(args)
-    settings = {"state_keys": reader["state_keys"], "action_key": reader["action_key"]}
+    reader, smap = reader_settings(settings)
+    stream_settings = {"state_keys": reader["state_keys"], "action_key": reader["action_key"]}
     frames = getattr(args, "part_frames", None)
     if frames is not None and frames < 1:
         raise ConfigError(f"--part-frames expects an integer >= 1, got {frames}")
-    if mode == "auto" and (decoded_bytes(path, settings) or 0) < STREAM_BYTES:
+    if mode == "auto" and (decoded_bytes(path, stream_settings) or 0) < STREAM_BYTES:
         return None
-    return open_stream(path, settings, part_frames=frames or PART_FRAMES, session_map=smap)
+    return open_stream(path, stream_settings, part_frames=frames or PART_FRAMES,
+                       session_map=smap)
 
 
-def reader_settings(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
-    """The readers' keyword arguments of a command line (as `load_inputs` passes them) and
-    its session map (None when not given)."""
+def reader_settings(settings: Settings) -> tuple[dict[str, Any], Any]:
+    """The readers' keyword arguments (as `load_inputs` passes them) and the session map
+    (None when not given)."""
     from ..io.load import load_session_map
 
-    keys = _state_keys(args)
-    doc = read_config_file(getattr(args, "config", None))
-    reader = {"state_keys": keys, "state_topic": args.state_topic,
-              "action_topic": args.action_topic, "bag_config": doc.get("bags"),
-              "action_key": getattr(args, "action_key", None)}
-    smap = None if args.sessions is None else load_session_map(Path(args.sessions))
-    return reader, smap
+    smap = None if settings.sessions is None else load_session_map(Path(settings.sessions))
+    return settings.reader(), smap
 
 
 def read_config_file(path: Path | None) -> dict[str, dict[str, Any]]:
@@ -202,44 +244,30 @@ def read_config_file(path: Path | None) -> dict[str, dict[str, Any]]:
     return doc
 
 
-def audit_config(args: argparse.Namespace) -> AuditConfig:
-    doc = read_config_file(getattr(args, "config", None))
-    cfg = AuditConfig.from_mapping(doc.get("audit", {}))
-    over = {k: v for k, v in (("max_shift", getattr(args, "max_shift", None)),
-                              ("estimator", getattr(args, "estimator", None)),
-                              ("tau", getattr(args, "tau", None)),
-                              ("seed", getattr(args, "seed", None))) if v is not None}
-    for key in ("action_model", "max_shift_s", "expected_shift", "expected_shift_s",
-                "channels"):
-        v = getattr(args, key, None)
-        if v is not None and not (key == "max_shift_s" and "max_shift" in over):
-            over[key] = v
-    if "expected_shift" in over or "expected_shift_s" in over:  # one declaration wins
-        over.setdefault("expected_shift", None)
-        over.setdefault("expected_shift_s", None)
+def _audit_config(args: argparse.Namespace, section: dict[str, Any]) -> AuditConfig:
+    """The config file's ``audit:`` section with the command line's audit options over it."""
+    cfg = AuditConfig.from_mapping(section)
+    over = {k: v for k in AUDIT_FLAGS if (v := getattr(args, k, None)) is not None}
     return AuditConfig.from_mapping(over, base=cfg) if over else cfg
 
 
-def load_inputs(args: argparse.Namespace, inputs: list[str]) -> Any:
+def load_inputs(settings: Settings, inputs: list[str]) -> Any:
     from .. import load  # with the simulator's raw robosuite reader plugged in
 
-    keys = _state_keys(args)
-    doc = read_config_file(getattr(args, "config", None))
-    return load(*inputs, state_keys=keys, state_topic=args.state_topic,
-                action_topic=args.action_topic, sessions=args.sessions,
-                bag_config=doc.get("bags"), action_key=getattr(args, "action_key", None),
-                progress=not getattr(args, "quiet", False))
+    return load(*inputs, sessions=settings.sessions, progress=settings.progress,
+                **settings.reader())
 
 
-def _state_keys(args: argparse.Namespace) -> list[str] | None:
+def _state_keys(args: argparse.Namespace, section: dict[str, Any]) -> list[str] | None:
     """The state features to read: ``--state-keys`` and those the channels name
-    (``--channels``, else ``channels`` in the ``--config`` file). Without ``--state-keys``,
-    a channel that names no state feature means the reader's default, so then nothing is
-    added (the reader reads its default, and RoboMimic its gripper state)."""
-    keys = [k for k in args.state_keys.split(",") if k] if args.state_keys else None
+    (``--channels``, else ``channels`` in the config file's ``audit:`` section). Without
+    ``--state-keys``, a channel that names no state feature means the reader's default, so
+    then nothing is added (the reader reads its default, and RoboMimic its gripper state)."""
+    raw = getattr(args, "state_keys", None)
+    keys = [k for k in raw.split(",") if k] if raw else None
     spec = getattr(args, "channels", None)
     if spec is None:
-        spec = read_config_file(getattr(args, "config", None)).get("audit", {}).get("channels")
+        spec = section.get("channels")
     if not isinstance(spec, str) or not spec:
         return keys
     from ..core.channels import parse_channels

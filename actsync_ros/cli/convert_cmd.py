@@ -5,8 +5,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .common import (add_audit_options, add_input_options, add_overwrite_option, audit_config,
-                     baseline_refusal, check_paths, info, load_inputs, refusal)
+from .common import (add_audit_options, add_input_options, add_overwrite_option,
+                     baseline_refusal, check_paths, command_settings, info, load_inputs,
+                     refusal)
 
 __all__ = ["register", "run"]
 
@@ -49,13 +50,14 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     check_paths(args, args.inputs, writes=[out])
-    cfg = audit_config(args) if args.repair else None
+    settings = command_settings(args, audit=bool(args.repair))
+    cfg = settings.audit
     if cfg is not None:
         refused = baseline_refusal("convert", cfg)
         if refused is not None:
             info(refused)
             return EXIT_REFUSED
-    corpus = load_inputs(args, args.inputs)
+    corpus = load_inputs(settings, args.inputs)
     if corpus.n_episodes == 0:  # read fine, nothing usable: no demos to write
         from ..io import ReaderError
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core import ConfigError
-from .common import add_input_options, check_paths, load_inputs, write_json
+from .common import add_input_options, check_paths, command_settings, load_inputs, write_json
 
 __all__ = ["register", "node_parameters"]
 
@@ -63,7 +63,7 @@ def cmd_monitor_replay(args: argparse.Namespace) -> int:
                           f"{args.minutes:g} min replayed")
     check_paths(args, [args.input, *([args.params_file] if args.params_file else [])],
                 writes=[args.json] if args.json and args.json != "-" else [])
-    corpus = load_inputs(args, [args.input])
+    corpus = load_inputs(command_settings(args, audit=False), [args.input])
     period = corpus.period_s or 0.05
     params = _params(args, period)
     for k in (args.lead, args.change_to):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -16,7 +16,8 @@ import numpy as np
 from .channels import parse_channels
 from .errors import ConfigError
 
-__all__ = ["AuditConfig", "Rule", "check_number", "check_bool", "check_text"]
+__all__ = ["AuditConfig", "AUDIT_RULES", "Rule", "frames_override_seconds", "check_number",
+           "check_bool", "check_text"]
 
 
 def _shown(value: object) -> str:
@@ -64,7 +65,10 @@ def check_text(name: str, value: object) -> str:
 
 @dataclass(frozen=True)
 class Rule:
-    """What one setting accepts: kind "int", "float", "bool" or "str", with optional bounds."""
+    """What one setting accepts, checked by :meth:`check` for every settings reader (the audit,
+    the ``bags:`` section, the node parameters, the command line): kind "int", "float", "bool"
+    or "str", with optional bounds; "parsed" (a value read by ``parse``, e.g. a topic and
+    field) or "list" (one ``item`` or a list of them, as a tuple)."""
 
     kind: str
     lo: float | None = None
@@ -73,6 +77,10 @@ class Rule:
     hi_open: bool = False
     optional: bool = False              # None (YAML null) is accepted
     choices: tuple[str, ...] = ()       # for "str": the accepted values (empty: any)
+    empty: bool = False                 # for "str": the empty string is accepted
+    nan: bool = False                   # for "float": NaN is accepted (a "none" marker)
+    parse: Callable[[object, str], object] | None = None  # for "parsed": (value, name)
+    item: Rule | None = None            # for "list": the rule of each item
 
     def check(self, name: str, value: object) -> object:
         if value is None and self.optional:
@@ -80,11 +88,25 @@ class Rule:
         if self.kind == "bool":
             return check_bool(name, value)
         if self.kind == "str":
-            text = check_text(name, value)
+            if self.empty and isinstance(value, str):
+                text = value
+            elif self.empty:
+                raise ConfigError(f"{name} expects a string, got {_shown(value)}")
+            else:
+                text = check_text(name, value)
             if self.choices and text not in self.choices:
                 raise ConfigError(f"{name} expects one of {', '.join(self.choices)}, "
                                   f"got {_shown(value)}")
             return text
+        if self.kind == "parsed" and self.parse is not None:
+            return self.parse(value, name)
+        if self.kind == "list" and self.item is not None:
+            if value is None:
+                return ()
+            items = value if isinstance(value, list) else [value]
+            return tuple(self.item.check(f"{name}[{i}]", v) for i, v in enumerate(items))
+        if self.nan and isinstance(value, float) and math.isnan(value):
+            return value
         return check_number(name, value, integer=self.kind == "int", lo=self.lo, hi=self.hi,
                             lo_open=self.lo_open, hi_open=self.hi_open)
 
@@ -130,7 +152,7 @@ class AuditConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            rule = _RULES.get(f.name)  # every field has one (a test checks)
+            rule = AUDIT_RULES.get(f.name)  # every field has one (a test checks)
             if rule is not None:
                 object.__setattr__(self, f.name, rule.check(f.name, getattr(self, f.name)))
         if self.expected_shift is not None and self.expected_shift_s is not None:
@@ -156,12 +178,8 @@ class AuditConfig:
         if unknown:
             raise ConfigError(f"unknown audit setting(s) {', '.join(unknown)}; "
                               f"known: {', '.join(known)}")
-        clean = {str(k): (_RULES[str(k)].check(str(k), v) if str(k) in _RULES else v)
-                 for k, v in values.items()}
-        if "max_shift" in clean and "max_shift_s" not in clean:
-            clean["max_shift_s"] = None  # frames given: they override the range in seconds
-        if ("max_shift" in clean or "max_shift_s" in clean) and "max_shift_cap_s" not in clean:
-            clean["max_shift_cap_s"] = None  # a range given is the range searched
+        clean = {str(k): AUDIT_RULES[str(k)].check(str(k), v) for k, v in values.items()}
+        clean = frames_override_seconds(clean)
         return dataclasses.replace(base or cls(), **clean)  # type: ignore[arg-type]
 
     def estimator_params(self) -> dict[str, object]:
@@ -178,8 +196,27 @@ class AuditConfig:
         return {}
 
 
+def frames_override_seconds(values: Mapping[str, object]) -> dict[str, object]:
+    """The one rule for settings given both in frames and in seconds, applied to the settings
+    given together (a command line, a file section, API keywords, node parameters) before they
+    replace their base: ``max_shift`` (frames) overrides ``max_shift_s``; a range given is the
+    range searched (no widening unless ``max_shift_cap_s`` is given too); and one expected
+    shift given, in frames or in seconds, replaces the base's other one (both given together
+    stay an error)."""
+    out = dict(values)
+    if "max_shift" in out:
+        out["max_shift_s"] = None
+    if "max_shift" in out or "max_shift_s" in out:
+        out.setdefault("max_shift_cap_s", None)
+    for given, other in (("expected_shift", "expected_shift_s"),
+                         ("expected_shift_s", "expected_shift")):
+        if given in out:
+            out.setdefault(other, None)
+    return out
+
+
 #: type and range of every AuditConfig field (a test keeps the two in step)
-_RULES: dict[str, Rule] = {
+AUDIT_RULES: dict[str, Rule] = {
     "max_shift": Rule("int", 1, 100_000),
     "estimator": Rule("str"),
     "seed": Rule("int", 0),

@@ -18,6 +18,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from ..core import AuditConfig, ConfigError
+from ..core.config import AUDIT_RULES, Rule
 from ..io.errors import ReaderError
 from ..io.msgtypes import TF_MESSAGE
 from ..io.tfchain import TfSpec, is_tf_spec, parse_tf_spec
@@ -157,28 +158,19 @@ GLOBAL_DEFAULTS: dict[str, Any] = {
 SESSION_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(SessionConfig)
                                     if f.name != "name" and f.default is not MISSING}
 _REQUIRED_SESSION = ("state_topic", "state_type", "command_topic", "command_type")
-_TYPES = {f.name: f.type for f in fields(MonitorConfig)} | {
-    f.name: f.type for f in fields(SessionConfig)} | {
-    f.name: f.type for f in fields(AuditConfig) if f.name in AUDIT_PARAMETERS}
+#: how each parameter's value is read (its range is checked with the others, below); the
+#: audit's own parameters by AuditConfig's rules
+_KINDS = {"bool": Rule("bool"), "float": Rule("float"), "int": Rule("int"),
+          "str": Rule("str", empty=True)}
+_RULES: dict[str, Rule] = {
+    **{f.name: _KINDS[str(f.type)] for f in (*fields(MonitorConfig), *fields(SessionConfig))
+       if str(f.type) in _KINDS},
+    **{k: AUDIT_RULES[k] for k in AUDIT_PARAMETERS},
+    "expected_shift_s": Rule("float", nan=True)}  # NaN: no declared offset
 
 
 def _coerce(name: str, key: str, value: Any) -> Any:
-    want = _TYPES[key]
-    if want in ("bool", bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"parameter {name} expects true or false, got {value!r}")
-        return value
-    if want in ("float", float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"parameter {name} expects a number, got {value!r}")
-        return float(value)
-    if want in ("int", int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
-            raise ConfigError(f"parameter {name} expects an integer, got {value!r}")
-        return int(value)
-    if not isinstance(value, str):
-        raise ConfigError(f"parameter {name} expects a string, got {value!r}")
-    return value
+    return _RULES[key].check(f"parameter {name}", value)
 
 
 def _check_global(c: MonitorConfig) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from actsync_ros.core import AuditConfig, ConfigError
-from actsync_ros.core.config import _RULES, check_number
+from actsync_ros.core.config import AUDIT_RULES, check_number
 from test.fuzz.promise import check
 
 REFUSED = [
@@ -63,7 +63,7 @@ def test_optional_settings_accept_null():
 
 
 def test_every_field_has_a_rule():
-    assert {f.name for f in fields(AuditConfig)} == set(_RULES)
+    assert {f.name for f in fields(AuditConfig)} == set(AUDIT_RULES)
 
 
 def test_unknown_keys_of_any_type_are_one_error():
@@ -114,3 +114,15 @@ def test_extreme_accepted_settings_audit_without_warnings(settings):
         warnings.simplefilter("error")
         report = audit(synthetic_corpus(12, seed=1, min_len=30, max_len=40), **settings)
     assert report.decision in ("abstain", "warn", "clean", "inspect")
+
+
+def test_frames_override_seconds_in_one_mapping_and_over_a_base():
+    both = AuditConfig.from_mapping({"max_shift": 4, "max_shift_s": 0.3})
+    assert (both.max_shift, both.max_shift_s, both.max_shift_cap_s) == (4, None, None)
+    seconds = AuditConfig.from_mapping({"max_shift_s": 0.3})
+    assert (seconds.max_shift_s, seconds.max_shift_cap_s) == (0.3, None)
+    base = AuditConfig.from_mapping({"expected_shift_s": 0.1})
+    frames = AuditConfig.from_mapping({"expected_shift": 2}, base=base)
+    assert (frames.expected_shift, frames.expected_shift_s) == (2, None)
+    with pytest.raises(ConfigError, match="not both"):
+        AuditConfig.from_mapping({"expected_shift": 2, "expected_shift_s": 0.1})

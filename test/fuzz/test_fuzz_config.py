@@ -116,9 +116,9 @@ def test_fuzz_audit_settings_api_raises_only_config_error(section: dict[str, Any
 
 def _valid_value(name: str) -> st.SearchStrategy[Any]:
     """Values the rule of ``name`` accepts, extremes included (kept cheap: few splits/lags)."""
-    from actsync_ros.core.config import _RULES
+    from actsync_ros.core.config import AUDIT_RULES
 
-    rule = _RULES[name]
+    rule = AUDIT_RULES[name]
     if rule.kind == "bool":
         return st.booleans()
     if rule.kind == "str":

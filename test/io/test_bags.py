@@ -196,5 +196,5 @@ def test_topics_example_config_is_valid_and_typos_are_errors():
     assert cfg.gap_s == 0.5
     with pytest.raises(ConfigError, match="bags: unknown setting.*gap_secs"):
         BagConfig.from_mapping({"gap_secs": 1.0})
-    with pytest.raises(ConfigError, match="bags.gap_s: expected a positive number"):
+    with pytest.raises(ConfigError, match="bags.gap_s expects a finite number > 0"):
         BagConfig.from_mapping({"gap_s": 0})

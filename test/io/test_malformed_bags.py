@@ -305,11 +305,11 @@ def test_tiny_command_period_exits_2(tmp_path):
     ("[1, 2]", "expected a JSON object, got list"),
     ('{"bags": [1, 2]}', "'bags' must be a JSON object, got list"),
     ('{"env_args": "lift"}', "'env_args' must be a JSON object, got str"),
-    ('{"bags": {"gap_s": "half a second"}}', "bags.gap_s: expected a positive number"),
-    ('{"bags": {"gap_s": [1]}}', "bags.gap_s: expected a positive number"),
-    ('{"bags": {"min_steps": true}}', "bags.min_steps: expected a positive integer"),
+    ('{"bags": {"gap_s": "half a second"}}', "bags.gap_s expects a finite number > 0"),
+    ('{"bags": {"gap_s": [1]}}', "bags.gap_s expects a finite number > 0"),
+    ('{"bags": {"min_steps": true}}', "bags.min_steps expects an integer >= 1"),
     ('{"bags": {"state": 5}}', "bags.state[0]: expected a topic name or a mapping"),
-    ('{"bags": {"block_steps": 2.5}}', "bags.block_steps: expected a positive integer"),
+    ('{"bags": {"block_steps": 2.5}}', "bags.block_steps expects an integer >= 1"),
 ])
 def test_recording_topic_with_wrong_types_exits_2(tmp_path, doc, match):
     st, cm = _plant(2)
@@ -325,9 +325,9 @@ def test_recording_topic_with_wrong_types_exits_2(tmp_path, doc, match):
 
 
 def test_bag_settings_refuse_wrong_types():
-    with pytest.raises(ConfigError, match="bags.min_steps: expected a positive integer"):
+    with pytest.raises(ConfigError, match="bags.min_steps expects an integer >= 1"):
         BagConfig.from_mapping({"min_steps": True})
-    with pytest.raises(ConfigError, match="bags.gap_s: expected a positive number"):
+    with pytest.raises(ConfigError, match="bags.gap_s expects a finite number > 0"):
         BagConfig.from_mapping({"gap_s": float("nan")})
     assert BagConfig.from_mapping({"gap_s": 1}).gap_s == 1.0
 
@@ -446,3 +446,11 @@ def test_a_1khz_bag_is_audited_with_defaults(tmp_path):
     assert all(e.n_steps >= 1000 for e in corpus.episodes)
     assert corpus.meta["bags"][0]["block_steps"] == 5000
     assert corpus.meta["bags"][0]["min_steps"] == 1000
+
+
+def test_every_bag_setting_has_a_rule():
+    from dataclasses import fields
+
+    from actsync_ros.io.bags.config import _RULES
+
+    assert {f.name for f in fields(BagConfig)} == set(_RULES)

@@ -194,7 +194,7 @@ def test_unusable_commands_still_give_a_subframe_record(tmp_path):
 @pytest.mark.parametrize(("key", "value"), [("subframe_n", 0), ("subframe_max_rows", -5),
                                             ("subframe_n", 2.5)])
 def test_subframe_settings_are_positive_integers(key, value):
-    with pytest.raises(ConfigError, match=f"bags.{key}: expected a positive integer"):
+    with pytest.raises(ConfigError, match=f"bags.{key} expects an integer >= 1"):
         BagConfig.from_mapping({key: value})
 
 

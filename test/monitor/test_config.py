@@ -1,6 +1,7 @@
 """Monitor parameters -> frozen config: the contract's example works, mistakes are errors."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -8,7 +9,8 @@ import pytest
 import yaml
 
 from actsync_ros.core import ConfigError
-from actsync_ros.monitor.config import MonitorConfig, parse_parameters
+from actsync_ros.monitor.config import (GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig,
+                                        parse_parameters)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,8 +41,8 @@ def test_integer_values_for_float_parameters_are_accepted() -> None:
     ({"windw_s": 3.0}, r"unknown parameter windw_s; known:"),
     ({"gripper.state_topic": "/g"}, r"names session 'gripper', which is not listed"),
     ({"window_s": -1.0}, r"window_s must be > 0, got -1.0"),
-    ({"window_s": "long"}, r"window_s expects a number, got 'long'"),
-    ({"max_shift": 2.5}, r"max_shift expects an integer, got 2.5"),
+    ({"window_s": "long"}, r"parameter window_s expects a finite number, got 'long'"),
+    ({"max_shift": 2.5}, r"parameter max_shift expects an integer >= 1 and <= 100000, got 2.5"),
     ({"tau": 1.5}, r"tau expects a finite number >= 0 and < 1, got 1.5"),
     ({"estimator": "magic"}, r"estimator must be one of"),
     ({"arm.state_type": "sensor_msgs/msg/Imu"}, r"unsupported message type .sensor_msgs/msg/Imu"),
@@ -114,3 +116,15 @@ def test_the_defaults_listed_in_the_yaml_are_the_configs() -> None:
         assert value == GLOBAL_DEFAULTS[key], key
     for key in ("window_s", "audit_period_s", "max_shift", "tau"):
         assert _example()[key] == GLOBAL_DEFAULTS[key], key
+
+
+def test_every_parameter_has_a_rule_and_audit_ones_are_the_audits() -> None:
+    from actsync_ros.core.config import AUDIT_RULES
+    from actsync_ros.monitor.config import _RULES
+
+    assert set(GLOBAL_DEFAULTS) | set(SESSION_DEFAULTS) | {"state_topic", "state_type",
+                                                           "command_topic", "command_type"} \
+        <= set(_RULES)
+    assert all(_RULES[k] is AUDIT_RULES[k] for k in ("max_shift", "tau", "estimator", "seed"))
+    assert math.isnan(parse_parameters(_example() | {"arm.expected_shift_s": math.nan})
+                      .sessions[0].expected_shift_s)

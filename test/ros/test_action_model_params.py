@@ -71,8 +71,8 @@ def test_declared_expected_shift_makes_the_verdict_relative() -> None:
 
 @pytest.mark.parametrize("change, match", [
     ({"arm.action_model": "absolute"}, r"arm.action_model must be auto, delta or target"),
-    ({"arm.expected_shift_s": math.inf}, r"arm.expected_shift_s must be a finite number"),
-    ({"arm.expected_shift_s": "soon"}, r"arm.expected_shift_s expects a number"),
+    ({"arm.expected_shift_s": math.inf}, r"arm.expected_shift_s expects a finite number, got inf"),
+    ({"arm.expected_shift_s": "soon"}, r"expected_shift_s expects a finite number, got .soon."),
 ])
 def test_bad_values_are_rejected(change: dict[str, object], match: str) -> None:
     base = {"sessions": ["arm"], "arm.state_topic": "/s", "arm.command_topic": "/c",

@@ -1,11 +1,11 @@
 """The ``bags:`` settings: which topics and fields become the corpus, and how episodes are cut."""
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from ...core.config import Rule
 from ...core.errors import ConfigError
 from ..grid import SUBFRAME_MAX_ROWS, SUBFRAME_N
 from ..msgtypes import feature_name
@@ -93,34 +93,18 @@ class BagConfig:
         if unknown:
             raise ConfigError(f"bags: unknown setting(s) {', '.join(unknown)}; known: "
                               f"{', '.join(sorted(known))}")
-        ch: dict[str, Any] = {}
-        for k, v in m.items():
-            where = f"bags.{k}"
-            if v is None:
-                ch[k] = () if k in ("state", "obs") else None
-            elif k in ("state", "obs"):
-                items = v if isinstance(v, list) else [v]
-                ch[k] = tuple(Stream.parse(s, f"{where}[{i}]") for i, s in enumerate(items))
-            elif k in ("action", "gripper"):
-                ch[k] = Stream.parse(v, where)
-            elif k in ("sim_state_topic", "episode_topic", "session"):
-                ch[k] = str(v)
-            elif k in ("gap_s", "block_s", "min_s"):
-                ch[k] = _positive(v, where)
-            elif k in ("block_steps", "min_steps", "subframe_n", "subframe_max_rows"):
-                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                    raise ConfigError(f"{where}: expected a positive integer, got {v!r}")
-                ch[k] = v
-            elif k in ("use_log_time", "fixed_blocks"):
-                if not isinstance(v, bool):
-                    raise ConfigError(f"{where}: expected true or false, got {v!r}")
-                ch[k] = v
+        ch: dict[str, Any] = {k: _RULES[k].check(f"bags.{k}", v) for k, v in m.items()}
         return replace(cfg, **ch)
 
 
-def _positive(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-            or not v > 0:
-        raise ConfigError(f"{where}: expected a positive number, got {v!r}")
-    return float(v)
-
+_STREAM = Rule("parsed", parse=Stream.parse)
+#: what every ``bags:`` setting accepts (a test keeps it in step with BagConfig's fields)
+_RULES: dict[str, Rule] = {
+    "state": Rule("list", item=_STREAM), "obs": Rule("list", item=_STREAM),
+    "action": replace(_STREAM, optional=True), "gripper": replace(_STREAM, optional=True),
+    **{k: Rule("str", optional=True) for k in ("sim_state_topic", "episode_topic", "session")},
+    **{k: Rule("float", 0, lo_open=True) for k in ("gap_s", "block_s", "min_s")},
+    **{k: Rule("int", 1) for k in ("block_steps", "min_steps", "subframe_n",
+                                   "subframe_max_rows")},
+    **{k: Rule("bool") for k in ("use_log_time", "fixed_blocks")},
+}
