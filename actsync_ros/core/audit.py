@@ -21,7 +21,8 @@ from .design import ShiftDesign, build_design, shift_grid
 from .echo import Echo, echo_entries, echo_note, find_echoes, in_channel, only_echoes_reason
 from .echo import without_echoes
 from .errors import ConfigError, CorpusError
-from .estimators import RidgeHuberEstimator, ShiftEstimator, make_estimator
+from .estimators import (InSampleLagEstimator, RidgeHuberEstimator, ShiftEstimator,
+                         make_estimator)
 from .evidence import EpisodeLosses, Subframe, episode_costs, pick_counts, subframe, vertex
 from .finegrid import fine_column, fine_fits, fine_width
 from .pseudo import pseudo_episodes
@@ -129,8 +130,8 @@ def estimate_of(est: RidgeFit | ShiftEstimator | ConditionedEstimator, n_pairs: 
         return Estimate(est.shifts_, est.scores_, 0, 0.0, None, n_pairs)
     coupling = explained = None
     evidence: EpisodeLosses | None = None
-    if isinstance(est, RidgeHuberEstimator):
-        est = est.fit_
+    if isinstance(est, RidgeHuberEstimator) and not isinstance(est, InSampleLagEstimator):
+        est = est.fit_  # the in-sample baseline keeps its own scores and has no ridge fit
     if isinstance(est, RidgeFit):  # several models: the best coupling any shows at the pick
         coupling, explained = est.coupling_at(sel.shift), est.explained_at(sel.shift)
         evidence = est.episode_losses_
