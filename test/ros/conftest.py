@@ -90,17 +90,41 @@ class Collector:
         return predicate()
 
 
+def await_condition(predicate: Any, what: str, timeout: float = 60.0) -> None:
+    """Block until ``predicate()`` holds, polling, instead of sleeping a fixed time: on a
+    loaded machine discovery and delivery take as long as they take. ``what`` says what never
+    happened when it times out."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"{what} within {timeout:.0f} s")
+        time.sleep(0.02)
+
 
 def await_subscribers(publishers: Any, timeout: float = 60.0) -> None:
-    """Block until every publisher sees a subscriber (the node's), instead of sleeping a fixed
-    time for discovery: on a loaded machine discovery takes as long as it takes."""
+    """Block until every publisher sees a subscriber (the node's)."""
     pubs = list(publishers.values()) if isinstance(publishers, dict) else list(publishers)
-    end = time.monotonic() + timeout
-    while any(p.get_subscription_count() < 1 for p in pubs):
-        if time.monotonic() > end:
-            raise AssertionError("the monitor never subscribed to the test's topics "
-                                 f"within {timeout:.0f} s")
-        time.sleep(0.02)
+    await_condition(lambda: all(p.get_subscription_count() >= 1 for p in pubs),
+                    "the monitor never subscribed to the test's topics", timeout)
+
+
+def received(monitor: Any) -> dict[str, int]:
+    """Messages the node has taken in so far, per session (every one counts, dropped or not)."""
+    return {m.session.name: sum(c.received for c in m.counts.values())
+            for m in monitor.monitors}
+
+
+def settle(r: Running, published: int, timeout: float = 60.0) -> None:
+    """Block until the node has received all ``published`` messages, then until every session
+    has two more statuses: the second one's audit began an audit period after the first was
+    out, when all the data was in, so each session's last status covers it ("an audit or two
+    after the end", awaited instead of slept)."""
+    await_condition(lambda: sum(received(r.monitor).values()) >= published,
+                    f"the node never received all {published} published messages", timeout)
+    seen = {name: len(r.collector.history(name)) for name in received(r.monitor)}
+    await_condition(lambda: all(len(r.collector.history(name)) >= n + 2
+                                for name, n in seen.items()),
+                    "the node published no two statuses after the last message", timeout)
 
 
 class Stream(NamedTuple):
@@ -113,9 +137,10 @@ class Stream(NamedTuple):
     pause: tuple[float, float] | None = None  # publish nothing in this interval
 
 
-def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
+def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> int:
     """Publish the streams interleaved by publish time (``Event.at`` or its stamp), at
-    ``speed`` times real time. Header stamps are offset by 1000 s."""
+    ``speed`` times real time; the number of messages published. Header stamps are offset by
+    1000 s."""
     from rclpy.qos import QoSProfile
 
     qos = QoSProfile(depth=200)
@@ -139,6 +164,7 @@ def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
         if delay > 0.002:
             time.sleep(delay)
         pub.publish(to_message(mtype, 1000.0 + e.stamp if header else None, e.value))
+    return len(merged)
 
 
 def _cls(type_name: str) -> type:

@@ -1,19 +1,20 @@
 """The monitor node in-process over real DDS: one run, many sessions, one behaviour per test.
 
 Streams are published at twice real time (header stamps drive the window; STALE uses the wall
-clock). Window 8 s, audits every 0.5 s.
+clock). Window 8 s, audits every 0.5 s, STALE after 3 s of silence: on a loaded machine one
+audit of all sessions can take most of a second, and the last statuses come an audit or two
+after the end (the pause of "flaky" is 5 s).
 """
 from __future__ import annotations
 
 import json
 import re
-import time
 from typing import Any
 
 import numpy as np
 import pytest
 
-from .conftest import Collector, Stream, publish_paced, running_monitor
+from .conftest import Collector, Stream, publish_paced, running_monitor, settle
 from ..monitor.streams import PERIOD, Event, teleop
 
 rclpy = pytest.importorskip("rclpy")
@@ -49,7 +50,7 @@ SESSIONS: dict[str, dict[str, Any]] = {
     "zero": dict(events=teleop(2, SECONDS, lead=0)),
     "noise": dict(events=teleop(3, SECONDS, noise=True)),
     "change": dict(events=teleop(4, SECONDS, lead=[(0.0, 0), (10.0, 3)])),
-    "flaky": dict(events=teleop(5, SECONDS, lead=2), pause=(6.0, 11.0)),
+    "flaky": dict(events=teleop(5, SECONDS, lead=2), pause=(6.0, 16.0)),
     "junk": dict(events=_malformed(teleop(6, SECONDS, lead=2)), types=(ARRAY, ARRAY),
                  header=False, period=0.0),
     "left": dict(events=teleop(7, SECONDS, lead=1), robot="dual"),
@@ -64,7 +65,7 @@ def run() -> Collector:
 
     params = [Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
-              Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8),
+              Parameter("stale_after_s", value=3.0), Parameter("max_shift", value=8),
               Parameter("change_settle_s", value=2.0)]
     streams = []
     for name, spec in SESSIONS.items():
@@ -79,8 +80,7 @@ def run() -> Collector:
         streams.append(Stream(f"/t/{name}/state", st_type, f"/t/{name}/cmd", cmd_type,
                               spec["events"], spec.get("header", True), spec.get("pause")))
     with running_monitor(params, "test_publisher") as r:
-        publish_paced(r.helper, streams, SPEED)
-        time.sleep(1.2)  # a last audit or two; shorter than stale_after_s
+        settle(r, publish_paced(r.helper, streams, SPEED))
     return r.collector
 
 

@@ -22,7 +22,7 @@ from actsync_ros.io.msgtypes import build_message
 from actsync_ros.monitor.config import LIVE_AUDIT
 
 from ..monitor.streams import PERIOD, teleop
-from .conftest import await_subscribers, running_monitor
+from .conftest import await_subscribers, running_monitor, settle
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -64,7 +64,8 @@ def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
                 bag.add_topic(topic, typ)
             await_subscribers(pubs)
             start = time.monotonic()
-            for e in _events():
+            events = _events()
+            for e in events:
                 delay = start + e.stamp / SPEED - time.monotonic()
                 if delay > 0.002:
                     time.sleep(delay)
@@ -73,7 +74,7 @@ def published(tmp_path_factory) -> tuple[dict[str, Any], Any]:
                 # one builder for both: the rclpy message and the bag's rosbags message
                 pubs[e.role].publish(build_message(ros_class, typ, ns, e.value, as_list=True))
                 bag.write(topic, ns, bag.message(typ, ns, e.value))
-        time.sleep(2.5)  # a few more audits of the complete window
+        settle(r, len(events))  # audits of the complete window
     reports = [json.loads(text) for text in collector.reports]
     assert reports, "the node published no report"
     return reports[-1], bag_path

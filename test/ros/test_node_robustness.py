@@ -8,7 +8,8 @@ One node with ``use_sim_time`` and a ``/clock`` publisher in this process:
 - "restart": header-stamped streams whose publishers are destroyed and created again half way,
   with no pause in the stamps: the data after the restart is a new episode, counted.
 - "quiet": published for a while, then silent: STALE, while the others stay live.
-Streams are published at twice real time; audits every 0.5 s, window 8 s.
+Streams are published at twice real time; audits every 0.5 s, window 8 s, STALE after 3 s of
+silence ("quiet" is silent for the last 4.5 s).
 """
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from typing import Any
 import pytest
 
 from ..monitor.streams import teleop
-from .conftest import Collector, await_subscribers, running_monitor, to_message
+from .conftest import (Collector, await_condition, await_subscribers, running_monitor, settle,
+                       to_message)
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -54,7 +56,7 @@ def run() -> Collector:
 
     params = [Parameter("use_sim_time", value=True), Parameter("sessions", value=list(SESSIONS)),
               Parameter("window_s", value=8.0), Parameter("audit_period_s", value=0.5),
-              Parameter("stale_after_s", value=1.5), Parameter("max_shift", value=8)]
+              Parameter("stale_after_s", value=3.0), Parameter("max_shift", value=8)]
     for name, (st, cmd) in SESSIONS.items():
         params += [Parameter(f"{name}.state_topic", value=f"/r/{name}/state"),
                    Parameter(f"{name}.state_type", value=st),
@@ -76,10 +78,13 @@ def run() -> Collector:
                    "quiet": teleop(13, SECONDS, lead=1)}
         merged = sorted(((e.stamp, i, name, e) for name, ev in streams.items()
                          for i, e in enumerate(ev)), key=lambda m: (m[0], m[1]))
-        await_subscribers([p for d in out.values() for p in d.values()])
+        await_subscribers([clock] + [p for d in out.values() for p in d.values()])
+        (simclock,) = (m for m in r.monitor.monitors if m.session.name == "simclock")
         for e in streams["simclock"][:6]:   # before any /clock: the node has no time yet
             out["simclock"][e.role].publish(to_message(ARRAY, None, e.value))
-        time.sleep(0.3)
+        await_condition(lambda: sum(c.no_clock for c in simclock.counts.values()) == 6,
+                        "the node never received the 6 messages sent before /clock")
+        published = 6
         start = time.monotonic()
         restarted = False
         for at, _, name, e in merged:
@@ -91,8 +96,10 @@ def run() -> Collector:
                 for p in out["restart"].values():
                     helper.destroy_publisher(p)
                 out["restart"] = pubs("restart")
+                await_subscribers(out["restart"])   # nothing published before discovery
             if name == "quiet" and at >= QUIET_AFTER:
                 continue
+            published += 1
             if name == "simclock":
                 sim = SIM0 + at - (JUMP_BY if at >= JUMP_AT else 0.0)
                 clock.publish(_clock_msg(sim))
@@ -101,7 +108,7 @@ def run() -> Collector:
                 st, cmd = SESSIONS[name]
                 out[name][e.role].publish(to_message(st if e.role == "state" else cmd,
                                                      1000.0 + e.stamp, e.value))
-        time.sleep(1.2)
+        settle(r, published)
     return collector
 
 
