@@ -43,8 +43,9 @@ $(STAMP): requirements.txt requirements-core.txt setup.py package.xml
 demo: $(if $(wildcard $(STAMP)),$(STAMP),$(CORE_STAMP))
 	@bash scripts/demo.sh
 
+# two workers (pytest-xdist): one module per unit of work, the slowest first (test/conftest.py)
 test: $(STAMP) browser
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
 
 # Headless Chromium for the dashboard and HTML-report browser tests (Debian's package).
 # Installed only when missing and only as root; otherwise those tests skip and say why.

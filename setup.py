@@ -21,8 +21,8 @@ EXTRAS = {
     "learn": ["torch", "matplotlib"],               # validate (with sim)
     "ray": ["ray"],                                 # audit --engine ray
     "dashboard": _ROS,                              # actsync dashboard (a ROS 2 node)
-    "test": ["pytest", "pytest-cov", "pytest-repeat", "pytest-rerunfailures", "hypothesis",
-             "coverage", "ruff", "mypy", "websocket-client"],
+    "test": ["pytest", "pytest-cov", "pytest-repeat", "pytest-rerunfailures", "pytest-xdist",
+             "execnet", "hypothesis", "coverage", "ruff", "mypy", "websocket-client"],
 }
 
 

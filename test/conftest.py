@@ -1,4 +1,5 @@
-"""Shared fixtures: synthetic corpora written as real RoboMimic HDF5 files."""
+"""Shared fixtures: synthetic corpora written as real RoboMimic HDF5 files; how the suite is
+split over pytest-xdist workers (`make test` runs ``-n 2 --dist loadgroup``)."""
 from __future__ import annotations
 
 import os
@@ -14,6 +15,31 @@ from actsync_ros.io import demos_from_corpus, write_demos
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 ENV_ARGS = {"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}}
+#: the modules that take longest, started first under xdist so that no worker is left with one
+#: of them at the end (the others follow in collection order)
+FIRST = ("test/cli/test_signals.py", "test/io/test_lerobot.py", "test/learn/test_validate.py",
+         "test/learn/test_kinds.py", "test/test_wheel.py",
+         "test/ros/test_dashboard_readme_pair.py", "test/ros/test_monitor_process.py",
+         "test/sim/test_generate.py", "test/sim/test_channel_demos.py",
+         "test/io/test_lerobot_signals.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist each module is one unit of work (its module-scoped data is built on
+    one worker, once), a module that uses the Ray runtime joins the one "ray" unit (one Ray
+    runtime per run), and the slowest modules go first."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+
+    def module(item: pytest.Item) -> str:
+        return item.nodeid.split("::", 1)[0]
+
+    ray = {module(i) for i in items if "ray_runtime" in getattr(i, "fixturenames", ())}
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group("ray" if module(item) in ray
+                                                else module(item)))
+    rank = {m: i for i, m in enumerate(FIRST)}
+    items.sort(key=lambda i: rank.get(module(i), len(FIRST)))   # stable within a module
 
 
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

@@ -1,7 +1,8 @@
-"""Real DDS for the monitor tests: one random ROS_DOMAIN_ID per test run, localhost only."""
+"""Real DDS for the monitor tests: one ROS_DOMAIN_ID per test process, localhost only."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import random
 import threading
@@ -14,10 +15,24 @@ import pytest
 from ..monitor.streams import Event
 
 
+def domain_id() -> int:
+    """A domain in 1..101 of this test process. Under pytest-xdist the workers of one run
+    take consecutive domains from a base the run's id picks, so parallel live tests never
+    hear each other; a run of its own takes a random one (another checkout's tests may be
+    running on the same machine)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if not (run and worker.startswith("gw") and worker[2:].isdigit()):
+        return random.SystemRandom().randint(1, 101)
+    base = int(hashlib.sha256(run.encode()).hexdigest(), 16) % 101
+    return 1 + (base + int(worker[2:])) % 101
+
+
 @pytest.fixture(scope="session", autouse=True)
 def ros_domain() -> Iterator[int]:
+    """Set before any test here starts rclpy; node processes the tests start inherit it."""
     old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    domain = random.SystemRandom().randint(1, 101)
+    domain = domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     yield domain
