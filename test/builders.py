@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
+
+from actsync_ros.io.bags_write import BagWriter
 
 
 def write_raw_robosuite(path: Path, T: int = 40,
@@ -71,3 +74,35 @@ def slow_arm_episodes(n: int, delay: int, seed: int = 0, dim: int = 7
         S.append(s[delay:].astype(np.float32))
         A.append(a[delay:].astype(np.float32))
     return S, A
+
+
+def write_bag(path: Path, container: str, topics: Mapping[str, str],
+              messages: Callable[[BagWriter], Iterable[tuple[Any, str, object]]],
+              ns: bool = False) -> Path:
+    """A new bag of ``topics`` (name -> type, declared in this order) in ``container`` that
+    holds ``messages(writer)``: (log time, topic, message) written in log-time order (equal
+    times keep their order). Log times are seconds, or integer nanoseconds with ``ns``."""
+    with BagWriter(path, container) as w:
+        for topic, typ in topics.items():
+            w.add_topic(topic, typ)
+        for t, topic, msg in sorted(messages(w), key=lambda m: m[0]):
+            w.write(topic, int(t) if ns else int(round(t * 1e9)), msg)
+    return path
+
+
+def sample_bag(path: Path, container: str, topics: Mapping[str, str],
+               samples: Iterable[tuple[Any, ...]], ns: bool = False) -> Path:
+    """:func:`write_bag` of plain values: each sample (log time, topic, values[, header
+    stamp]) becomes a message of the topic's type whose header stamp is the log time unless
+    given (a headerless type ignores it)."""
+    rows = list(samples)
+
+    def messages(w: BagWriter) -> list[tuple[Any, str, object]]:
+        out = []
+        for t, topic, values, *stamp in rows:
+            at = stamp[0] if stamp else t
+            out.append((t, topic, w.message(topics[topic], int(at) if ns
+                                            else int(round(at * 1e9)), values)))
+        return out
+
+    return write_bag(path, container, topics, messages, ns)

@@ -65,16 +65,16 @@ def write_joint_bag(path, container: str, msgs: Sequence[JointMsg],  # type: ign
     their values in ``velocity`` and leave ``position`` empty."""
     import dataclasses
 
-    from actsync_ros.io.bags_write import BagWriter
+    from .builders import write_bag
 
     topic = {"state": state_topic, "command": command_topic}
-    with BagWriter(path, container) as w:
-        w.add_topic(state_topic, JOINT_STATE)
-        w.add_topic(command_topic, JOINT_STATE)
+
+    def messages(w):  # type: ignore[no-untyped-def]
         for m in msgs:
-            ns = int(round(m.stamp * 1e9))
-            msg = w.message(JOINT_STATE, ns, m.value, names=m.names)
+            msg = w.message(JOINT_STATE, int(round(m.stamp * 1e9)), m.value, names=m.names)
             if velocity and m.role == "command":
                 msg = dataclasses.replace(msg, position=np.empty(0), velocity=msg.position)
-            w.write(topic[m.role], ns, msg)
-    return path
+            yield m.stamp, topic[m.role], msg
+
+    return write_bag(path, container, {state_topic: JOINT_STATE, command_topic: JOINT_STATE},
+                     messages)

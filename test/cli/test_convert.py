@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from actsync_ros.io.bags_write import BagWriter
+from test.builders import sample_bag
 
 REPO = Path(__file__).resolve().parents[2]
 ACTSYNC = str(Path(sys.executable).parent / "actsync")
@@ -36,19 +36,13 @@ def make_bag(path: Path, container: str = "mcap", n_ep: int = 12, latency_frames
         actions.append(a)
         p = rng.uniform(-0.1, 0.1, 3)
         for j in range(n):
-            msgs.append((t0 + (j + latency_frames) * period, "/arm/cmd", TWIST, a[j]))
+            msgs.append((t0 + (j + latency_frames) * period, "/arm/cmd", a[j]))
             for s in range(sub):
-                msgs.append((t0 + j * period + s * period / sub, "/arm/eef_pose", POSE, p))
+                msgs.append((t0 + j * period + s * period / sub, "/arm/eef_pose", p))
                 p = p + 0.02 / sub * np.tanh(1.5 * a[j, :3]) + rng.normal(0, 5e-5, 3)
         t0 += n * period + 2.0
-    msgs.sort(key=lambda m: m[0])
-    with BagWriter(path, container) as w:
-        w.add_topic("/arm/eef_pose", POSE)
-        w.add_topic("/arm/cmd", TWIST)
-        for t, topic, typ, v in msgs:
-            ns = int(round(t * 1e9))
-            w.write(topic, ns, w.message(typ, ns, v))
-    return path, actions
+    return sample_bag(path, container, {"/arm/eef_pose": POSE, "/arm/cmd": TWIST},
+                      msgs), actions
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """Ctrl-C, SIGTERM and SIGKILL at moments spread over `repair --force`, `corrupt` and `convert`
-of a 1,000-demo file: afterwards the output is absent or complete and no temporary file is
-left (SIGKILL cannot be caught: its `.NAME.*.tmp` may stay, and the next run is not confused
-by it)."""
+of a 300-demo file (over the part of each run after the interpreter started): afterwards the
+output is absent or complete and no temporary file is left (SIGKILL cannot be caught: its
+`.NAME.*.tmp` may stay, and the next run is not confused by it)."""
 from __future__ import annotations
 
 import os
@@ -18,13 +18,13 @@ import pytest
 from actsync_ros.core.synthetic import synthetic_corpus
 from test.conftest import ROOT, write_corpus
 
-N_DEMOS = 1000
+N_DEMOS = 300
 COMMANDS = {
     "repair": lambda src, out: ["repair", src, out, "--shift", "-2", "--force"],
     "corrupt": lambda src, out: ["corrupt", src, out, "--shift", "3"],
     "convert": lambda src, out: ["convert", src, "-o", out],
 }
-#: where in a run (fraction of an uninterrupted run's duration) each signal lands
+#: where in a run (fraction of an uninterrupted run's time after start-up) each signal lands
 MOMENTS = {signal.SIGINT: (0.2, 0.85), signal.SIGTERM: (0.5,), signal.SIGKILL: (0.65,)}
 
 
@@ -47,9 +47,12 @@ def big(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def durations(big: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
-    """How long each command runs uninterrupted here (only to spread the signals)."""
+    """How long each command runs uninterrupted here, and (``startup``) the interpreter and the
+    imports before a command can stop cleanly (only to spread the signals)."""
     d = tmp_path_factory.mktemp("full")
-    out = {}
+    t0 = time.monotonic()
+    assert _start(["repair", "--help"]).wait(timeout=120) == 0
+    out = {"startup": time.monotonic() - t0}
     for name, argv in COMMANDS.items():
         t0 = time.monotonic()
         proc = _start(argv(big, d / f"{name}.hdf5"))
@@ -58,6 +61,12 @@ def durations(big: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, 
         out[name] = time.monotonic() - t0
         assert _demos(d / f"{name}.hdf5") == N_DEMOS
     return out
+
+
+def _moment(durations: dict[str, float], command: str, frac: float) -> float:
+    """Seconds after the start at which ``frac`` of the command's own work is done."""
+    startup = durations["startup"]
+    return startup + frac * max(durations[command] - startup, 0.0)
 
 
 def _leftovers(folder: Path) -> list[str]:
@@ -73,7 +82,7 @@ def test_a_signal_at_any_moment_leaves_nothing_or_the_complete_file(
     for i, frac in enumerate(MOMENTS[signum]):
         out = tmp_path / f"out{i}.hdf5"
         proc = _start(COMMANDS[command](big, out))
-        time.sleep(frac * durations[command])
+        time.sleep(_moment(durations, command, frac))
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=120)
         if proc.returncode == 0:  # finished before the signal landed
@@ -117,7 +126,7 @@ def test_an_interrupted_output_keeps_the_previous_file(big: Path, durations: dic
     assert proc.wait(timeout=300) == 0
     old = out.read_bytes()
     proc = _start(["corrupt", big, out, "--shift", "-3", "--overwrite"])
-    time.sleep(0.5 * durations["corrupt"])
+    time.sleep(_moment(durations, "corrupt", 0.5))
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=120)
     if proc.returncode == 130:

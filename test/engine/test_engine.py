@@ -16,10 +16,10 @@ from actsync_ros.core.perturb import label_shift
 from actsync_ros.core.synthetic import synthetic_corpus
 from actsync_ros.engine import EngineOptions, audit_inputs
 from actsync_ros.io import load
-from actsync_ros.io.bags_write import BagWriter
 from actsync_ros.io.lerobot_write import write_lerobot
 from test.conftest import write_corpus
 from test.fuzz.promise import check
+from test.io.test_bags import POSE, TWIST, synth, write
 
 READER = {"state_keys": None, "state_topic": None, "action_topic": None, "bag_config": None,
           "action_key": None}
@@ -79,32 +79,10 @@ def test_sessions_spanning_inputs_are_reduced_across_shards(six, tmp_path, ray_r
     _same(local, report)
 
 
-def _bag(path: Path, seed: int, latency_s: float, n_ep: int = 8, period: float = 0.05) -> Path:
+def _bag(path: Path, seed: int, latency_s: float, n_ep: int = 8) -> Path:
     """A pose stream at 100 Hz driven by twist commands at 20 Hz stamped latency_s late."""
-    rng = np.random.default_rng(seed)
-    pose, twist = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped"
-    msgs, t0 = [], 10.0
-    for _ in range(n_ep):
-        n = int(rng.integers(110, 140))
-        a = np.zeros((n, 6))
-        for t in range(1, n):
-            a[t] = 0.85 * a[t - 1] + 0.15 * rng.normal(size=6)
-        knots = np.vstack([np.zeros(3), np.cumsum(0.02 * np.tanh(1.5 * a[:, :3]), axis=0)])
-        msgs += [(t0 + j * period + latency_s, "/cmd", twist, a[j]) for j in range(n)]
-        ts = np.arange(t0, t0 + n * period, 0.01)
-        u = (ts - t0) / period
-        j = np.minimum(u.astype(int), n - 1)
-        pos = knots[j] + (u - j)[:, None] * (knots[j + 1] - knots[j])
-        msgs += [(t, "/pose", pose, p + rng.normal(0, 2e-5, 3)) for t, p in zip(ts, pos)]
-        t0 += n * period + 2.0
-    msgs.sort(key=lambda m: m[0])
-    with BagWriter(path, "mcap") as w:
-        w.add_topic("/pose", pose)
-        w.add_topic("/cmd", twist)
-        for t, topic, typ, v in msgs:
-            ns = int(round(t * 1e9))
-            w.write(topic, ns, w.message(typ, ns, v))
-    return path
+    st, cm = synth(seed, n_ep=n_ep, latency_s=latency_s, lo=110, hi=140)
+    return write(path, "mcap", {"/pose": (POSE, st, True), "/cmd": (TWIST, cm, True)})
 
 
 def test_ray_equals_local_on_bags(tmp_path, ray_runtime):  # type: ignore[no-untyped-def]

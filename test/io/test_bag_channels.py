@@ -7,7 +7,7 @@ import numpy as np
 
 from actsync_ros.core import audit
 from actsync_ros.io.bags import read_bag
-from actsync_ros.io.bags_write import BagWriter
+from test.builders import sample_bag
 
 POSE, TWIST = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped"
 F64, ARRAY = "std_msgs/msg/Float64", "std_msgs/msg/Float64MultiArray"
@@ -20,7 +20,7 @@ def _bag(path: Path, arm_late: float, grip_late: float, n_ep: int = 12) -> Path:
     commands are stamped ``arm_late`` s and the gripper commands ``grip_late`` s after the
     tick they act at."""
     rng = np.random.default_rng(4)
-    msgs: list[tuple[float, str, str, np.ndarray]] = []
+    msgs: list[tuple[float, str, np.ndarray]] = []
     t0 = 10.0
     for _ in range(n_ep):
         n = int(rng.integers(120, 150))
@@ -37,8 +37,8 @@ def _bag(path: Path, arm_late: float, grip_late: float, n_ep: int = 12) -> Path:
             width[t + 1] = width[t] + 0.35 * (target - width[t])
         for j in range(n):
             tick = t0 + j * PERIOD
-            msgs.append((tick + arm_late, "/arm/cmd", TWIST, a[j]))
-            msgs.append((tick + grip_late, "/arm/gripper_cmd", F64, np.array([g[j]])))
+            msgs.append((tick + arm_late, "/arm/cmd", a[j]))
+            msgs.append((tick + grip_late, "/arm/gripper_cmd", np.array([g[j]])))
         for i in range(5 * n + 1):
             u = i / 5
             j = min(int(u), n - 1)
@@ -46,18 +46,11 @@ def _bag(path: Path, arm_late: float, grip_late: float, n_ep: int = 12) -> Path:
             ts = t0 + u * PERIOD
             p = pos[j] + f * (pos[j + 1] - pos[j]) + rng.normal(0, 2e-6, 3)
             w = width[j] + f * (width[j + 1] - width[j])
-            msgs.append((ts, "/arm/pose", POSE, p))
-            msgs.append((ts, "/arm/fingers", ARRAY, np.array([w / 2, -w / 2])))
+            msgs.append((ts, "/arm/pose", p))
+            msgs.append((ts, "/arm/fingers", np.array([w / 2, -w / 2])))
         t0 += n * PERIOD + 2.0
-    msgs.sort(key=lambda m: m[0])
-    with BagWriter(path, "mcap") as w:
-        for topic, typ in (("/arm/cmd", TWIST), ("/arm/gripper_cmd", F64),
-                           ("/arm/pose", POSE), ("/arm/fingers", ARRAY)):
-            w.add_topic(topic, typ)
-        for t, topic, typ, v in msgs:
-            ns = int(round(t * 1e9))
-            w.write(topic, ns, w.message(typ, ns, v))
-    return path
+    return sample_bag(path, "mcap", {"/arm/cmd": TWIST, "/arm/gripper_cmd": F64,
+                                     "/arm/pose": POSE, "/arm/fingers": ARRAY}, msgs)
 
 
 CONFIG = {"state": [{"topic": "/arm/pose", "field": "position", "key": "eef_pos"}],

@@ -13,6 +13,7 @@ from actsync_ros.core import audit
 from actsync_ros.io import ReaderError
 from actsync_ros.io.bags import read_bag
 from actsync_ros.io.bags_write import BagWriter
+from test.builders import write_bag
 from test.conftest import run_cli
 
 CONTAINERS = ("mcap", "sqlite3", "ros1")
@@ -80,9 +81,7 @@ def ns(t: float) -> int:
 
 
 def odom_bag(path: Path, container: str, late: int, nan_every: int = 0) -> Path:
-    with BagWriter(path, container) as w:
-        w.add_topic("/odom", ODOM)
-        w.add_topic("/cmd_vel", TWIST)
+    def messages(w: BagWriter) -> list[tuple[float, str, object]]:
         msgs = []
         for tc, a, ts, pos in velocity_plant(3):
             for i, (t, p) in enumerate(zip(ts, pos)):
@@ -92,9 +91,9 @@ def odom_bag(path: Path, container: str, late: int, nan_every: int = 0) -> Path:
             # unstamped: the log time is all the bag has, and it is `late` periods late
             msgs += [(t + late * PERIOD, "/cmd_vel", w.message(TWIST, 0, v))
                      for t, v in zip(tc, a)]
-        for t, topic, m in sorted(msgs, key=lambda m: m[0]):
-            w.write(topic, ns(t), m)
-    return path
+        return msgs
+
+    return write_bag(path, container, {"/odom": ODOM, "/cmd_vel": TWIST}, messages)
 
 
 def _rz(angle: float) -> list[float]:
@@ -104,9 +103,7 @@ def _rz(angle: float) -> list[float]:
 def tf_bag(path: Path, container: str, late: int, extra: bool = False) -> Path:
     """base -> link (static, turned 90 degrees about z) -> wrist (moving) -> tool (fixed
     offset); the commands are TwistStamped on /arm/cmd."""
-    with BagWriter(path, container) as w:
-        for topic, typ in (("/tf", TF), ("/tf_static", TF), ("/arm/cmd", TWIST_S)):
-            w.add_topic(topic, typ)
+    def messages(w: BagWriter) -> list[tuple[float, str, object]]:
         eps = velocity_plant(4)
         t0 = eps[0][2][0] - 0.5
         msgs = [(t0, "/tf_static", w.tf_message([(ns(t0), "base", "link",
@@ -119,9 +116,10 @@ def tf_bag(path: Path, container: str, late: int, extra: bool = False) -> Path:
                 msgs.append((t, "/tf", w.tf_message(tr)))
             msgs += [(t + late * PERIOD, "/arm/cmd", w.message(TWIST_S, ns(t + late * PERIOD), v))
                      for t, v in zip(tc, a)]
-        for t, topic, m in sorted(msgs, key=lambda m: m[0]):
-            w.write(topic, ns(t), m)
-    return path
+        return msgs
+
+    return write_bag(path, container, {"/tf": TF, "/tf_static": TF, "/arm/cmd": TWIST_S},
+                     messages)
 
 
 def controller_bag(path: Path, container: str, lag: int, bad_every: int = 0) -> Path:
@@ -142,9 +140,7 @@ def trajectory_bag(path: Path, container: str, late: int, per_msg: int = 5,
     """JointState at SUB x the command rate; the targets sent as trajectories of
     ``per_msg`` points, one message every ``every`` periods, stamped `late` periods late (with
     ``per_msg > every`` each trajectory's last points are replaced by the next one's)."""
-    with BagWriter(path, container) as w:
-        w.add_topic("/joint_states", JOINTS)
-        w.add_topic("/arm_controller/joint_trajectory", TRAJ)
+    def messages(w: BagWriter) -> list[tuple[float, str, object]]:
         msgs = []
         for tc, a, ts, q, _ in target_plant(6):
             msgs += [(t, "/joint_states", w.message(JOINTS, ns(t), v, names=ARM))
@@ -153,9 +149,10 @@ def trajectory_bag(path: Path, container: str, late: int, per_msg: int = 5,
                 t = tc[k] + late * PERIOD
                 pts = [(i * PERIOD, a[k + i]) for i in range(per_msg)]
                 msgs.append((t, "/arm_controller/joint_trajectory", w.trajectory(ns(t), ARM, pts)))
-        for t, topic, m in sorted(msgs, key=lambda m: m[0]):
-            w.write(topic, ns(t), m)
-    return path
+        return msgs
+
+    return write_bag(path, container, {"/joint_states": JOINTS,
+                                       "/arm_controller/joint_trajectory": TRAJ}, messages)
 
 
 def _audit(bag: Path, *flags: str) -> dict:

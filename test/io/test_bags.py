@@ -12,7 +12,7 @@ from actsync_ros.core import audit
 from actsync_ros.core.errors import ConfigError
 from actsync_ros.io import ReaderError, load
 from actsync_ros.io.bags import BagConfig, read_bag
-from actsync_ros.io.bags_write import BagWriter
+from test.builders import sample_bag
 
 REPO = Path(__file__).resolve().parents[2]
 CONTAINERS = ("mcap", "sqlite3", "ros1", "bare-mcap")
@@ -57,17 +57,9 @@ def synth(seed: int = 0, n_ep: int = 12, period: float = 0.05, state_hz: float =
 def write(path: Path, container: str, streams: dict[str, tuple[str, list, bool]]) -> Path:
     """streams: topic -> (type, [(t, values)], header stamps equal the log time?); for a
     headerless type the log time is the sample time."""
-    msgs = []
-    for topic, (typ, samples, _) in streams.items():
-        for t, v, *stamp in samples:  # (log time, values[, header stamp])
-            msgs.append((t, topic, typ, v, stamp[0] if stamp else t))
-    msgs.sort(key=lambda m: m[0])
-    with BagWriter(path, container) as w:
-        for topic, (typ, _, _) in streams.items():
-            w.add_topic(topic, typ)
-        for t, topic, typ, v, stamp in msgs:
-            w.write(topic, int(round(t * 1e9)), w.message(typ, int(round(stamp * 1e9)), v))
-    return path
+    return sample_bag(path, container, {topic: typ for topic, (typ, _, _) in streams.items()},
+                      [(t, topic, v, *stamp) for topic, (_, samples, _) in streams.items()
+                       for t, v, *stamp in samples])  # (log time, values[, header stamp])
 
 
 def _name(container: str) -> str:

@@ -19,7 +19,7 @@ from actsync_ros.io.lerobot import read_lerobot
 from actsync_ros.io.lerobot_write import write_lerobot
 from test.conftest import ROOT
 
-N_EPISODES = 400
+N_EPISODES = 200
 NAMES = ["j0", "j1", "j2", "j3"]
 #: where in a run (fraction of an uninterrupted run's duration) each signal lands
 MOMENTS = ((signal.SIGINT, 0.3), (signal.SIGINT, 0.8), (signal.SIGTERM, 0.55),

@@ -10,7 +10,6 @@ import random
 import shutil
 import sqlite3
 import struct
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from actsync_ros.core.errors import ConfigError
 from actsync_ros.io import ReaderError, load
 from actsync_ros.io.bags import RECORDING_TOPIC, BagConfig, read_bag
 from actsync_ros.io.bags_write import BagWriter
+from test.builders import write_bag
 from test.fuzz.promise import check
 
 POSE, TWIST = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped"
@@ -46,17 +46,6 @@ def _plant(n_ep: int = 3, n: int = 60, period: float = 0.05, sub: int = 5, seed:
     return st, cm
 
 
-def bag(path: Path, container: str, topics: dict[str, str],
-        messages: Callable[[BagWriter], list[tuple[float, str, object]]]) -> Path:
-    """Write ``messages(writer)`` = [(log time s, topic, message)] to a new bag."""
-    with BagWriter(path, container) as w:
-        for topic, typ in topics.items():
-            w.add_topic(topic, typ)
-        for t, topic, msg in sorted(messages(w), key=lambda m: m[0]):
-            w.write(topic, int(round(t * 1e9)), msg)
-    return path
-
-
 def pose_twist_bag(path: Path, container: str = "bare-mcap", n_ep: int = 3,
                    big: int = 0) -> Path:
     """Poses on /p, twists on /c; ``big`` > 0 adds a /big array of that many floats per
@@ -69,7 +58,7 @@ def pose_twist_bag(path: Path, container: str = "bare-mcap", n_ep: int = 3,
             out += [(t, "/big", w.message(ARRAY, 0, np.full(big, t))) for t, _ in cm]
         return out + [(t, "/c", w.message(TWIST, int(t * 1e9), v)) for t, v in cm]
     topics = {"/p": POSE, "/c": TWIST, **({"/big": ARRAY} if big else {})}
-    return bag(path, container, topics, msgs)
+    return write_bag(path, container, topics, msgs)
 
 
 def storage(path: Path) -> Path:
@@ -249,7 +238,7 @@ def test_empty_arrays_and_trajectories_without_points_exit_2(tmp_path, container
         return ([(t, "/p", w.message(ARRAY, 0, [])) for t, _ in st]
                 + [(t, "/c", w.message(TWIST, int(t * 1e9), v)) for t, v in cm])
 
-    p = bag(tmp_path / ("s" + NAMES[container]), container, {"/p": ARRAY, "/c": TWIST},
+    p = write_bag(tmp_path / ("s" + NAMES[container]), container, {"/p": ARRAY, "/c": TWIST},
             empty_state)
     audit_exit_2(p, "all 600 message(s) on state topic /p have an empty or inconsistent data "
                     "field")
@@ -263,7 +252,8 @@ def test_empty_arrays_and_trajectories_without_points_exit_2(tmp_path, container
         return ([(t, "/p", w.message(POSE, int(t * 1e9), v)) for t, v in st]
                 + [(t, "/c", traj(t)) for t, _ in cm])
 
-    p = bag(tmp_path / ("t" + NAMES[container]), container, {"/p": POSE, "/c": TRAJ}, no_points)
+    p = write_bag(tmp_path / ("t" + NAMES[container]), container, {"/p": POSE, "/c": TRAJ},
+                  no_points)
     audit_exit_2(p, "command topic /c have an empty or inconsistent positions field")
 
 
@@ -280,7 +270,7 @@ def test_empty_state_field_exits_2_and_names_the_field(tmp_path):
         return ([(t, "/p", js(t, v)) for t, v in st]
                 + [(t, "/c", w.message(TWIST, int(t * 1e9), v)) for t, v in cm])
 
-    p = bag(tmp_path / "b.mcap", "bare-mcap", {"/p": JOINTS, "/c": TWIST}, msgs)
+    p = write_bag(tmp_path / "b.mcap", "bare-mcap", {"/p": JOINTS, "/c": TWIST}, msgs)
     audit_exit_2(p, "state topic /p have an empty or inconsistent position field",
                  "choose another topic or field")
     # the velocity field holds the values: choosing it reads fine
@@ -295,7 +285,7 @@ def test_tiny_command_period_exits_2(tmp_path):
         return out + [(t, "/c", w.message(TWIST, 10_000_000_000 + i * 100, v))  # 100 ns apart
                       for i, (t, v) in enumerate(cm)]
 
-    p = bag(tmp_path / "b.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
+    p = write_bag(tmp_path / "b.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
     audit_exit_2(p, "stamped less than 1e-06 s apart", "use_log_time")
 
 
@@ -319,7 +309,7 @@ def test_recording_topic_with_wrong_types_exits_2(tmp_path, doc, match):
         out += [(t, "/p", w.message(POSE, int(t * 1e9), v)) for t, v in st]
         return out + [(t, "/c", w.message(TWIST, int(t * 1e9), v)) for t, v in cm]
 
-    p = bag(tmp_path / "b.mcap", "bare-mcap", {RECORDING_TOPIC: STRING, "/p": POSE,
+    p = write_bag(tmp_path / "b.mcap", "bare-mcap", {RECORDING_TOPIC: STRING, "/p": POSE,
                                                "/c": TWIST}, msgs)
     audit_exit_2(p, RECORDING_TOPIC, match, topics=False)
 
@@ -347,7 +337,7 @@ def test_joint_state_name_order_changes_are_reordered_and_new_names_are_counted(
                 out.append((t, "/p", w.message(JOINTS, int(t * 1e9), v, names)))
         return out + [(t, "/c", w.message(TWIST, int(t * 1e9), v)) for t, v in cm]
 
-    p = bag(tmp_path / "b.bag", "ros1", {"/p": JOINTS, "/c": TWIST}, msgs)
+    p = write_bag(tmp_path / "b.bag", "ros1", {"/p": JOINTS, "/c": TWIST}, msgs)
     corpus = read_bag(p, state_topic="/p", action_topic="/c")
     counts = corpus.meta["bags"][0]["streams"]["/p"]
     assert counts["malformed"] == sum(1 for i in range(len(st)) if i % 50 == 2 and i % 3 != 1)
@@ -372,7 +362,7 @@ def _sparse_trajectory_bag(path: Path, container: str) -> Path:
                for t in np.arange(1.0, 60.0, 0.01)]
         return out + [(t, "/arm/command", w.message(TRAJ, int(t * 1e9), rng.normal(size=7)))
                       for t in np.linspace(2.0, 58.0, 8)]
-    return bag(path, container, {"/joint_states": JOINTS, "/arm/command": TRAJ}, msgs)
+    return write_bag(path, container, {"/joint_states": JOINTS, "/arm/command": TRAJ}, msgs)
 
 
 @pytest.mark.parametrize("container", ["ros1", "mcap"])
@@ -407,7 +397,7 @@ def test_too_few_usable_messages_abstain_but_missing_topics_stay_errors(tmp_path
         return out + [(t, "/c", w.message(TWIST, int(t * 1e9), v * np.nan)) for t, v in cm[:-1]] \
             + [(cm[-1][0], "/c", w.message(TWIST, int(cm[-1][0] * 1e9), cm[-1][1]))]
 
-    p = bag(tmp_path / "b.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
+    p = write_bag(tmp_path / "b.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
     out = check(["audit", p, "--json", "-"], reads=[p])
     assert not out.broken and out.code == 0, out
     rep = json.loads(out.stdout)
@@ -437,7 +427,7 @@ def test_a_1khz_bag_is_audited_with_defaults(tmp_path):
             t0 += 3.0
         return out
 
-    p = bag(tmp_path / "k.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
+    p = write_bag(tmp_path / "k.mcap", "bare-mcap", {"/p": POSE, "/c": TWIST}, msgs)
     out = check(["audit", p, "--json", "-"], reads=[p])
     assert out.code == 0 and not out.broken, out
     rep = json.loads(out.stdout)

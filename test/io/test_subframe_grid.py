@@ -13,8 +13,8 @@ import pytest
 from actsync_ros.core import audit
 from actsync_ros.core.errors import ConfigError
 from actsync_ros.io.bags import BagConfig, read_bag
-from actsync_ros.io.bags_write import BagWriter
 from actsync_ros.io.grid import sample_all, sample_subgrid
+from test.builders import sample_bag
 
 POSE, TWIST = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped"
 PERIOD, SUB = 0.05, 10
@@ -69,15 +69,9 @@ def plant(seed: int, latency: float, n_ep: int = 4, steps: tuple[int, int] = (10
 
 
 def write(path: Path, container: str, s: Streams) -> Path:
-    msgs = sorted([(int(t), STATE, POSE, v) for t, v in zip(s.pose_ns, s.pose)]
-                  + [(int(t), CMD, TWIST, v) for t, v in zip(s.cmd_ns, s.cmd)],
-                  key=lambda m: m[0])
-    with BagWriter(path, container) as w:
-        w.add_topic(STATE, POSE)
-        w.add_topic(CMD, TWIST)
-        for t, topic, typ, v in msgs:
-            w.write(topic, t, w.message(typ, t, v))
-    return path
+    return sample_bag(path, container, {STATE: POSE, CMD: TWIST},
+                      [(int(t), STATE, v) for t, v in zip(s.pose_ns, s.pose)]
+                      + [(int(t), CMD, v) for t, v in zip(s.cmd_ns, s.cmd)], ns=True)
 
 
 def _origin(s: Streams) -> int:
