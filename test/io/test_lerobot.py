@@ -38,6 +38,12 @@ def _shift(states: list[np.ndarray], actions: list[np.ndarray], k: int
 
 
 @pytest.fixture(scope="module")
+def g1_clean():  # type: ignore[no-untyped-def]
+    """The audit of the shared G1 dataset with no settings, which several tests start from."""
+    return audit(load(G1))
+
+
+@pytest.fixture(scope="module")
 def lift_targets() -> tuple[list[np.ndarray], list[np.ndarray]]:
     c = load(LIFT, state_keys=["robot0_eef_pos", "robot0_gripper_qpos"])
     return absolute_target_episodes(c)
@@ -226,8 +232,8 @@ def _counts_agree(root: Path) -> None:
 
 
 @needs_g1
-def test_repair_round_trip_on_shifted_g1_copy(tmp_path):  # type: ignore[no-untyped-def]
-    clean = audit(load(G1))
+def test_repair_round_trip_on_shifted_g1_copy(tmp_path, g1_clean):  # type: ignore[no-untyped-def]
+    clean = g1_clean
     shifted, fixed = tmp_path / "g1_p3", tmp_path / "g1_fixed"
     proc = run_cli("corrupt", str(G1), str(shifted), "--shift", "3")
     assert proc.returncode == 0, proc.stderr
@@ -254,8 +260,8 @@ def test_repair_round_trip_on_shifted_g1_copy(tmp_path):  # type: ignore[no-unty
 
 
 @needs_g1
-def test_repair_with_expected_shift_is_relative_to_it(tmp_path):  # type: ignore[no-untyped-def]
-    clean = audit(load(G1))
+def test_repair_with_expected_shift_is_relative_to_it(tmp_path, g1_clean):  # type: ignore[no-untyped-def]
+    clean = g1_clean
     shifted = tmp_path / "g1_m2"
     assert run_cli("corrupt", str(G1), str(shifted), "--shift", "-2").returncode == 0
     exp = str(clean.shift)
@@ -369,11 +375,11 @@ def test_corrupt_validates_the_source_like_the_reader(tmp_path, small):  # type:
 
 
 @needs_g1
-def test_g1_hands_abstain_for_no_identified_shift_not_for_the_search_edge():
+def test_g1_hands_abstain_for_no_identified_shift_not_for_the_search_edge(g1_clean):  # type: ignore[no-untyped-def]
     """G1's hands barely move (their state changes on about a fifth of the frames): widened to
     its cap, the search still has resamples picking shifts at both ends, which is no lag at
     all, not a lag beyond the range; the arms keep their confident estimate."""
-    rep = audit(load(G1)).to_dict()
+    rep = g1_clean.to_dict()
     ch = {c["name"]: c for c in rep["channels"]}
     hands = ch["hands"]
     assert hands["decision"] == "abstain"

@@ -5,6 +5,8 @@ import contextlib
 import hashlib
 import os
 import random
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -123,17 +125,30 @@ def await_subscribers(publishers: Any, timeout: float = 60.0) -> None:
                     "the monitor never subscribed to the test's topics", timeout)
 
 
+def stop_process(proc: subprocess.Popen[str], timeout: float = 60.0) -> tuple[int, str]:
+    """Ctrl-C a node process and collect its exit status and output; killed only when it has
+    not ended within ``timeout`` (a loaded machine is slow to shut down, not hung)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return proc.returncode, out
+
+
 def received(monitor: Any) -> dict[str, int]:
     """Messages the node has taken in so far, per session (every one counts, dropped or not)."""
     return {m.session.name: sum(c.received for c in m.counts.values())
             for m in monitor.monitors}
 
 
-def settle(r: Running, published: int, timeout: float = 60.0) -> None:
-    """Block until the node has received all ``published`` messages, then until every session
-    has two more statuses: the second one's audit began an audit period after the first was
-    out, when all the data was in, so each session's last status covers it ("an audit or two
-    after the end", awaited instead of slept)."""
+def settle(r: Running, published: int = 0, timeout: float = 60.0) -> None:
+    """Block until the node has received ``published`` messages (each of one row; 0: do not
+    count them), then until every session has two more statuses: the second one's audit began
+    an audit period after the first was out, when all the data was in, so each session's last
+    status covers it ("an audit or two after the end", awaited instead of slept)."""
     await_condition(lambda: sum(received(r.monitor).values()) >= published,
                     f"the node never received all {published} published messages", timeout)
     seen = {name: len(r.collector.history(name)) for name in received(r.monitor)}

@@ -4,7 +4,6 @@ Within a minute of the simulator starting, the monitor warns with the injected s
 dashboard shows it."""
 from __future__ import annotations
 
-import signal
 import subprocess
 import threading
 import time
@@ -14,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import Collector
+from .conftest import Collector, stop_process
 from .dashboard_proc import BIN, Dashboard
 
 rclpy = pytest.importorskip("rclpy")
@@ -50,17 +49,6 @@ def _start(argv: list[str]) -> subprocess.Popen[str]:
                             stderr=subprocess.STDOUT, text=True)
 
 
-def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return proc.returncode, out
-
-
 def _warned(col: Collector) -> Any:
     for level, message, values in col.history("arm"):
         if level == 1 and values["shift_frames"] == "-2" and values["decision"] in (
@@ -93,8 +81,8 @@ def test_readme_monitor_and_sim_teleop_connect_and_warn_within_a_minute(
                 break
             time.sleep(0.3)
     finally:
-        sim_rc, sim_out = _stop(sim) if sim is not None else (0, "")
-        mon_rc, mon_out = _stop(monitor)
+        sim_rc, sim_out = stop_process(sim) if sim is not None else (0, "")
+        mon_rc, mon_out = stop_process(monitor)
         dash_rc, dash_out = dash.stop()
     assert warned, (f"no WARN with shift -2 within {WITHIN_S:.0f} s; last statuses "
                     f"{[h[:2] for h in collector.history('arm')[-5:]]}; monitor log "

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import await_subscribers, running_monitor
+from .conftest import await_subscribers, running_monitor, settle
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -126,7 +126,7 @@ def run(tmp_path_factory):
     with running_monitor([], "robot_publisher", ["--ros-args", "--params-file",
                                                  str(params)]) as r:
         _publish(r.helper)
-        time.sleep(1.5)
+        settle(r)   # trajectories are several rows each: the statuses after the end only
     return r.collector
 
 

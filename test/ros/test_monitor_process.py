@@ -3,7 +3,6 @@ resolved through the ament index the way `ros2 run` does."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -14,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import Collector, Stream, publish_paced
+from .conftest import Collector, Stream, publish_paced, stop_process
 from ..monitor.streams import teleop
 
 rclpy = pytest.importorskip("rclpy")
@@ -55,16 +54,6 @@ def helper() -> Iterator[tuple[Any, Collector]]:
     spin.join(5)
 
 
-def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return proc.returncode, out
-
-
 def test_invalid_parameters_exit_2_with_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(PARAMS.replace("window_s: 8.0", "window_s: -1.0"))
@@ -86,7 +75,7 @@ def test_ctrl_c_at_any_moment_stops_quietly(tmp_path: Path, after_s: float) -> N
                              str(params)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     time.sleep(after_s)
-    rc, out = _stop(proc)
+    rc, out = stop_process(proc)
     assert rc in (0, 130) and "Traceback" not in out, out[-3000:]
 
 
@@ -104,7 +93,7 @@ def test_actsync_monitor_subprocess_finds_the_shift(tmp_path: Path, helper: Any)
                                     teleop(11, 12.0, lead=2))], speed=2.0)
         assert col.wait_for(lambda: col.history("arm")[-1][2]["shift_frames"] == "-2", 5)
     finally:
-        rc, out = _stop(proc)
+        rc, out = stop_process(proc)
     level, message, values = col.history("arm")[-1]
     assert (level, values["decision"]) == (1, "repair")
     assert "commands lead the state by 2 frames (100 ms)" in message
@@ -140,7 +129,7 @@ def test_colcon_build_installs_a_monitor_that_ros2_run_finds(tmp_path: Path,
     try:
         seen = col.wait_for(lambda: col.history("arm"), 30)
     finally:
-        rc, out = _stop(proc)
+        rc, out = stop_process(proc)
     assert seen, out[-2000:]
     level, message, values = col.history("arm")[0]
     assert level == 3 and message == "no messages yet on /arm/eef_pose, /arm/cmd"
