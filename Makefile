@@ -51,8 +51,9 @@ $(IFACE_STAMP): interfaces/*/package.xml interfaces/*/CMakeLists.txt interfaces/
 demo: $(if $(wildcard $(STAMP)),$(STAMP),$(CORE_STAMP))
 	@bash scripts/demo.sh
 
+# two workers (pytest-xdist): one module per unit of work, the slowest first (test/conftest.py)
 test: $(STAMP) $(IFACE_STAMP) browser
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
 
 # Headless Chromium for the dashboard and HTML-report browser tests (Debian's package).
 # Installed only when missing and only as root; otherwise those tests skip and say why.

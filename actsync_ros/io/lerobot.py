@@ -89,7 +89,10 @@ def read_table(path: Path, columns: Sequence[str] | None = None) -> Any:
                     raise ReaderError(f"{path}: missing column(s) {', '.join(missing)} (has "
                                       f"{', '.join(names)})")
             return pf.read(columns=list(columns) if columns is not None else None)
-    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError) as err:
+    except ReaderError:
+        raise
+    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError,
+            UnicodeDecodeError) as err:  # a mangled footer can decode as bad UTF-8 metadata
         msg = " ".join(str(err).split())[:200] or type(err).__name__
         raise ReaderError(f"{path}: not a readable parquet file ({msg})") from err
 

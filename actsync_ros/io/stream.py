@@ -224,7 +224,8 @@ def _open_parquet(path: Path, columns: Sequence[str]) -> Any:
         raise ReaderError(f"{path}: no such file (listed by the dataset's metadata)")
     try:
         pf = pq.ParquetFile(path)
-    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError) as err:
+    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError,
+            UnicodeDecodeError) as err:
         raise _parquet_error(path, err) from err
     names = pf.schema_arrow.names
     missing = [c for c in columns if c not in names]
@@ -244,7 +245,8 @@ def _row_groups(path: Path, groups: Sequence[int], columns: Sequence[str]) -> An
     try:
         with pf:
             return pf.read_row_groups(list(groups), columns=list(columns))
-    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError) as err:
+    except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError,
+            UnicodeDecodeError) as err:
         raise _parquet_error(path, err) from err
 
 
@@ -280,7 +282,8 @@ def _v3_layout(files: Sequence[Path], want: Mapping[int, int]
                         seen.setdefault(fi, set()).add(g)
                         rows[ep] = rows.get(ep, 0) + c
                     n_groups += 1
-        except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError) as err:
+        except (pa.ArrowException, OSError, MemoryError, IndexError, KeyError,
+            UnicodeDecodeError) as err:
             raise _parquet_error(path, err) from err
     for ep, n in rows.items():
         if n != want[ep]:

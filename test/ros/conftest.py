@@ -1,9 +1,12 @@
-"""Real DDS for the monitor tests: one random ROS_DOMAIN_ID per test run, localhost only."""
+"""Real DDS for the monitor tests: one ROS_DOMAIN_ID per test process, localhost only."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import random
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -14,10 +17,24 @@ import pytest
 from ..monitor.streams import Event
 
 
+def domain_id() -> int:
+    """A domain in 1..101 of this test process. Under pytest-xdist the workers of one run
+    take consecutive domains from a base the run's id picks, so parallel live tests never
+    hear each other; a run of its own takes a random one (another checkout's tests may be
+    running on the same machine)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if not (run and worker.startswith("gw") and worker[2:].isdigit()):
+        return random.SystemRandom().randint(1, 101)
+    base = int(hashlib.sha256(run.encode()).hexdigest(), 16) % 101
+    return 1 + (base + int(worker[2:])) % 101
+
+
 @pytest.fixture(scope="session", autouse=True)
 def ros_domain() -> Iterator[int]:
+    """Set before any test here starts rclpy; node processes the tests start inherit it."""
     old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    domain = random.SystemRandom().randint(1, 101)
+    domain = domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     yield domain
@@ -90,17 +107,54 @@ class Collector:
         return predicate()
 
 
+def await_condition(predicate: Any, what: str, timeout: float = 60.0) -> None:
+    """Block until ``predicate()`` holds, polling, instead of sleeping a fixed time: on a
+    loaded machine discovery and delivery take as long as they take. ``what`` says what never
+    happened when it times out."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"{what} within {timeout:.0f} s")
+        time.sleep(0.02)
+
 
 def await_subscribers(publishers: Any, timeout: float = 60.0) -> None:
-    """Block until every publisher sees a subscriber (the node's), instead of sleeping a fixed
-    time for discovery: on a loaded machine discovery takes as long as it takes."""
+    """Block until every publisher sees a subscriber (the node's)."""
     pubs = list(publishers.values()) if isinstance(publishers, dict) else list(publishers)
-    end = time.monotonic() + timeout
-    while any(p.get_subscription_count() < 1 for p in pubs):
-        if time.monotonic() > end:
-            raise AssertionError("the monitor never subscribed to the test's topics "
-                                 f"within {timeout:.0f} s")
-        time.sleep(0.02)
+    await_condition(lambda: all(p.get_subscription_count() >= 1 for p in pubs),
+                    "the monitor never subscribed to the test's topics", timeout)
+
+
+def stop_process(proc: subprocess.Popen[str], timeout: float = 60.0) -> tuple[int, str]:
+    """Ctrl-C a node process and collect its exit status and output; killed only when it has
+    not ended within ``timeout`` (a loaded machine is slow to shut down, not hung)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return proc.returncode, out
+
+
+def received(monitor: Any) -> dict[str, int]:
+    """Messages the node has taken in so far, per session (every one counts, dropped or not)."""
+    return {m.session.name: sum(c.received for c in m.counts.values())
+            for m in monitor.monitors}
+
+
+def settle(r: Running, published: int = 0, timeout: float = 60.0) -> None:
+    """Block until the node has received ``published`` messages (each of one row; 0: do not
+    count them), then until every session has two more statuses: the second one's audit began
+    an audit period after the first was out, when all the data was in, so each session's last
+    status covers it ("an audit or two after the end", awaited instead of slept)."""
+    await_condition(lambda: sum(received(r.monitor).values()) >= published,
+                    f"the node never received all {published} published messages", timeout)
+    seen = {name: len(r.collector.history(name)) for name in received(r.monitor)}
+    await_condition(lambda: all(len(r.collector.history(name)) >= n + 2
+                                for name, n in seen.items()),
+                    "the node published no two statuses after the last message", timeout)
 
 
 class Stream(NamedTuple):
@@ -113,9 +167,10 @@ class Stream(NamedTuple):
     pause: tuple[float, float] | None = None  # publish nothing in this interval
 
 
-def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
+def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> int:
     """Publish the streams interleaved by publish time (``Event.at`` or its stamp), at
-    ``speed`` times real time. Header stamps are offset by 1000 s."""
+    ``speed`` times real time; the number of messages published. Header stamps are offset by
+    1000 s."""
     from rclpy.qos import QoSProfile
 
     qos = QoSProfile(depth=200)
@@ -139,6 +194,7 @@ def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> None:
         if delay > 0.002:
             time.sleep(delay)
         pub.publish(to_message(mtype, 1000.0 + e.stamp if header else None, e.value))
+    return len(merged)
 
 
 def _cls(type_name: str) -> type:
