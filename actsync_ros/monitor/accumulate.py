@@ -21,7 +21,10 @@ that reports a coupling).
 ``evidence_s`` is the stream time behind the accumulation, in audited blocks (pauses and
 silences are not blocks), decayed the same way: it grows to about ``H`` on a steady stream.
 The change detector (``change.py``) keeps working on the single audits and resets the
-accumulation when it confirms a change. Pure numpy, no rclpy.
+accumulation when it confirms a change. Whether the coupling over the horizon is weak is a
+:class:`Persistent` flag: it flips only when every audit over a window's length of stream time
+says the other (the accumulated coupling of the first minute moves a lot: a foreign state
+topic's went 0.48, 0.29, 0.13, 0.04, 0.22, 0.30 over its first audits). Pure numpy, no rclpy.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ from numpy.typing import NDArray
 
 from ..core.search import select_shift
 
-__all__ = ["Accumulated", "EvidenceAccumulator"]
+__all__ = ["Accumulated", "EvidenceAccumulator", "Persistent"]
 
 FloatArray = NDArray[np.float64]
 
@@ -139,3 +142,26 @@ class EvidenceAccumulator:
         curve = tuple((r, float(v)) for r, v in zip(self._shifts, self._sum / self._weight))
         return Accumulated(sel.shift, sel.confidence, coupling, self._evidence, self._audits,
                            curve)
+
+
+class Persistent:
+    """A yes/no that flips only after every observation over ``hold_s`` of stream time said
+    the other: ``update(now, t)`` with the observation ``now`` at stream time ``t``."""
+
+    def __init__(self, hold_s: float) -> None:
+        self.hold_s = float(hold_s)
+        self.state = False
+        self._since: float | None = None     # stream time of the first contrary observation
+
+    def update(self, now: bool, t: float) -> bool:
+        if now == self.state:
+            self._since = None
+        elif self._since is None or t < self._since:   # stamps that went back start over
+            self._since = t
+        if self._since is not None and t - self._since >= self.hold_s:
+            self.state, self._since = now, None
+        return self.state
+
+    def pause(self) -> None:
+        """No observation counts now (too little evidence): contrary ones start over."""
+        self._since = None

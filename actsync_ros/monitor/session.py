@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..core import AuditConfig, AuditReport, CoreError, Corpus, Episode, audit
 from ..core.joints import in_order, named_corpus
 from ..io.msgtypes import MSG_TYPES, field_of
-from .accumulate import Accumulated, EvidenceAccumulator
+from .accumulate import Accumulated, EvidenceAccumulator, Persistent
 from .buffers import RingBuffer
 from .change import ShiftChangeDetector, Step
 from .config import MonitorConfig, SessionConfig
@@ -261,6 +261,8 @@ class SessionMonitor:
         self.evidence = EvidenceAccumulator(config.evidence_horizon_s)
         # what the accumulated evidence said last: a confident shift, FLAT, or None
         self._held: int | str | None = None
+        # the coupling over the horizon is weak (flips only after a window of audits agree)
+        self._weak = Persistent(config.window_s)
         # receive time minus header stamp of the latest stamped messages, per stream (s)
         self.latency: dict[str, deque[float]] = {"state": deque(maxlen=LATENCY_SAMPLES),
                                                  "command": deque(maxlen=LATENCY_SAMPLES)}
@@ -326,6 +328,41 @@ class SessionMonitor:
             self.latency[role].append(receive_time - stamp)
         self.last_receive[role] = wall_time
         return True
+
+    def ingest_batch(self, role: str, stamps: FloatArray, x: FloatArray,
+                     receive_times: FloatArray, wall_times: FloatArray) -> int:
+        """:meth:`ingest` for consecutive messages of ``role`` at once (a decoded batch of
+        serialized messages): ``stamps`` NaN where a message has no header stamp, ``x`` one
+        row each. The same counts and the same buffer as message by message; a batch that is
+        anything but fresh, finite, in order and of the stream's width goes message by
+        message. Returns how many were accepted."""
+        n = len(stamps)
+        buf = self.state if role == "state" else self.command
+        c = self.counts[role]
+        by_receive = np.isnan(stamps)
+        t = np.where(by_receive, receive_times, stamps)
+        simple = (n > 0 and x.ndim == 2 and x.shape[1] > 0 and not self._pending_break
+                  and (buf.width is None or x.shape[1] == buf.width)
+                  and bool(np.isfinite(x).all()) and t[0] > buf.newest
+                  and bool(np.all(np.diff(t) > 0)))
+        if not simple:
+            before = c.accepted
+            for k in range(n):
+                self.ingest(role, None if by_receive[k] else float(stamps[k]), x[k],
+                            float(receive_times[k]), float(wall_times[k]))
+            return c.accepted - before
+        c.received += n
+        if role == "command" and not c.accepted:
+            self.velocity = False
+        buf.extend(t, x)
+        if role == "command" and t[0] < self.first_stamp:
+            self.first_stamp = float(t[0])
+        c.accepted += n
+        c.receive_stamped += int(by_receive.sum())
+        stamped = ~by_receive & (receive_times > 0)
+        self.latency[role].extend((receive_times[stamped] - t[stamped]).tolist())
+        self.last_receive[role] = float(wall_times[-1])
+        return n
 
     def publisher_restarted(self, role: str) -> None:
         """A publisher of ``role`` started anew (its sequence numbers restarted): the data from
@@ -412,6 +449,7 @@ class SessionMonitor:
             # that hold only data from after it
             self.evidence.reset(since=outcome.last)
             self._held = None
+            self._weak = Persistent(self.config.window_s)
         elif step.kind == "settled":
             v.settled = f"moved from {step.old:+d} to {step.new:+d} with more data"
         self._accumulate(rep, outcome)
@@ -425,8 +463,14 @@ class SessionMonitor:
                 weight=min(1.0, usable / self.config.window_s) ** 2):
             return
         acc = self.evidence.estimate()
-        confident = acc is not None and acc.evidence_s >= self.config.evidence_needed_s \
-            and _evidence_decision(acc, self.config, self._held, _aligned_at(rep))
+        enough = acc is not None and acc.evidence_s >= self.config.evidence_needed_s
+        if enough and acc is not None:
+            self._weak.update(acc.coupling is not None
+                              and acc.coupling < self.config.audit.min_coupling, outcome.last)
+        else:
+            self._weak.pause()
+        confident = enough and acc is not None and _evidence_decision(
+            acc, self.config, self._held, _aligned_at(rep), self._weak.state)
         self._held = None if acc is None or not confident else (
             FLAT if confident == "warn" else acc.shift if confident != "abstain" else None)
 
@@ -492,7 +536,7 @@ class SessionMonitor:
                 message = f"{message}: {self._verdict.reason}"
         else:
             level, message = _evidence_level(acc, cfg, self._period(), self._held,
-                                             _aligned_at(self._verdict.report))
+                                             _aligned_at(self._verdict.report), self._weak.state)
         problem = self._transport_problem(values)
         if problem:
             level, message = WARN, problem if level == OK else f"{problem}; {message}"
@@ -529,7 +573,7 @@ class SessionMonitor:
                 shown.shift * period, 6),
             "confidence": "n/a" if shown is None else round(shown.confidence, 4),
             "decision": "none" if shown is None else _evidence_decision(
-                shown, self.config, self._held, _aligned_at(rep)),
+                shown, self.config, self._held, _aligned_at(rep), self._weak.state),
             "window_shift_frames": "n/a" if rep is None else rep.shift,
             "window_confidence": "n/a" if rep is None else round(rep.confidence, 4),
             "window_decision": "none" if rep is None else rep.decision,
@@ -597,7 +641,7 @@ def _aligned_at(report: AuditReport | None) -> int | None:
 
 
 def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | None,
-                       aligned_at: int | None = 0) -> str:
+                       aligned_at: int | None = 0, weak: bool = False) -> str:
     """The accumulated evidence in the audit's words: clean, repair (inspect for absolute
     targets without a declared offset), warn (the commands do not drive the state: weak
     coupling, or no shift standing out after half a horizon of motion) or abstain (no shift
@@ -607,9 +651,11 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
     neighbouring shifts that trade places (a latency between two frames) keep the WARN. The
     aligned shift is confident by the curve's own gap. A flat curve is WARN below
     ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker around
-    either."""
+    either. ``weak``: the coupling over the horizon has stayed below ``min_coupling`` for a
+    window of audits (``Persistent``), so one low early reading is no WARN, nor one high one
+    the end of it."""
     cfg = mon.audit
-    if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+    if weak:
         return "warn"
     mature = acc.evidence_s >= mon.evidence_horizon_s / 2
     if mature and acc.confidence < (cfg.tau if held == FLAT else cfg.abstain_confidence):
@@ -628,13 +674,14 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
 
 
 def _evidence_level(acc: Accumulated, mon: MonitorConfig, period: float | None,
-                    held: int | str | None, aligned_at: int | None = 0) -> tuple[int, str]:
+                    held: int | str | None, aligned_at: int | None = 0,
+                    weak: bool = False) -> tuple[int, str]:
     """Level and message of enough accumulated evidence."""
     cfg = mon.audit
     over = f"over {acc.evidence_s:.0f} s of motion"
-    decision = _evidence_decision(acc, mon, held, aligned_at)
+    decision = _evidence_decision(acc, mon, held, aligned_at, weak)
     if decision == "warn":
-        if acc.coupling is not None and acc.coupling < cfg.min_coupling:
+        if weak and acc.coupling is not None:
             why = f"coupling {acc.coupling:.3f}, need {cfg.min_coupling:.2f}"
         else:
             why = f"no shift stands out: confidence {acc.confidence:.2f}"

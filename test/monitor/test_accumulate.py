@@ -83,3 +83,23 @@ def test_weak_coupling_over_the_horizon() -> None:
     acc = EvidenceAccumulator(120.0)
     _feed(acc, [_curve(0, depth=0.01)] * 40, coupling=0.02)
     assert acc.estimate().coupling == pytest.approx(0.02, abs=1e-9)
+
+
+def test_persistent_flips_only_after_a_window_of_agreeing_audits() -> None:
+    from actsync_ros.monitor.accumulate import Persistent
+
+    weak = Persistent(hold_s=10.0)
+    # one low reading among high ones (a foreign state topic's first audits): no flip
+    for t, low in ((30, False), (32, True), (34, False), (36, False)):
+        assert weak.update(low, float(t)) is False
+    for t in range(40, 50, 2):
+        assert weak.update(True, float(t)) is False       # low, but not for 10 s yet
+    assert weak.update(True, 50.0) is True
+    assert weak.update(False, 52.0) is True               # one high reading does not end it
+    assert weak.update(True, 54.0) is True
+    weak.pause()                                          # too little evidence: start over
+    assert weak.update(False, 56.0) is True and weak.update(False, 66.0) is False
+    # stamps that went back (a loop) start the count again
+    w = Persistent(hold_s=10.0)
+    assert w.update(True, 100.0) is False and w.update(True, 5.0) is False
+    assert w.update(True, 14.0) is False and w.update(True, 15.0) is True
