@@ -1,7 +1,8 @@
 """Live monitor load benchmark: four sessions, each 1 kHz state + 50 Hz commands, 30 s windows.
 
 Starts ``actsync monitor`` as a subprocess (a random ROS_DOMAIN_ID, localhost discovery),
-publishes the streams from this process in real time for ``--seconds``, and reads back the
+publishes the streams from this process in real time for ``--seconds`` (serialized messages
+with the stamp and numbers patched in: the publisher's own cost stays small), and reads back the
 node's own counters from /diagnostics and /actsync/report. Reports: messages dropped by the
 node's ring buffers (must be 0), messages lost before the node saw them (DDS / queue), the CPU
 share of the node and of its audit worker process (of one core, from /proc), and the audit
@@ -70,6 +71,40 @@ def make_streams(seed: int, seconds: float, lead: int) -> tuple[np.ndarray, np.n
     pos += rng.normal(0, 2e-5, pos.shape)
     labels = a[np.clip(np.arange(n) + lead, 0, n - 1)]
     return pos, labels
+
+
+class Serialized:
+    """A message type's CDR bytes with the stamp and the numbers patched in place: the
+    publisher sends serialized messages (``publish(bytes)``), as a C++ driver costs next to
+    nothing per message, so the two cores go to the node under test rather than to building
+    4,200 Python messages a second here."""
+
+    def __init__(self, cls: Any, paths: tuple[str, ...]) -> None:
+        import struct
+
+        from rclpy.serialization import serialize_message
+
+        msg = cls()
+        marks = [1000.0 + 17.0 * k + 0.125 for k in range(len(paths))]
+        for path, mark in zip(paths, marks):
+            *head, last = path.split(".")
+            obj = msg
+            for part in head:
+                obj = getattr(obj, part)
+            setattr(obj, last, mark)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 123456789, 987654321
+        self.buf = bytearray(serialize_message(msg))
+        data = bytes(self.buf)
+        self.offsets = [data.index(struct.pack("<d", m)) for m in marks]
+        self.stamp_at = data.index(struct.pack("<iI", 123456789, 987654321))
+        self._pack = struct.pack_into
+
+    def make(self, stamp_ns: int, values: Any) -> bytes:
+        self._pack("<iI", self.buf, self.stamp_at, stamp_ns // 1_000_000_000,
+                   stamp_ns % 1_000_000_000)
+        for off, v in zip(self.offsets, values):
+            self._pack("<d", self.buf, off, float(v))
+        return bytes(self.buf)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -191,6 +226,9 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
     pubs = {s: (node.create_publisher(PoseStamped, f"/bench/{s}/eef_pose", qos),
                 node.create_publisher(TwistStamped, f"/bench/{s}/cmd", qos)) for s in SESSIONS}
     data = {s: make_streams(i, seconds + 2, LEADS[i]) for i, s in enumerate(SESSIONS)}
+    pose = Serialized(PoseStamped, ("pose.position.x", "pose.position.y", "pose.position.z"))
+    twist = Serialized(TwistStamped, tuple(f"twist.{p}.{a}" for p in ("linear", "angular")
+                                           for a in "xyz"))
     published = {s: [0, 0] for s in SESSIONS}
     try:
         end = time.monotonic() + 20
@@ -199,7 +237,8 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
         kids = _children(proc.pid)
         cpu0, wall0 = cpu_seconds(proc.pid), time.monotonic()
         kid0 = sum(cpu_seconds(k) for k in kids)
-        t_stamp0 = time.time()
+        pub0 = time.process_time()
+        t_stamp0_ns = time.time_ns()
         per_tick = STATE_HZ // 100            # publish every 10 ms: 10 states per session
         n_ticks = int(seconds * 100)
         from tqdm import tqdm
@@ -213,25 +252,15 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
                 pos, lab = data[s]
                 sp, cp = pubs[s]
                 for i in range(tick * per_tick, (tick + 1) * per_tick):
-                    m = PoseStamped()
-                    stamp = t_stamp0 + i / STATE_HZ
-                    m.header.stamp.sec = int(stamp)
-                    m.header.stamp.nanosec = int((stamp % 1) * 1e9)
-                    m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, pos[i])
-                    sp.publish(m)
+                    stamp_ns = t_stamp0_ns + i * (1_000_000_000 // STATE_HZ)
+                    sp.publish(pose.make(stamp_ns, pos[i]))
                     published[s][0] += 1
                     if i % (STATE_HZ // CMD_HZ) == 0:
-                        j = i // (STATE_HZ // CMD_HZ)
-                        c = TwistStamped()
-                        c.header.stamp = m.header.stamp
-                        c.twist.linear.x, c.twist.linear.y, c.twist.linear.z = map(
-                            float, lab[j, :3])
-                        c.twist.angular.x, c.twist.angular.y, c.twist.angular.z = map(
-                            float, lab[j, 3:])
-                        cp.publish(c)
+                        cp.publish(twist.make(stamp_ns, lab[i // (STATE_HZ // CMD_HZ)]))
                         published[s][1] += 1
         wall = time.monotonic() - wall0
         cpu = cpu_seconds(proc.pid) - cpu0
+        pub_cpu = time.process_time() - pub0
         kid_cpu = sum(cpu_seconds(k) for k in kids) - kid0
         time.sleep(2.5)  # one more audit reports the final counters
         with lock:
@@ -285,6 +314,7 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
         "seconds_published": round(wall, 1),
         "node_cpu_share_of_one_core": round(cpu / wall, 3),
         "worker_cpu_share_of_one_core": round(kid_cpu / wall, 3) if kids else None,
+        "publisher_cpu_share_of_one_core": round(pub_cpu / wall, 3),
         "buffer_drops_total": sum(p["buffer_drops"] for p in per_session.values()),
         "messages_lost_before_node": sum(
             p["state_published"] - p["state_received"] + p["command_published"]

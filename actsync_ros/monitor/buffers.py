@@ -1,10 +1,10 @@
 """Bounded, preallocated ring buffers of timestamped vectors, one per stream.
 
 Subscription callbacks call :meth:`RingBuffer.append` (a couple of array stores, no allocation
-after the first message fixes the width); the audit thread calls :meth:`RingBuffer.window`,
-which copies the rows inside the window out under the same lock. Overwriting a row that is
-still inside the window is a drop by our own buffer and is counted (``dropped``), so the
-benchmark can show it never happens at the configured rates.
+after the first message fixes the width), a decoded batch :meth:`RingBuffer.extend`; the audit
+thread calls :meth:`RingBuffer.window`, which copies the rows inside the window out under the
+same lock. Overwriting a row that is still inside the window is a drop by our own buffer and
+is counted (``dropped``), so the benchmark can show it never happens at the configured rates.
 """
 from __future__ import annotations
 
@@ -63,6 +63,32 @@ class RingBuffer:
             self._head = (i + 1) % self.capacity
             if t > self.newest:
                 self.newest = t
+
+    def extend(self, t: FloatArray, x: FloatArray) -> None:
+        """Store rows in stamp order, as :meth:`append` does one by one (the same drops), in
+        a few array stores; the caller has checked the width."""
+        n = len(t)
+        if n > self.capacity:   # more than the buffer holds: row by row
+            for k in range(n):
+                self.append(float(t[k]), x[k])
+            return
+        if n == 0:
+            return
+        with self.lock:
+            if self._x is None:
+                self._allocate(x.shape[1])
+            assert self._x is not None
+            idx = (self._head + np.arange(n)) % self.capacity
+            free = self.capacity - self._size      # rows written before one is overwritten
+            if n > free:
+                old = self._t[idx[free:]]
+                self.dropped += int(np.count_nonzero(old >= t[free:] - self.window_s))
+            self._t[idx] = t
+            self._x[idx] = x
+            self._size = min(self.capacity, self._size + n)
+            self._head = int((self._head + n) % self.capacity)
+            if t[-1] > self.newest:
+                self.newest = float(t[-1])
 
     def clear(self) -> None:
         with self.lock:

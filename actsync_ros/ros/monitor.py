@@ -1,7 +1,10 @@
 """The live monitor node ``actsync_monitor`` (executable ``monitor``, also ``actsync monitor``).
 
 Subscription callbacks only validate a message and append it to its session's preallocated
-ring buffer. An audit thread wakes every ``audit_period_s`` (wall clock), copies each session's
+ring buffer; for the fixed-layout types (poses, twists, odometry, multi-arrays) they only keep
+the serialized bytes, which an ingest thread decodes in batches every ``INGEST_PERIOD_S``
+(``monitor/rawingest.py``: deserializing each message in Python was the node's limit at
+4 x 1 kHz). An audit thread wakes every ``audit_period_s`` (wall clock), copies each session's
 window out of its buffers and has a worker process (``monitor/worker.py``) grid and audit them,
 then feeds the outcomes to each session's change detector and publishes one
 ``DiagnosticStatus`` per session on ``/diagnostics`` and the JSON report on
@@ -25,6 +28,7 @@ from std_msgs.msg import String
 
 from ..core import ConfigError
 from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
+from ..monitor.rawingest import RawStream, takes_raw
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
@@ -36,6 +40,8 @@ from .shutdown import stop_quietly
 __all__ = ["main", "MonitorNode", "NODE_NAME"]
 
 NODE_NAME = "actsync_monitor"
+#: how often the ingest thread decodes the serialized messages that arrived (s)
+INGEST_PERIOD_S = 0.05
 USAGE = """usage: actsync monitor [--ros-args --params-file PARAMS.yaml [-p NAME:=VALUE ...]]
        ros2 run actsync_ros monitor [--ros-args ...]
 
@@ -91,22 +97,34 @@ class MonitorNode(Node):  # type: ignore[misc]
         self._declare_defaults(given)
         self.monitors = [SessionMonitor(s, self.config) for s in self.config.sessions]
         self._subs = []
+        # one session is fed by the executor (message by message) and the ingest thread
+        # (batches): never both at once
+        self._ingest_lock = threading.Lock()
+        self.raw_streams: list[RawStream] = []
         for mon in self.monitors:
             s = mon.session
             for role, topic, mtype, fld, qos in (
                     ("state", s.state_topic, s.state_type, s.state_field, s.state_qos),
                     ("command", s.command_topic, s.command_type, s.command_field,
                      s.command_qos)):
+                raw = takes_raw(mtype, fld, role)
+                if raw:
+                    self.raw_streams.append(RawStream(mon, role, mtype, fld))
+                    callback = self._raw_callback(mon, role, self.raw_streams[-1])
+                else:
+                    callback = self._callback(
+                        mon, role, rows_extractor(mtype, fld, role), names_reader(mtype),
+                        fallback_reader(mtype, fld, role),
+                        PointQueue() if has_points(mtype) else None)
                 self._subs.append(self.create_subscription(
-                    message_class(mtype), topic,
-                    self._callback(mon, role, rows_extractor(mtype, fld, role),
-                                   names_reader(mtype), fallback_reader(mtype, fld, role),
-                                   PointQueue() if has_points(mtype) else None),
-                    input_qos(qos, self.config.qos_depth)))
+                    message_class(mtype), topic, callback,
+                    input_qos(qos, self.config.qos_depth), raw=raw))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run, name="actsync-audit", daemon=True)
+        self._ingester = threading.Thread(target=self._ingest, name="actsync-ingest",
+                                          daemon=True)
         self.audit_worker = AuditWorker() if self.config.audit_worker else None
         self._last_logged: dict[str, tuple[int, str, str]] = {}
         self._last_confirmed: dict[str, tuple[str, str]] = {}
@@ -131,22 +149,19 @@ class MonitorNode(Node):  # type: ignore[misc]
     def _callback(self, mon: SessionMonitor, role: str, rows: Any, names: Any,
                   fallback: Any, points: PointQueue | None = None) -> Any:
         clock = self.get_clock()
-        last_seq = [0]
+        restarted = _restart_check()
 
         def on_message(msg: Any, info: Any) -> None:
-            # a publisher that restarts numbers its messages from 1 again: a new episode
-            seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
-            seq = seq if isinstance(seq, int) else 0       # 0: the middleware does not say
-            if 0 < seq < last_seq[0]:
-                mon.publisher_restarted(role)
-            if 0 < seq < 2**63:
-                last_seq[0] = seq
+            if restarted(info):
+                with self._ingest_lock:
+                    mon.publisher_restarted(role)
             stamp = header_stamp(msg)
             # the node's clock: the stamp of an unstamped message, else the receive time the
             # header-stamp latency is measured against (sim time under use_sim_time)
             recv = clock.now().nanoseconds * 1e-9
             if stamp is None and recv <= 0.0:  # use_sim_time before the first /clock message
-                mon.unclocked(role)
+                with self._ingest_lock:
+                    mon.unclocked(role)
                 return
             nm, fb = names(msg), fallback(msg)
             start = recv if stamp is None else stamp
@@ -154,19 +169,52 @@ class MonitorNode(Node):  # type: ignore[misc]
                      for off, x in rows(msg)]
             if points is not None:   # a trajectory: its points once the next one is in
                 final = points.push(start, final)
-            for _, st, r, x, n, f in final:
-                mon.ingest(role, st, x, r, time.monotonic(), n, f)
+            with self._ingest_lock:
+                for _, st, r, x, n, f in final:
+                    mon.ingest(role, st, x, r, time.monotonic(), n, f)
 
         return on_message
+
+    def _raw_callback(self, mon: SessionMonitor, role: str, stream: RawStream) -> Any:
+        """The serialized message kept with its receive time (the node's clock: system time,
+        or sim time under ``use_sim_time``), decoded later in a batch."""
+        clock = self.get_clock()
+        restarted = _restart_check()
+
+        def on_raw(data: bytes, info: Any) -> None:
+            recv = clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else time.time()
+            stream.push(data, recv, time.monotonic(), restarted(info))
+
+        return on_raw
+
+    def drain(self) -> None:
+        """Decode and ingest every serialized message that arrived."""
+        with self._ingest_lock:
+            for stream in self.raw_streams:
+                stream.drain()
+
+    def _ingest(self) -> None:
+        try:
+            while not self._stop.wait(INGEST_PERIOD_S):
+                self.drain()
+        except Exception as err:  # as the audit thread: a bug stops the node loudly
+            if not self.context.ok():
+                return
+            self.failed = f"{type(err).__name__}: {err}"
+            self.get_logger().fatal(f"ingest thread failed: {self.failed}; stopping")
+            rclpy.try_shutdown(context=self.context)
 
     # ---- the audit thread ------------------------------------------------------------
     def start(self) -> None:
         self._worker.start()
+        if self.raw_streams:
+            self._ingester.start()
 
     def stop(self) -> None:
         self._stop.set()
-        if self._worker.is_alive():
-            self._worker.join(timeout=30)
+        for thread in (self._worker, self._ingester):
+            if thread.is_alive():
+                thread.join(timeout=30)
         if self.audit_worker is not None:
             self.audit_worker.close()
 
@@ -182,6 +230,7 @@ class MonitorNode(Node):  # type: ignore[misc]
             rclpy.try_shutdown(context=self.context)
 
     def audit_once(self) -> None:
+        self.drain()
         jobs = [(m, m.snapshot()) for m in self.monitors]
         todo = [(m, j) for m, j in jobs if j is not None]
         t0 = time.perf_counter()
@@ -224,6 +273,22 @@ class MonitorNode(Node):  # type: ignore[misc]
             log.error(line)
         else:
             log.warning(line)
+
+
+def _restart_check() -> Any:
+    """info -> whether the publisher restarted: one that restarts numbers its messages from 1
+    again (a new episode)."""
+    last_seq = [0]
+
+    def restarted(info: Any) -> bool:
+        seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+        seq = seq if isinstance(seq, int) else 0       # 0: the middleware does not say
+        again = 0 < seq < last_seq[0]
+        if 0 < seq < 2**63:
+            last_seq[0] = seq
+        return again
+
+    return restarted
 
 
 def confirmation_line(name: str, values: dict[str, str]) -> str:
