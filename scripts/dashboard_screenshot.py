@@ -40,7 +40,7 @@ def _runs() -> list[tuple[float, list]]:
     leads = {"arm": lambda t: 2, "left_arm": lambda t: 0,
              "right_arm": lambda t: 0 if t < change_at else 3}
     names = list(leads)
-    params = monitor_params(sessions=names, window_s=60.0)
+    params = monitor_params(sessions=names)
     for name in names:
         params.update({f"{name}.{k.split('.', 1)[1]}": v for k, v in params.items()
                        if k.startswith("arm.")})

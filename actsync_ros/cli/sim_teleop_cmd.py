@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "latency",
         description="Drive the scripted robosuite expert (Panda, OSC_POSE delta control, 20 Hz) "
                     "and publish it live on ROS 2 as a teleoperated robot would, under --prefix "
-                    "(default /sim): joint_states (JointState) and eef_pose (PoseStamped) as "
+                    "(default /arm): joint_states (JointState) and eef_pose (PoseStamped) as "
                     "state, cmd (TwistStamped) and gripper_cmd (Float64MultiArray) as "
                     "commands, with an optional label shift (--shift K "
                     "publishes a_(t+K) with the state of step t) or command latency "
