@@ -191,6 +191,7 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
     latest: dict[str, dict[str, str]] = {}
     audit_ms: dict[str, list[float]] = {s: [] for s in SESSIONS}
     details: dict[str, dict[str, Any]] = {}
+    report_stamps: dict[str, list[float]] = {}
     batches: dict[float, tuple[float, float]] = {}     # stamp -> (round trip, pipe) ms
     lock = threading.Lock()
 
@@ -208,6 +209,9 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
         d = doc.get("details", {})
         with lock:
             details[doc["session"]] = d
+            # when the audit of this report copied its window (its stamp less its round trip)
+            report_stamps.setdefault(doc["session"], []).append(
+                float(doc["stamp"]) - float(d.get("audit_wait_ms", 0.0)) / 1000)
             if float(d.get("window_span_s", 0)) >= WINDOW_S - 1:
                 audit_ms[doc["session"]].append(float(d["audit_ms"]))
                 batches[doc["stamp"]] = (float(d.get("audit_wait_ms", 0.0)),
@@ -262,7 +266,15 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
         cpu = cpu_seconds(proc.pid) - cpu0
         pub_cpu = time.process_time() - pub0
         kid_cpu = sum(cpu_seconds(k) for k in kids) - kid0
-        time.sleep(2.5)  # one more audit reports the final counters
+        # the final counters: a report of every session from an audit that copied its window
+        # after the last message
+        done = time.time() + 0.1
+        end = time.monotonic() + 20
+        while time.monotonic() < end:
+            with lock:
+                if all(max(report_stamps.get(s, [0.0])) > done for s in SESSIONS):
+                    break
+            time.sleep(0.1)
         with lock:
             final = {s: dict(latest[s]) | {f"d_{k}": v for k, v in details[s].items()}
                      for s in SESSIONS}

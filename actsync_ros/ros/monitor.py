@@ -22,6 +22,7 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
@@ -42,6 +43,8 @@ __all__ = ["main", "MonitorNode", "NODE_NAME"]
 NODE_NAME = "actsync_monitor"
 #: how often the ingest thread decodes the serialized messages that arrived (s)
 INGEST_PERIOD_S = 0.05
+#: most messages a raw subscription takes in one executor turn (then the others get theirs)
+TAKE_BURST = 256
 USAGE = """usage: actsync monitor [--ros-args --params-file PARAMS.yaml [-p NAME:=VALUE ...]]
        ros2 run actsync_ros monitor [--ros-args ...]
 
@@ -108,9 +111,10 @@ class MonitorNode(Node):  # type: ignore[misc]
                     ("command", s.command_topic, s.command_type, s.command_field,
                      s.command_qos)):
                 raw = takes_raw(mtype, fld, role)
+                bind: Any = None
                 if raw:
                     self.raw_streams.append(RawStream(mon, role, mtype, fld))
-                    callback = self._raw_callback(mon, role, self.raw_streams[-1])
+                    callback, bind = self._raw_callback(self.raw_streams[-1])
                 else:
                     callback = self._callback(
                         mon, role, rows_extractor(mtype, fld, role), names_reader(mtype),
@@ -119,6 +123,8 @@ class MonitorNode(Node):  # type: ignore[misc]
                 self._subs.append(self.create_subscription(
                     message_class(mtype), topic, callback,
                     input_qos(qos, self.config.qos_depth), raw=raw))
+                if bind is not None:
+                    bind(self._subs[-1])
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         self.report_pub = self.create_publisher(String, "/actsync/report", OUTPUT_QOS)
         self._stop = threading.Event()
@@ -175,17 +181,36 @@ class MonitorNode(Node):  # type: ignore[misc]
 
         return on_message
 
-    def _raw_callback(self, mon: SessionMonitor, role: str, stream: RawStream) -> Any:
-        """The serialized message kept with its receive time (the node's clock: system time,
-        or sim time under ``use_sim_time``), decoded later in a batch."""
+    def _raw_callback(self, stream: RawStream) -> tuple[Any, Any]:
+        """(callback, bind): the serialized message kept with its receive time (the node's
+        clock: system time, or sim time under ``use_sim_time``), decoded later in a batch; and
+        every other message already queued on the subscription (``bind`` it) taken in the same
+        turn of the executor, which costs more per turn than the rest of the node per
+        message."""
         clock = self.get_clock()
         restarted = _restart_check()
+        bound: list[Any] = []
 
-        def on_raw(data: bytes, info: Any) -> None:
+        def keep(data: bytes, info: Any) -> None:
             recv = clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else time.time()
             stream.push(data, recv, time.monotonic(), restarted(info))
 
-        return on_raw
+        def on_raw(data: bytes, info: Any) -> None:
+            keep(data, info)
+            if not bound:
+                return
+            sub = bound[0]
+            try:
+                for _ in range(TAKE_BURST):
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        return
+                    keep(*taken)
+            except InvalidHandle:     # the subscription is being destroyed (shutdown)
+                return
+
+        return on_raw, bound.append
 
     def drain(self) -> None:
         """Decode and ingest every serialized message that arrived."""
