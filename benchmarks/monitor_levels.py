@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -97,19 +97,37 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", default="benchmarks/results/monitor_levels.json")
     args = ap.parse_args(argv)
     inputs = [tuple(s.split("=", 1)) for s in args.input]
-    todo = [(n, p, c, args.minutes) for n, p in inputs for c in args.cases.split(",")]
+    cases = args.cases.split(",")
+    todo = [(n, p, c, args.minutes) for n, p in inputs for c in cases]
+    command = ("PYTHONPATH=. python benchmarks/monitor_levels.py "
+               + " ".join(sys.argv[1:] if argv is None else argv))
+    done: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def write() -> None:
+        """The results so far, in input and case order (rewritten as each case ends, so a
+        run cut short keeps what it finished; ``pending`` lists the rest)."""
+        results = [done[(n, c)] for n, _, c, _ in todo if (n, c) in done]
+        pending = [f"{n}/{c}" for n, _, c, _ in todo if (n, c) not in done]
+        doc = {"command": command, "minutes": args.minutes, "results": results,
+               "pending": pending}
+        out = Path(args.output)
+        tmp = out.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        tmp.replace(out)
+
+    # the cases the rules are least sure of first
+    order = sorted(todo, key=lambda t: (CASES[::-1].index(t[2]) if t[2] in CASES else 0))
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(run_case, *zip(*todo)))
-    for r in results:
-        figs = {k: v for k, v in r.items() if k not in ("summary", "input", "case")}
-        s = r["summary"]
-        print(f"{r['input']:>8} {r['case']:<14} changes/h {s['level_changes_per_hour']:6.2f} "
-              f"first WARN {s['first_correct_warn_s']} ERROR after {s['error_after_change_s']} "
-              f"{figs}")
-    doc = {"command": "PYTHONPATH=. python benchmarks/monitor_levels.py "
-                      + " ".join(sys.argv[1:] if argv is None else argv),
-           "minutes": args.minutes, "results": results}
-    Path(args.output).write_text(json.dumps(doc, indent=2) + "\n")
+        futures = [pool.submit(run_case, *t) for t in order]
+        for fut in as_completed(futures):
+            r = fut.result()
+            done[(r["input"], r["case"])] = r
+            write()
+            figs = {k: v for k, v in r.items() if k not in ("summary", "input", "case")}
+            s = r["summary"]
+            print(f"{r['input']:>8} {r['case']:<14} changes/h "
+                  f"{s['level_changes_per_hour']:6.2f} first WARN {s['first_correct_warn_s']} "
+                  f"ERROR after {s['error_after_change_s']} {figs}", flush=True)
     return 0
 
 
