@@ -50,6 +50,11 @@ class Accumulated(NamedTuple):
     audits: int              # audits behind it since the last reset
     curve: tuple[tuple[int, float], ...] = ()   # (shift, accumulated relative loss)
 
+    @property
+    def on_edge(self) -> bool:
+        """Whether the best shift is the first or the last one searched."""
+        return bool(self.curve) and self.shift in (self.curve[0][0], self.curve[-1][0])
+
     def against(self, shift: int | None) -> float:
         """How much better the best shift fits than ``shift`` (relative: (L(shift) - L(best))
         / L(shift)); 0 when ``shift`` is the best or unknown."""

@@ -653,7 +653,8 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
     ``abstain_confidence`` and stays so up to ``tau``: the level does not flicker around
     either. ``weak``: the coupling over the horizon has stayed below ``min_coupling`` for a
     window of audits (``Persistent``), so one low early reading is no WARN, nor one high one
-    the end of it."""
+    the end of it. A best shift on the edge of the searched range is never confident: a
+    foreign state topic's curve can keep falling toward +K for a minute."""
     cfg = mon.audit
     if weak:
         return "warn"
@@ -663,6 +664,8 @@ def _evidence_decision(acc: Accumulated, mon: MonitorConfig, held: int | str | N
     base = 0 if aligned_at is None else aligned_at
     if acc.shift == base:
         sure = acc.confidence >= (cfg.abstain_confidence if held == base else cfg.tau)
+    elif acc.on_edge:
+        sure = False      # a curve that keeps falling toward the edge: no shift (as the core)
     else:
         was = held is not None and held != FLAT and held != base
         sure = acc.against(base) >= (cfg.abstain_confidence if was else mon.evidence_tau)

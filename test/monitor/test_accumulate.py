@@ -103,3 +103,25 @@ def test_persistent_flips_only_after_a_window_of_agreeing_audits() -> None:
     w = Persistent(hold_s=10.0)
     assert w.update(True, 100.0) is False and w.update(True, 5.0) is False
     assert w.update(True, 14.0) is False and w.update(True, 15.0) is True
+
+
+def test_a_curve_falling_to_the_edge_is_no_shift_but_a_dip_inside_is() -> None:
+    from actsync_ros.monitor.config import parse_parameters
+    from actsync_ros.monitor.session import _evidence_decision
+
+    mon = parse_parameters({"sessions": ["s"], "s.state_topic": "/a", "s.command_topic": "/b",
+                            "s.state_type": "geometry_msgs/msg/PoseStamped",
+                            "s.command_type": "geometry_msgs/msg/TwistStamped",
+                            "s.control_period_s": 0.05})
+    # a foreign state topic: the loss keeps falling toward +4, a third of aligned's there
+    slope = EvidenceAccumulator(120.0)
+    _feed(slope, [[2.0 - 0.2 * (r + 4) for r in SHIFTS]] * 20)
+    edge = slope.estimate()
+    assert edge.shift == 4 and edge.on_edge and edge.against(0) > mon.evidence_tau
+    assert _evidence_decision(edge, mon, None) == "abstain"
+    # the same depth below aligned at +3, inside the range: a shift to repair
+    dip = EvidenceAccumulator(120.0)
+    _feed(dip, [[1.0 if r == 3 else 2.0 for r in SHIFTS]] * 20)
+    inside = dip.estimate()
+    assert inside.shift == 3 and not inside.on_edge
+    assert _evidence_decision(inside, mon, None) == "repair"
