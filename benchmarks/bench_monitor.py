@@ -14,7 +14,8 @@ audits in the node's own audit thread instead (``audit_worker: false``), for com
 load average of the machine before and after goes into the JSON. Writes
 benchmarks/results/bench_monitor.json atomically.
 
-    .venv/bin/python benchmarks/bench_monitor.py [--seconds 45] [--in-process] [--out PATH]
+    .venv/bin/python benchmarks/bench_monitor.py [--seconds 45] [--repeat 3] [--in-process]
+        [--out PATH]
 """
 from __future__ import annotations
 
@@ -362,11 +363,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--qos-depth", type=int, default=MonitorConfig.qos_depth,
                    help="the node's subscription queue depth (default: the node's, "
                         f"{MonitorConfig.qos_depth})")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="live runs in a row (each summarised under 'runs'; 'live' is the last)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_monitor.json")
     args = p.parse_args(argv)
     load0 = os.getloadavg()
     offline = offline_audit_ms()
-    live = run_live(args.seconds, worker=not args.in_process, depth=args.qos_depth)
+    runs = []
+    for _ in range(args.repeat):    # runs in a row, each with the load average around it
+        before = os.getloadavg()
+        live = run_live(args.seconds, worker=not args.in_process, depth=args.qos_depth)
+        after = os.getloadavg()
+        runs.append({"loadavg_at_start": [round(x, 2) for x in before],
+                     "loadavg_at_end": [round(x, 2) for x in after],
+                     **{k: v for k, v in live.items() if k != "sessions"}})
     load1 = os.getloadavg()
     result = {
         "benchmark": "bench_monitor",
@@ -383,6 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         "offline_audit_ms_per_window": offline,
         "target_audit_ms_p95": 25.0,
         "live": live,
+        "runs": runs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".json.tmp")

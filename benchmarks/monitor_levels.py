@@ -88,14 +88,38 @@ def run_case(name: str, path: str, case: str, minutes: float) -> dict[str, Any]:
     return out
 
 
+def merge(paths: list[Path], out: Path) -> int:
+    """Earlier runs in one document: each case from the last file that has it."""
+    docs = [json.loads(p.read_text()) for p in paths]
+    by_case: dict[tuple[str, str], dict[str, Any]] = {}
+    for i, doc in enumerate(docs):
+        for r in doc["results"]:
+            by_case[(r["input"], r["case"])] = dict(r, made_by=i)
+    names = list(dict.fromkeys(r["input"] for d in docs for r in d["results"]))
+    results = [by_case[(n, c)] for n in names for c in CASES if (n, c) in by_case]
+    doc = {"commands": [d.get("command") for d in docs], "minutes": docs[-1]["minutes"],
+           "results": results, "pending": []}
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(out)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--input", action="append", required=True, metavar="NAME=PATH")
+    ap.add_argument("--input", action="append", metavar="NAME=PATH")
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="no replay: combine earlier outputs (a later file's case replaces an "
+                         "earlier one's) into --output, with the commands that made each")
     ap.add_argument("--minutes", type=float, default=120.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("-o", "--output", default="benchmarks/results/monitor_levels.json")
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge([Path(p) for p in args.merge], Path(args.output))
+    if not args.input:
+        ap.error("--input NAME=PATH is needed (or --merge)")
     inputs = [tuple(s.split("=", 1)) for s in args.input]
     cases = args.cases.split(",")
     todo = [(n, p, c, args.minutes) for n, p in inputs for c in cases]
