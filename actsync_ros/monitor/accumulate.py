@@ -24,7 +24,8 @@ The change detector (``change.py``) keeps working on the single audits and reset
 accumulation when it confirms a change. Whether the coupling over the horizon is weak is a
 :class:`Persistent` flag: it flips only when every audit over a window's length of stream time
 says the other (the accumulated coupling of the first minute moves a lot: a foreign state
-topic's went 0.48, 0.29, 0.13, 0.04, 0.22, 0.30 over its first audits). Pure numpy, no rclpy.
+topic's went 0.48, 0.29, 0.13, 0.04, 0.22, 0.30 over its first audits), or at once on a
+coupling under half the threshold (commands that add nothing, white noise). Pure numpy, no rclpy.
 """
 from __future__ import annotations
 
@@ -158,7 +159,10 @@ class Persistent:
         self.state = False
         self._since: float | None = None     # stream time of the first contrary observation
 
-    def update(self, now: bool, t: float) -> bool:
+    def update(self, now: bool, t: float, at_once: bool = False) -> bool:
+        """``at_once``: the observation is clear enough to flip the flag to ``now`` now."""
+        if at_once:
+            self.state, self._since = now, None
         if now == self.state:
             self._since = None
         elif self._since is None or t < self._since:   # stamps that went back start over

@@ -17,17 +17,21 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..io.errors import ReaderError
 from ..io.msgtypes import MSG_TYPES, field_of
 from ..io.rawdecode import BatchDecoder, RawBatch
 from .session import SessionMonitor
 
-__all__ = ["RawStream", "takes_raw"]
+__all__ = ["RawStream", "takes_raw", "drain_all"]
+
+FloatArray = NDArray[np.float64]
 
 
 def takes_raw(type_name: str, field: str, role: str) -> bool:
@@ -63,42 +67,43 @@ class RawStream:
         _, fld = field_of(type_name, "?", field or None, role)
         self.decoder = BatchDecoder(_typestore(), type_name, fld, False, self.header,
                                     _decode_errors())
-        # (bytes, receive time on the node's clock, monotonic time, publisher restarted)
-        self._pending: deque[tuple[bytes, float, float, bool]] = deque()
+        # (bytes, receive time on the node's clock, monotonic time, publisher restarted,
+        # arrival number)
+        self._pending: deque[tuple[bytes, float, float, bool, int]] = deque()
         self._lock = threading.Lock()
         self.decoded = 0          # messages decoded in batches so far
         self.undecodable = 0      # messages the decoder refused (counted as wrong length)
 
     def push(self, data: bytes, receive_time: float, wall_time: float,
-             restarted: bool = False) -> None:
-        """Called by the subscription callback: keep the bytes (thread-safe, no decoding)."""
-        self._pending.append((data, receive_time, wall_time, restarted))
+             restarted: bool = False, seq: int = 0) -> None:
+        """Called by the subscription callback: keep the bytes (thread-safe, no decoding).
+        ``seq``: the arrival number across the streams of a node (see :func:`drain_all`)."""
+        self._pending.append((data, receive_time, wall_time, restarted, seq))
 
     def drain(self) -> int:
-        """Decode the pending messages in arrival order and ingest them; how many were
+        """Decode the pending messages and ingest them in arrival order; how many were
         taken off the queue."""
+        taken = self.take()
+        if taken is not None:
+            self.feed(taken, 0, len(taken.seq))
+        return 0 if taken is None else len(taken.seq)
+
+    def take(self) -> _Taken | None:
+        """The pending messages, decoded (None when there are none)."""
         with self._lock:
             n = len(self._pending)
             if n == 0:
-                return 0
+                return None
             items = [self._pending.popleft() for _ in range(n)]
-            self._ingest(items)
-            return n
-
-    def _ingest(self, items: list[tuple[bytes, float, float, bool]]) -> None:
-        mon, role = self.monitor, self.role
-        n = len(items)
-        datas = [it[0] for it in items]
         recv = np.fromiter((it[1] for it in items), dtype=np.float64, count=n)
         wall = np.fromiter((it[2] for it in items), dtype=np.float64, count=n)
+        restarted = np.fromiter((it[3] for it in items), dtype=bool, count=n)
+        seq = np.fromiter((it[4] for it in items), dtype=np.int64, count=n)
         try:
-            dec = self.decoder.decode(RawBatch.from_messages("", np.zeros(n, np.int64), datas))
+            dec = self.decoder.decode(RawBatch.from_messages(
+                "", np.zeros(n, np.int64), [it[0] for it in items]))
         except ReaderError:
-            c = mon.counts[role]
-            c.received += n
-            c.wrong_length += n
-            self.undecodable += n
-            return
+            return _Taken(seq, np.full(n, np.nan), None, None, recv, wall, restarted, False)
         self.decoded += n
         # seconds as the message-by-message path has them (sec + 1e-9 nanosec); 0: no stamp
         ns = dec.stamp_ns
@@ -115,19 +120,63 @@ class RawStream:
             for idx, vals in zip(dec.rows, dec.values):
                 for i, v in zip(idx.tolist(), vals):
                     rows[i] = v
+        return _Taken(seq, stamps, x, rows, recv, wall, restarted, True)
+
+    def feed(self, t: _Taken, lo: int, hi: int) -> None:
+        """Ingest messages ``lo:hi`` of what :meth:`take` gave, in order."""
+        mon, role = self.monitor, self.role
+        if not t.ok:
+            c = mon.counts[role]
+            c.received += hi - lo
+            c.wrong_length += hi - lo
+            self.undecodable += hi - lo
+            return
         # a message without a header before the node's clock has a time cannot be placed
-        unclocked = np.isnan(stamps) & (recv <= 0.0)
-        cuts = {i for i, it in enumerate(items) if it[3]}
-        bounds = sorted(cuts | {0, n})
+        unclocked = np.isnan(t.stamps) & (t.recv <= 0.0)
+        cuts = {lo + int(i) for i in np.flatnonzero(t.restarted[lo:hi])}
+        bounds = sorted(cuts | {lo, hi})
         for a, b in zip(bounds[:-1], bounds[1:]):
             if a in cuts:
                 mon.publisher_restarted(role)
             keep = np.arange(a, b)[~unclocked[a:b]]
             for _ in range(b - a - len(keep)):
                 mon.unclocked(role)
-            if rows is None:
-                mon.ingest_batch(role, stamps[keep], x[keep], recv[keep], wall[keep])
+            if t.rows is None:
+                assert t.x is not None
+                mon.ingest_batch(role, t.stamps[keep], t.x[keep], t.recv[keep], t.wall[keep])
             else:
                 for i in keep.tolist():
-                    mon.ingest(role, None if np.isnan(stamps[i]) else float(stamps[i]),
-                               rows[i], float(recv[i]), float(wall[i]))
+                    mon.ingest(role, None if np.isnan(t.stamps[i]) else float(t.stamps[i]),
+                               t.rows[i], float(t.recv[i]), float(t.wall[i]))
+
+
+class _Taken(NamedTuple):
+    seq: NDArray[np.int64]
+    stamps: FloatArray
+    x: FloatArray | None
+    rows: list[FloatArray] | None
+    recv: FloatArray
+    wall: FloatArray
+    restarted: NDArray[np.bool_]
+    ok: bool                  # decoded (else counted as wrong length)
+
+
+def drain_all(streams: Sequence[RawStream]) -> int:
+    """Every stream's pending messages, ingested in the order they arrived across streams (a
+    state that jumps back resets the session's window once, not again for the commands that
+    were queued before it); each stream decoded in one batch. How many were taken."""
+    taken = [(k, s.take()) for k, s in enumerate(streams)]
+    have = [(k, t) for k, t in taken if t is not None]
+    if not have:
+        return 0
+    seq = np.concatenate([t.seq for _, t in have])
+    who = np.concatenate([np.full(len(t.seq), k) for k, t in have])
+    pos = np.concatenate([np.arange(len(t.seq)) for _, t in have])
+    order = np.argsort(seq, kind="stable")
+    who, pos = who[order], pos[order]
+    edges = np.flatnonzero(np.diff(who)) + 1
+    parts = dict(have)
+    for a, b in zip([0, *edges.tolist()], [*edges.tolist(), len(who)]):
+        k = int(who[a])
+        streams[k].feed(parts[k], int(pos[a]), int(pos[b - 1]) + 1)
+    return len(seq)

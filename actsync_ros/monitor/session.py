@@ -465,8 +465,11 @@ class SessionMonitor:
         acc = self.evidence.estimate()
         enough = acc is not None and acc.evidence_s >= self.config.evidence_needed_s
         if enough and acc is not None:
-            self._weak.update(acc.coupling is not None
-                              and acc.coupling < self.config.audit.min_coupling, outcome.last)
+            low = self.config.audit.min_coupling
+            weak = acc.coupling is not None and acc.coupling < low
+            # far under the threshold is no early wobble: the WARN comes at once
+            self._weak.update(weak, outcome.last, at_once=weak and acc.coupling is not None
+                              and acc.coupling < low / 2)
         else:
             self._weak.pause()
         confident = enough and acc is not None and _evidence_decision(

@@ -13,6 +13,7 @@ with the callbacks for this interpreter. The logic itself is rclpy-free (``actsy
 """
 from __future__ import annotations
 
+import itertools
 import sys
 import threading
 import time
@@ -29,7 +30,7 @@ from std_msgs.msg import String
 
 from ..core import ConfigError
 from ..monitor.config import GLOBAL_DEFAULTS, SESSION_DEFAULTS, MonitorConfig, parse_parameters
-from ..monitor.rawingest import RawStream, takes_raw
+from ..monitor.rawingest import RawStream, drain_all, takes_raw
 from ..monitor.session import SessionMonitor, cross_check, run_audit
 from ..monitor.worker import AuditWorker
 from .diagnostics import report_message, to_array
@@ -103,6 +104,7 @@ class MonitorNode(Node):  # type: ignore[misc]
         # one session is fed by the executor (message by message) and the ingest thread
         # (batches): never both at once
         self._ingest_lock = threading.Lock()
+        self._arrival = itertools.count()   # the order messages arrived in, across topics
         self.raw_streams: list[RawStream] = []
         for mon in self.monitors:
             s = mon.session
@@ -190,10 +192,11 @@ class MonitorNode(Node):  # type: ignore[misc]
         clock = self.get_clock()
         restarted = _restart_check()
         bound: list[Any] = []
+        arrival = self._arrival
 
         def keep(data: bytes, info: Any) -> None:
             recv = clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else time.time()
-            stream.push(data, recv, time.monotonic(), restarted(info))
+            stream.push(data, recv, time.monotonic(), restarted(info), next(arrival))
 
         def on_raw(data: bytes, info: Any) -> None:
             keep(data, info)
@@ -215,8 +218,7 @@ class MonitorNode(Node):  # type: ignore[misc]
     def drain(self) -> None:
         """Decode and ingest every serialized message that arrived."""
         with self._ingest_lock:
-            for stream in self.raw_streams:
-                stream.drain()
+            drain_all(self.raw_streams)
 
     def _ingest(self) -> None:
         try:

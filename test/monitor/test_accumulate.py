@@ -125,3 +125,12 @@ def test_a_curve_falling_to_the_edge_is_no_shift_but_a_dip_inside_is() -> None:
     inside = dip.estimate()
     assert inside.shift == 3 and not inside.on_edge
     assert _evidence_decision(inside, mon, None) == "repair"
+
+
+def test_persistent_flips_at_once_on_a_clear_observation() -> None:
+    from actsync_ros.monitor.accumulate import Persistent
+
+    # white-noise commands: the coupling far under the threshold is a WARN at once
+    clear = Persistent(hold_s=10.0)
+    assert clear.update(True, 30.0, at_once=True) is True
+    assert clear.update(False, 32.0) is True                # leaving still takes 10 s

@@ -155,3 +155,22 @@ def test_ring_buffer_extend_drops_as_append_does() -> None:
     assert 0 < a.dropped == b.dropped < 27
     assert a.window(-np.inf)[0].tolist() == b.window(-np.inf)[0].tolist()
     assert np.array_equal(a.window(-np.inf)[1], b.window(-np.inf)[1])
+
+
+def test_streams_are_ingested_in_arrival_order_so_a_loop_resets_once() -> None:
+    from actsync_ros.monitor.rawingest import drain_all
+
+    ts = _store()
+    mon = _monitor(command_type="geometry_msgs/msg/Twist")
+    state, command = RawStream(mon, "state", POSE), RawStream(mon, "command",
+                                                              "geometry_msgs/msg/Twist")
+    seq = iter(range(10_000))
+    # a bag that loops: the stamps of both streams go back 20 s at message 60; the commands
+    # (stamped on receipt here, so paired by arrival) are queued between the states
+    for i in range(100):
+        stamp = 100.0 + 0.05 * i - (20.0 if i >= 60 else 0.0)
+        state.push(_pose(ts, stamp, (0.01 * i, 0.0, 1.0)), stamp, float(i), False, next(seq))
+        command.push(_twist(ts, (0.1, 0, 0, 0, 0, 0)), stamp, float(i), False, next(seq))
+    assert drain_all([state, command]) == 200
+    assert mon.resets == 1
+    assert mon.counts["state"].accepted == mon.counts["command"].accepted == 100
