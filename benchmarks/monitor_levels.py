@@ -88,7 +88,7 @@ def run_case(name: str, path: str, case: str, minutes: float) -> dict[str, Any]:
     return out
 
 
-def merge(paths: list[Path], out: Path) -> int:
+def merge(paths: list[Path], out: Path, command: str = "") -> int:
     """Earlier runs in one document: each case from the last file that has it."""
     docs = [json.loads(p.read_text()) for p in paths]
     by_case: dict[tuple[str, str], dict[str, Any]] = {}
@@ -97,7 +97,8 @@ def merge(paths: list[Path], out: Path) -> int:
             by_case[(r["input"], r["case"])] = dict(r, made_by=i)
     names = list(dict.fromkeys(r["input"] for d in docs for r in d["results"]))
     results = [by_case[(n, c)] for n in names for c in CASES if (n, c) in by_case]
-    doc = {"commands": [d.get("command") for d in docs], "minutes": docs[-1]["minutes"],
+    doc = {"commands": [d.get("command") for d in docs], "merged_by": command,
+           "minutes": docs[-1]["minutes"],
            "results": results, "pending": []}
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
@@ -117,7 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", default="benchmarks/results/monitor_levels.json")
     args = ap.parse_args(argv)
     if args.merge:
-        return merge([Path(p) for p in args.merge], Path(args.output))
+        return merge([Path(p) for p in args.merge], Path(args.output),
+                     "PYTHONPATH=. python benchmarks/monitor_levels.py "
+                     + " ".join(sys.argv[1:] if argv is None else argv))
     if not args.input:
         ap.error("--input NAME=PATH is needed (or --merge)")
     inputs = [tuple(s.split("=", 1)) for s in args.input]
