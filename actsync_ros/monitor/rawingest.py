@@ -77,7 +77,8 @@ class RawStream:
     def push(self, data: bytes, receive_time: float, wall_time: float,
              restarted: bool = False, seq: int = 0) -> None:
         """Called by the subscription callback: keep the bytes (thread-safe, no decoding).
-        ``seq``: the arrival number across the streams of a node (see :func:`drain_all`)."""
+        ``seq``: when it arrived (any increasing count shared by a node's streams, e.g. the
+        middleware's receive time in ns; see :func:`drain_all`)."""
         self._pending.append((data, receive_time, wall_time, restarted, seq))
 
     def drain(self) -> int:
@@ -169,7 +170,8 @@ def drain_all(streams: Sequence[RawStream]) -> int:
     have = [(k, t) for k, t in taken if t is not None]
     if not have:
         return 0
-    seq = np.concatenate([t.seq for _, t in have])
+    # each stream in its own order (a clock step back within one stream moves nothing)
+    seq = np.concatenate([np.maximum.accumulate(t.seq) for _, t in have])
     who = np.concatenate([np.full(len(t.seq), k) for k, t in have])
     pos = np.concatenate([np.arange(len(t.seq)) for _, t in have])
     order = np.argsort(seq, kind="stable")

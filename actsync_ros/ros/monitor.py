@@ -13,7 +13,6 @@ with the callbacks for this interpreter. The logic itself is rclpy-free (``actsy
 """
 from __future__ import annotations
 
-import itertools
 import sys
 import threading
 import time
@@ -104,7 +103,6 @@ class MonitorNode(Node):  # type: ignore[misc]
         # one session is fed by the executor (message by message) and the ingest thread
         # (batches): never both at once
         self._ingest_lock = threading.Lock()
-        self._arrival = itertools.count()   # the order messages arrived in, across topics
         self.raw_streams: list[RawStream] = []
         for mon in self.monitors:
             s = mon.session
@@ -192,11 +190,14 @@ class MonitorNode(Node):  # type: ignore[misc]
         clock = self.get_clock()
         restarted = _restart_check()
         bound: list[Any] = []
-        arrival = self._arrival
 
         def keep(data: bytes, info: Any) -> None:
             recv = clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else time.time()
-            stream.push(data, recv, time.monotonic(), restarted(info), next(arrival))
+            # the order across topics: when the middleware received it (a subscription's
+            # queue is taken in bursts, so the take order is not the arrival order)
+            got = info.get("received_timestamp") if isinstance(info, dict) else None
+            got = got if isinstance(got, int) and got > 0 else time.time_ns()
+            stream.push(data, recv, time.monotonic(), restarted(info), got)
 
         def on_raw(data: bytes, info: Any) -> None:
             keep(data, info)
