@@ -32,8 +32,10 @@ STATIC_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def tf_subscriptions(node: Any, mon: SessionMonitor, depth: int) -> list[Any]:
-    """The /tf and /tf_static subscriptions that feed ``mon``'s state from its TF chain."""
+def tf_subscriptions(node: Any, mon: SessionMonitor, depth: int, lock: Any) -> list[Any]:
+    """The /tf and /tf_static subscriptions that feed ``mon``'s state from its TF chain;
+    ``lock`` is the node's ingestion lock (the batch decoder feeds the same session from its
+    own thread)."""
     s = mon.session
     spec = tf_state_spec(s)
     stream = TfStream(spec, f"session {s.name}: state {s.state_topic}")
@@ -58,7 +60,8 @@ def tf_subscriptions(node: Any, mon: SessionMonitor, depth: int) -> list[Any]:
             recv = clock.now().nanoseconds * 1e-9
             values = values_of(msg, transforms)
             if not stream.add_message(names_of(msg, TF_MESSAGE), values, static, recv):
-                mon.ingest("state", None, np.empty(0), recv, time.monotonic())  # counted
+                with lock:
+                    mon.ingest("state", None, np.empty(0), recv, time.monotonic())  # counted
                 return
             if not static:
                 newest = float((values[0::9] + 1e-9 * values[1::9]).max())
@@ -79,8 +82,9 @@ def tf_subscriptions(node: Any, mon: SessionMonitor, depth: int) -> list[Any]:
             at = np.minimum(np.searchsorted(stamps, t - 1e-6), len(recvs) - 1)
             del arrived[:max(int(at[-1]), 0)]
             wall = time.monotonic()
-            for ti, r, row in zip(t, recvs[at], pose[:, part]):
-                mon.ingest("state", float(ti), row, float(r), wall)
+            with lock:
+                for ti, r, row in zip(t, recvs[at], pose[:, part]):
+                    mon.ingest("state", float(ti), row, float(r), wall)
 
         return on_message
 

@@ -83,3 +83,54 @@ def test_weak_coupling_over_the_horizon() -> None:
     acc = EvidenceAccumulator(120.0)
     _feed(acc, [_curve(0, depth=0.01)] * 40, coupling=0.02)
     assert acc.estimate().coupling == pytest.approx(0.02, abs=1e-9)
+
+
+def test_persistent_flips_only_after_a_window_of_agreeing_audits() -> None:
+    from actsync_ros.monitor.accumulate import Persistent
+
+    weak = Persistent(hold_s=10.0)
+    # one low reading among high ones (a foreign state topic's first audits): no flip
+    for t, low in ((30, False), (32, True), (34, False), (36, False)):
+        assert weak.update(low, float(t)) is False
+    for t in range(40, 50, 2):
+        assert weak.update(True, float(t)) is False       # low, but not for 10 s yet
+    assert weak.update(True, 50.0) is True
+    assert weak.update(False, 52.0) is True               # one high reading does not end it
+    assert weak.update(True, 54.0) is True
+    weak.pause()                                          # too little evidence: start over
+    assert weak.update(False, 56.0) is True and weak.update(False, 66.0) is False
+    # stamps that went back (a loop) start the count again
+    w = Persistent(hold_s=10.0)
+    assert w.update(True, 100.0) is False and w.update(True, 5.0) is False
+    assert w.update(True, 14.0) is False and w.update(True, 15.0) is True
+
+
+def test_a_curve_falling_to_the_edge_is_no_shift_but_a_dip_inside_is() -> None:
+    from actsync_ros.monitor.config import parse_parameters
+    from actsync_ros.monitor.session import _evidence_decision
+
+    mon = parse_parameters({"sessions": ["s"], "s.state_topic": "/a", "s.command_topic": "/b",
+                            "s.state_type": "geometry_msgs/msg/PoseStamped",
+                            "s.command_type": "geometry_msgs/msg/TwistStamped",
+                            "s.control_period_s": 0.05})
+    # a foreign state topic: the loss keeps falling toward +4, a third of aligned's there
+    slope = EvidenceAccumulator(120.0)
+    _feed(slope, [[2.0 - 0.2 * (r + 4) for r in SHIFTS]] * 20)
+    edge = slope.estimate()
+    assert edge.shift == 4 and edge.on_edge and edge.against(0) > mon.evidence_tau
+    assert _evidence_decision(edge, mon, None) == "abstain"
+    # the same depth below aligned at +3, inside the range: a shift to repair
+    dip = EvidenceAccumulator(120.0)
+    _feed(dip, [[1.0 if r == 3 else 2.0 for r in SHIFTS]] * 20)
+    inside = dip.estimate()
+    assert inside.shift == 3 and not inside.on_edge
+    assert _evidence_decision(inside, mon, None) == "repair"
+
+
+def test_persistent_flips_at_once_on_a_clear_observation() -> None:
+    from actsync_ros.monitor.accumulate import Persistent
+
+    # white-noise commands: the coupling far under the threshold is a WARN at once
+    clear = Persistent(hold_s=10.0)
+    assert clear.update(True, 30.0, at_once=True) is True
+    assert clear.update(False, 32.0) is True                # leaving still takes 10 s
