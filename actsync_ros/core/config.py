@@ -199,12 +199,14 @@ class AuditConfig:
 def frames_override_seconds(values: Mapping[str, object]) -> dict[str, object]:
     """The one rule for settings given both in frames and in seconds, applied to the settings
     given together (a command line, a file section, API keywords, node parameters) before they
-    replace their base: ``max_shift`` (frames) overrides ``max_shift_s``; a range given is the
+    replace their base: ``max_shift`` (frames) overrides the base's ``max_shift_s`` (given
+    together, as in the shipped config file, the seconds are the range wherever the period is
+    known and the frames the range where it is not); a range given is the
     range searched (no widening unless ``max_shift_cap_s`` is given too); and one expected
     shift given, in frames or in seconds, replaces the base's other one (both given together
     stay an error)."""
     out = dict(values)
-    if "max_shift" in out:
+    if "max_shift" in out and "max_shift_s" not in out:
         out["max_shift_s"] = None
     if "max_shift" in out or "max_shift_s" in out:
         out.setdefault("max_shift_cap_s", None)

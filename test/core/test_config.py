@@ -117,8 +117,14 @@ def test_extreme_accepted_settings_audit_without_warnings(settings):
 
 
 def test_frames_override_seconds_in_one_mapping_and_over_a_base():
+    # given together (the shipped config file): seconds where the period is known, frames else
     both = AuditConfig.from_mapping({"max_shift": 4, "max_shift_s": 0.3})
-    assert (both.max_shift, both.max_shift_s, both.max_shift_cap_s) == (4, None, None)
+    assert (both.max_shift, both.max_shift_s, both.max_shift_cap_s) == (4, 0.3, None)
+    frames_only = AuditConfig.from_mapping({"max_shift": 4})
+    assert (frames_only.max_shift, frames_only.max_shift_s, frames_only.max_shift_cap_s) == \
+        (4, None, None)
+    over = AuditConfig.from_mapping({"max_shift": 4}, base=AuditConfig())
+    assert (over.max_shift_s, over.max_shift_cap_s) == (None, None)
     seconds = AuditConfig.from_mapping({"max_shift_s": 0.3})
     assert (seconds.max_shift_s, seconds.max_shift_cap_s) == (0.3, None)
     base = AuditConfig.from_mapping({"expected_shift_s": 0.1})
