@@ -3,8 +3,10 @@ split over pytest-xdist workers (`make test` runs ``-n 2 --dist loadgroup``)."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -52,6 +54,20 @@ def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str
 def write_corpus(path: Path, corpus) -> Path:  # type: ignore[no-untyped-def]
     write_demos(path, demos_from_corpus(corpus), ENV_ARGS)
     return path
+
+
+@pytest.fixture(autouse=True)
+def _default_stop_signals():
+    """Every test starts with Ctrl-C and SIGTERM handled: an ignored signal is inherited by
+    every process a test starts (the signal tests' writers and nodes would then never stop).
+    A test that leaves one ignored is named in the warnings summary."""
+    for sig, default in ((signal.SIGINT, signal.default_int_handler),
+                         (signal.SIGTERM, signal.SIG_DFL)):
+        if signal.getsignal(sig) == signal.SIG_IGN:
+            warnings.warn(f"an earlier test left {sig.name} ignored in the test process; "
+                          f"restored", stacklevel=1)
+            signal.signal(sig, default)
+    yield
 
 
 @pytest.fixture(scope="session")
