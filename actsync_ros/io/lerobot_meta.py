@@ -13,7 +13,7 @@ from typing import Any
 from .errors import ReaderError
 
 __all__ = ["LeRobotInfo", "read_info", "feature_width", "feature_names", "count_warnings",
-           "template_warnings", "meta_text", "strict_int", "VERSIONS"]
+           "template_warnings", "meta_text", "json_object", "strict_int", "VERSIONS"]
 
 VERSIONS = {"v2.0": 2, "v2.1": 2, "v3.0": 3}
 #: the most meta/info.json or meta/episodes.jsonl may hold
@@ -51,6 +51,17 @@ def meta_text(path: Path, what: str) -> str:
     return read_small_text(path, what, limit=_META_LIMIT, error=ReaderError)
 
 
+def json_object(path: Path, what: str) -> dict[str, Any]:
+    """A small JSON file of ``meta/`` holding one object; anything else is a ReaderError."""
+    try:
+        raw = json.loads(meta_text(path, what))
+    except json.JSONDecodeError as err:
+        raise ReaderError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from err
+    if not isinstance(raw, dict):
+        raise ReaderError(f"{path}: expected a JSON object")
+    return raw
+
+
 def strict_int(v: Any) -> int | None:
     return int(v) if isinstance(v, int) and not isinstance(v, bool) else None
 
@@ -62,12 +73,7 @@ def read_info(root: Path) -> LeRobotInfo:
     if not path.is_file():
         raise ReaderError(f"{path}: no such file; a LeRobot dataset directory has "
                           f"meta/info.json")
-    try:
-        raw = json.loads(meta_text(path, "LeRobot info.json"))
-    except json.JSONDecodeError as err:
-        raise ReaderError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from err
-    if not isinstance(raw, dict):
-        raise ReaderError(f"{path}: expected a JSON object")
+    raw = json_object(path, "LeRobot info.json")
     version = raw.get("codebase_version")
     if not isinstance(version, str) or version not in VERSIONS:
         raise ReaderError(f"{path}: unknown codebase_version {version!r}; supported: "

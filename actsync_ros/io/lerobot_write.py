@@ -145,14 +145,9 @@ def _update_global_stats(src: Path, tmp: Path, tables: Sequence[Any], info: LeRo
     p = src / "meta" / "stats.json"
     if not p.is_file():
         return
-    from .lerobot_meta import meta_text
+    from .lerobot_meta import json_object
 
-    try:
-        old = json.loads(meta_text(p, "LeRobot stats.json"))
-    except json.JSONDecodeError as err:
-        raise ReaderError(f"{p}: not valid JSON ({err.msg})") from err
-    if not isinstance(old, dict):
-        raise ReaderError(f"{p}: expected a JSON object")
+    old = json_object(p, "LeRobot stats.json")
     new = _global_stats(tables, info.features, old)
     _write_text(tmp / "meta" / "stats.json", json.dumps(new, indent=4) + "\n")
 

@@ -14,6 +14,7 @@ import pytest
 
 from actsync_ros.ros.dashboard import LEVELS, StatusStore
 
+from .conftest import await_condition
 from .dashboard_proc import BIN, Dashboard, StatusPublisher, result
 
 rclpy = pytest.importorskip("rclpy")
@@ -143,10 +144,8 @@ def test_dashboard_process_serves_what_the_monitor_publishes(publisher: StatusPu
             publisher.publish([result("arm", 1, -2, 0.51234, "inspect", msg)], now + i)
         other = DiagnosticArray(status=[DiagnosticStatus(name="motor: left", hardware_id="m")])
         publisher.diag.publish(other)                        # not ours: not shown
-        end = time.monotonic() + 10
-        while time.monotonic() < end and len(
-                dash.status()["sessions"].get("arm", {}).get("history", [])) < 3:
-            time.sleep(0.1)
+        await_condition(lambda: len(dash.status()["sessions"].get("arm", {}).get(
+            "history", [])) >= 3, "three statuses of arm on the dashboard")
         doc = dash.status()
         check_status_schema(doc)
         assert set(doc["sessions"]) == {"arm"}
@@ -171,9 +170,8 @@ def test_dashboard_process_serves_what_the_monitor_publishes(publisher: StatusPu
                   "details": {"state_non_finite": 3}}
         publisher.report.publish(String(data=json.dumps(report)))
         publisher.report.publish(String(data="not json"))        # ignored, not a crash
-        end = time.monotonic() + 10
-        while time.monotonic() < end and dash.get("/report/arm.json")[0] != 200:
-            time.sleep(0.1)
+        await_condition(lambda: dash.get("/report/arm.json")[0] == 200,
+                        "the report of arm on the dashboard")
         code, ctype, body = dash.get("/report/arm.json")
         assert (code, ctype, json.loads(body)) == (200, "application/json", report)
     finally:

@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import Collector, stop_process
+from .conftest import Collector, await_condition, stop_process
 from .dashboard_proc import BIN, Dashboard
 
 rclpy = pytest.importorskip("rclpy")
@@ -73,13 +73,15 @@ def test_readme_monitor_and_sim_teleop_connect_and_warn_within_a_minute(
         waited = time.monotonic() - started
         warned = _warned(collector)
         dash.wait_url()
-        end = time.monotonic() + 10
         arm: dict[str, Any] = {}
-        while time.monotonic() < end:
-            arm = dash.status()["sessions"].get("arm", {})
-            if arm.get("shift_frames") == -2 and arm.get("level") == "WARN":
-                break
-            time.sleep(0.3)
+
+        def dashboard_warns() -> bool:
+            arm.clear()
+            arm.update(dash.status()["sessions"].get("arm", {}))
+            return arm.get("shift_frames") == -2 and arm.get("level") == "WARN"
+
+        if warned:   # the dashboard shows what the monitor published
+            await_condition(dashboard_warns, "the dashboard showing WARN at -2")
     finally:
         sim_rc, sim_out = stop_process(sim) if sim is not None else (0, "")
         mon_rc, mon_out = stop_process(monitor)
