@@ -78,16 +78,27 @@ def _aligned(st: _Stacked, lag: int) -> tuple[NDArray[np.int64], NDArray[np.int6
     return st.s_start[ep] + lo + within, st.a_start[ep] + (lo - lag) + within
 
 
-def _largest(absx: NDArray[np.float64], rows: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Per column, the largest of ``absx`` (magnitudes, a zero row last) over the given rows
-    (runs of consecutive rows)."""
-    if len(rows) == 0:
-        return np.zeros(absx.shape[1])
-    breaks = np.flatnonzero(np.diff(rows) != 1) + 1
-    starts = rows[np.concatenate([[0], breaks])]
-    ends = rows[np.concatenate([breaks - 1, [len(rows) - 1]])] + 1
-    edges = np.stack([starts, ends], axis=1).ravel()
-    out: NDArray[np.float64] = np.maximum.reduceat(absx, edges, axis=0)[::2].max(axis=0)
+def _lag_scales(st: _Stacked, abs_a: NDArray[np.float64], max_lag: int
+                ) -> dict[int, NDArray[np.float64]]:
+    """Per lag in ``-max_lag..max_lag``, the largest magnitude of each action column over the
+    action rows that lag pairs (`_aligned`): local rows [max(0, -lag), min(s_len - lag,
+    a_len)) of every episode. Rows K <= j < min(s_len - K, a_len) are paired at every lag:
+    their maximum is taken once, the few rows near each episode's ends lag by lag."""
+    K = int(max_lag)
+    a_len, s_len = st.a_len, st.s_len
+    ep = np.repeat(np.arange(len(a_len)), a_len)
+    j = np.arange(int(a_len.sum()), dtype=np.int64) - np.repeat(st.a_start, a_len)
+    core_end = np.maximum(K, np.minimum(s_len - K, a_len))[ep]
+    core = (j >= K) & (j < core_end)
+    width = abs_a.shape[1]
+    body = abs_a[:-1]
+    inner = body[core].max(axis=0) if core.any() else np.zeros(width)
+    edge = np.flatnonzero(~core)
+    je, se, ae, vals = j[edge], s_len[ep[edge]], a_len[ep[edge]], body[edge]
+    out: dict[int, NDArray[np.float64]] = {}
+    for lag in range(-K, K + 1):
+        used = (je >= max(0, -lag)) & (je < np.minimum(se - lag, ae))
+        out[lag] = np.maximum(inner, vals[used].max(axis=0)) if used.any() else inner
     return out
 
 
@@ -113,6 +124,7 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     # then compared in one pass
     plan: list[tuple[int, NDArray[np.float64], tuple[NDArray[np.int64], ...] | None]] = []
     idx_s, idx_a, scales = [], [], []
+    largest = None if small.all() else _lag_scales(st, abs_a, max_lag)
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
         lo = max(0, lag)
         n = np.maximum(np.minimum(st.s_len, st.a_len + lag) - lo, 0)
@@ -120,11 +132,7 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
         if total == 0:
             continue
         aligned: tuple[NDArray[np.int64], ...] | None = None
-        if small.all():
-            scale = np.ones(st.a.shape[1])
-        else:
-            aligned = _aligned(st, lag)
-            scale = np.maximum(_largest(abs_a, aligned[1]), 1.0)
+        scale = np.ones(st.a.shape[1]) if largest is None else np.maximum(largest[lag], 1.0)
         rows = np.unique(np.linspace(0, total - 1, min(total, _SCREEN)).astype(np.int64))
         cum = np.cumsum(n)
         ep = np.searchsorted(cum, rows, side="right")
