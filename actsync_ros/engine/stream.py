@@ -16,68 +16,243 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core import stats
 from ..core.config import AuditConfig
 from ..core.corpus import Corpus
+from ..core.design import ShiftDesign, build_design
 from ..core.report import AuditReport
+from ..core.stats import FitSpec
 from ..io.errors import ReaderError
-from ..io.stream import EpisodeStream, StreamedPart
+from ..io.stream import EpisodeStream, StreamedPart, save_array
 from .shards import LoadJob, ShardInfo, call
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 __all__ = ["StreamEngine", "audit_stream", "stream_infos"]
 
 
-def _apply(part: StreamedPart, view: tuple[int, ...] | None, fn: Callable[..., Any],
-           args: tuple[Any, ...]) -> Any:
-    """``fn`` on one part, read here (in a worker process, or in this one)."""
+class _PartCache:
+    """What the process running a part's passes keeps of it between passes: its design
+    under the corpus's unit taming (`core.design.build_design`, built once and kept beside
+    the spilled values, memory-mapped by each later pass) and its motion values under each
+    motion scale asked (in memory: one number per step). A pass over a `FitSpec` gets the
+    design (the form `core.stats` takes for a shard already built); the motion passes of
+    the percentile's rounds read the kept values; any other pass reads the part. The Gram
+    pass runs as `core.stats.gram_rows` (the same sums, in the memory of a few copies of the
+    training rows)."""
+
+    def __init__(self, part: StreamedPart) -> None:
+        self.part = part
+        self._designs: dict[bytes, Path] = {}
+        self._motion: dict[tuple[bytes, bytes], tuple[FloatArray, FloatArray]] = {}
+
+    def design(self, exps: tuple[IntArray, IntArray]) -> ShiftDesign:
+        """The part's design (motion left unscaled, as `core.stats.delta_moments` builds it)."""
+        key = exps[0].tobytes() + b"|" + exps[1].tobytes()
+        where = self._designs.get(key)
+        if where is not None:
+            return _load_design(where)
+        d = build_design(self.part.read(), exponents=exps, motion_sd=np.ones(1),
+                         require_delta=False)
+        spill = self.part.stream.spill_dir
+        if spill is not None:
+            where = Path(spill) / f"design-{self.part.index}-{len(self._designs)}"
+            _save_design(where, d)
+            self._designs[key] = where
+        return d
+
+    def motion(self, exps: tuple[IntArray, IntArray], sd: FloatArray
+               ) -> tuple[FloatArray, FloatArray]:
+        """The part's motion value of every step (zero where no state change is observed)
+        under the motion scale ``sd``, as `build_design` computes it, and of the steps with
+        an observed change alone (`core.stats.motion_values`)."""
+        key = (exps[0].tobytes() + b"|" + exps[1].tobytes(), np.asarray(sd).tobytes())
+        got = self._motion.get(key)
+        if got is None:
+            d = self.design(exps)
+            every = _motion_of(d, sd)
+            got = (every, np.ascontiguousarray(every[np.asarray(d.has_delta)]))
+            self._motion[key] = got
+        return got
+
+    def apply(self, view: tuple[int, ...] | None, fn: Callable[..., Any],
+              args: tuple[Any, ...]) -> Any:
+        if view is None and args and isinstance(args[0], FitSpec) \
+                and args[0].exponents is not None:
+            spec = args[0]
+            d = self.design(spec.exponents)
+            if spec.motion_sd is not None:
+                d = dataclasses.replace(d, motion=self.motion(spec.exponents, spec.motion_sd)[0])
+            return _ON_PARTS.get(fn, fn)(d, *args)
+        if view is None and fn is stats.delta_moments:
+            d = self.design(args[0])
+            return stats.Moments.of(d.deltas[d.has_delta])
+        if view is None and fn in _MOTION_PASSES:
+            return _MOTION_PASSES[fn](self.motion(args[0], args[1])[1], *args[2:])
+        return call(self.part.read(), view, fn, args)
+
+
+def _motion_of(d: ShiftDesign, sd: FloatArray) -> FloatArray:
+    """`build_design`'s motion under the motion scale ``sd`` (zero where no change)."""
+    motion: FloatArray = np.linalg.norm(d.deltas / sd, axis=1)
+    motion[~d.has_delta] = 0.0
+    return motion
+
+
+def _summary(v: FloatArray) -> tuple[int, float, float]:
+    return (0, np.inf, -np.inf) if v.size == 0 else (int(v.size), float(v.min()),
+                                                      float(v.max()))
+
+
+def _cells(v: FloatArray, lo: float, hi: float, edges: FloatArray) -> IntArray:
+    v = v[(v >= lo) & (v <= hi)]
+    out: IntArray = np.bincount(np.searchsorted(edges, v, side="right"),
+                                minlength=len(edges) + 1).astype(np.int64)
+    return out
+
+
+def _between(v: FloatArray, lo: float, hi: float) -> FloatArray:
+    out: FloatArray = v[(v >= lo) & (v <= hi)]
+    return out
+
+
+#: `core.stats`' motion passes, on the motion values a part keeps
+_MOTION_PASSES: dict[Callable[..., Any], Callable[..., Any]] = {
+    stats.motion_values: lambda v: v, stats.motion_summary: _summary,
+    stats.motion_cells: _cells, stats.motion_between: _between}
+
+#: passes with a form for parts read from disk (the same sums in less memory)
+_ON_PARTS: dict[Callable[..., Any], Callable[..., Any]] = {stats.gram: stats.gram_rows}
+
+_DESIGN_FIELDS = ("actions", "states", "deltas", "has_delta", "local_t", "ep_len", "episode")
+
+
+def _save_design(where: Path, d: ShiftDesign) -> None:
+    where.mkdir()
+    for name in _DESIGN_FIELDS:
+        save_array(where / f"{name}.npy", getattr(d, name))
+    save_array(where / "n_episodes.npy", np.array([d.n_episodes], dtype=np.int64))
+
+
+def _load_design(where: Path) -> ShiftDesign:
+    arrays = {name: np.load(where / f"{name}.npy", mmap_mode="r") for name in _DESIGN_FIELDS}
+    return ShiftDesign(**arrays, motion=np.zeros(len(arrays["actions"])),
+                       n_episodes=int(np.load(where / "n_episodes.npy")[0]))
+
+
+def _serve(stream: EpisodeStream, conn: Connection) -> None:
+    """A worker process: runs the passes of the parts it is sent (each part always goes to
+    the same worker, which keeps its `_PartCache`) until told to stop."""
     from threadpoolctl import threadpool_limits
 
+    caches: dict[int, _PartCache] = {}
     with threadpool_limits(limits=1, user_api="blas"):  # tiny per-shift systems (as local)
-        return call(part.read(), view, fn, args)
+        while True:
+            try:
+                batch = conn.recv()
+            except (EOFError, OSError):
+                return
+            if batch is None:
+                return
+            try:
+                out = [caches.setdefault(i, _PartCache(stream.shard(i))).apply(v, fn, a)
+                       for i, v, fn, a in batch]
+            except Exception as err:  # the pass's refusal travels back to the driver
+                conn.send(("error", err))
+                continue
+            conn.send(("ok", out))
 
 
 class StreamEngine:
-    """The local engine over parts read on demand: ``run`` reads each part it is given,
-    applies the pass and keeps only the result; ``fetch`` (a corpus the passes do not
-    cover, which the driver audits whole) reads them all."""
+    """The local engine over parts read on demand: ``run`` applies a pass to each part it is
+    given and keeps only the result; ``fetch`` (a corpus the passes do not cover, which the
+    driver audits whole) reads them all. With ``workers`` > 1, part i always runs in worker
+    process i mod ``workers``, which keeps what it learnt of the part (`_PartCache`)."""
 
     name = "local"
 
     def __init__(self, workers: int = 1) -> None:
         self.workers = max(1, int(workers))
-        self._pool: Executor | None = None
+        self._caches: dict[int, _PartCache] = {}
+        self._procs: list[tuple[BaseProcess, Connection]] = []
 
-    def _executor(self) -> Executor | None:
-        if self.workers == 1:
-            return None
-        if self._pool is None:
-            ctx = multiprocessing.get_context("forkserver" if "ray" in sys.modules else "fork")
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
-        return self._pool
+    def _start(self, stream: EpisodeStream) -> None:
+        ctx = multiprocessing.get_context("forkserver" if "ray" in sys.modules else "fork")
+        for _ in range(self.workers):
+            here, there = ctx.Pipe()
+            proc = ctx.Process(target=_serve, args=(stream, there), daemon=True)
+            proc.start()
+            there.close()
+            self._procs.append((proc, here))
 
     def run(self, handles: Sequence[StreamedPart], views: Sequence[tuple[int, ...] | None],
             fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> list[Any]:
-        pool = self._executor() if len(handles) > 1 else None
-        if pool is None:
-            return [_apply(h, v, fn, a) for h, v, a in zip(handles, views, args)]
-        futures = [pool.submit(_apply, h, v, fn, a) for h, v, a in zip(handles, views, args)]
+        if self.workers == 1 or len(handles) < 2:
+            return [self._local(h, v, fn, a) for h, v, a in zip(handles, views, args)]
+        if not self._procs:
+            self._start(handles[0].stream)
+        batches: list[list[tuple[int, Any, Any, Any]]] = [[] for _ in self._procs]
+        slots: list[list[int]] = [[] for _ in self._procs]
+        for k, (h, v, a) in enumerate(zip(handles, views, args)):
+            w = h.index % len(self._procs)
+            batches[w].append((h.index, v, fn, a))
+            slots[w].append(k)
+        out: list[Any] = [None] * len(handles)
+        error: BaseException | None = None
         try:
-            return [f.result() for f in futures]
-        except BrokenProcessPool as err:
+            busy = [w for w, b in enumerate(batches) if b]
+            for w in busy:
+                self._procs[w][1].send(batches[w])
+            for w in busy:
+                status, got = self._procs[w][1].recv()
+                if status == "error":
+                    error = error or got
+                    continue
+                for k, r in zip(slots[w], got):
+                    out[k] = r
+        except (EOFError, OSError) as err:
+            self.close()
             raise ReaderError(f"{handles[0].stream.input}: a worker reading its parts died (out "
                               f"of memory?); rerun with a smaller --part-frames or --workers 1"
                               ) from err
+        if error is not None:
+            raise error
+        return out
+
+    def _local(self, part: StreamedPart, view: tuple[int, ...] | None, fn: Callable[..., Any],
+               args: tuple[Any, ...]) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        cache = self._caches.setdefault(part.index, _PartCache(part))
+        with threadpool_limits(limits=1, user_api="blas"):  # tiny per-shift systems
+            return cache.apply(view, fn, args)
 
     def fetch(self, handles: Sequence[StreamedPart]) -> list[Corpus]:
         return [h.read() for h in handles]
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
+        procs, self._procs = self._procs, []
+        for _, conn in procs:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        for proc, conn in procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+            conn.close()
+        self._caches.clear()
 
 
 def stream_infos(stream: EpisodeStream) -> list[ShardInfo]:

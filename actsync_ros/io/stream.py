@@ -25,7 +25,7 @@ from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
 
 __all__ = ["PART_FRAMES", "STREAM_BYTES", "Part", "EpisodeStream", "StreamedPart",
-           "open_stream", "decoded_bytes", "STREAM_FORMATS"]
+           "open_stream", "decoded_bytes", "save_array", "STREAM_FORMATS"]
 
 #: frames per part by default (about 60 MB of 14 + 14 float64 columns)
 PART_FRAMES = 1 << 18
@@ -122,12 +122,18 @@ def _spill(where: Path, i: int, episodes: Sequence[Episode]) -> None:
     actions = np.concatenate([e.actions for e in episodes])
     for name, arr in (("states", states), ("actions", actions), ("rows", rows),
                       ("widths", widths)):
-        tmp = where / f".part-{i}-{name}.npy.tmp"
-        with open(tmp, "wb") as fh:
-            np.save(fh, np.ascontiguousarray(arr, dtype=np.int64 if arr.dtype.kind == "i"
-                                             else np.float64))
-        tmp.replace(where / f"part-{i}-{name}.npy")
+        save_array(where / f"part-{i}-{name}.npy",
+                   arr.astype(np.int64 if arr.dtype.kind == "i" else np.float64, copy=False))
     (where / f"part-{i}.keys").write_text("\n".join(keys))
+
+
+def save_array(path: Path, arr: np.ndarray) -> None:
+    """``arr`` as a .npy file, written to a temporary name and renamed (a reader never sees
+    half a file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        np.save(fh, np.ascontiguousarray(arr))
+    tmp.replace(path)
 
 
 def _unspill(where: Path, i: int, part: Part, stream: EpisodeStream) -> list[Episode] | None:

@@ -110,3 +110,86 @@ def test_streamed_hdf5_audit_equals_the_in_memory_audit():
     report, engine, _ = audit_stream(stream, AuditConfig())
     assert engine["stream"]["parts"] > 1
     _same_audit(report, mem)
+
+
+def _pass_args(corpus, target: bool, lags: int):  # type: ignore[no-untyped-def]
+    """Every argument of the fit's passes for ``corpus`` (one part), as `fit_sharded` makes
+    them: unit taming, motion scale, motion cut, split, standardisation and a solution."""
+    from actsync_ros.core import stats
+    from actsync_ros.core.design import demo_split, tame_exponents
+
+    a_big, s_big = stats.maxima(corpus)
+    exps = (tame_exponents(a_big), tame_exponents(s_big))
+    sd = stats.delta_moments(corpus, exps).std()
+    cut = float(np.percentile(stats.motion_values(corpus, exps, sd), 60.0))
+    spec = stats.FitSpec(shifts=np.arange(-3, 4), exponents=exps, motion_sd=sd, threshold=cut,
+                         target=target, lags=lags, state_covariate=True, velocity=True,
+                         submodel=not target)
+    train = demo_split(corpus.n_episodes, 0.7, 0)
+    a, s, y, counts = stats.train_moments(corpus, spec, train)
+    std = stats.Standard(*a.scale(), *s.scale(), *y.scale())
+    M, sums, n, base = stats.gram(corpus, spec, train, std)
+    pa = corpus.episodes[0].actions.shape[1] * (lags + 1)
+    q = len(std.s_mu) + len(std.y_mu)
+    sol = stats._solve(M, sums, n, base, int(counts[3]), pa, q, len(std.y_mu), 0.01,
+                       spec.submodel)
+    v = stats.motion_values(corpus, exps, sd)
+    return exps, sd, spec, train, std, sol, float(np.median(v)), float(v.max())
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("target, lags", [(False, 0), (True, 1)])
+def test_parts_kept_between_passes_give_the_passes_results(dataset, workers, target, lags):  # type: ignore[no-untyped-def]
+    """Each part's design is built once and memory-mapped by the later passes, its motion
+    values kept: every pass gives what `core.stats` gives on the part read afresh (the Gram
+    pass in the few-rows form, equal to rounding)."""
+    import dataclasses
+    import tempfile
+
+    from actsync_ros.core import stats
+    from actsync_ros.engine.stream import StreamEngine
+
+    stream = open_stream(dataset, part_frames=700)
+    with tempfile.TemporaryDirectory() as spill:
+        stream = dataclasses.replace(stream, spill_dir=spill)
+        parts = [stream.shard(i) for i in range(len(stream.parts))]
+        corpora = [p.read() for p in parts]
+        engine = StreamEngine(workers)
+        try:
+            for corpus, part in zip(corpora, parts):
+                exps, sd, spec, train, std, sol, lo, hi = _pass_args(corpus, target, lags)
+                edges = np.linspace(lo, hi, 9)[1:-1]
+                for fn, args in [(stats.delta_moments, (exps,)),
+                                 (stats.motion_summary, (exps, sd)),
+                                 (stats.motion_cells, (exps, sd, lo, hi, edges)),
+                                 (stats.motion_between, (exps, sd, lo, hi)),
+                                 (stats.train_moments, (spec, train)),
+                                 (stats.gram, (spec, train, std)),
+                                 (stats.huber, (spec, train, std, sol, 1.0))]:
+                    for _ in range(2):  # the first builds the design, the second maps it
+                        got = engine.run([part, part], [None, None], fn, [args, args])
+                        want = fn(corpus, *args)
+                        for g in got:
+                            _close(g, want)
+        finally:
+            engine.close()
+
+
+def _close(got, want) -> None:  # type: ignore[no-untyped-def]
+    from actsync_ros.core.stats import Moments
+
+    if isinstance(want, Moments):
+        assert got.n == want.n
+        got, want = (got.mean, got.m2), (want.mean, want.m2)
+    if isinstance(want, (tuple, list)):
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            _close(g, w)
+        return
+    if want is None:
+        assert got is None
+        return
+    g, w = np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64)
+    assert g.shape == w.shape
+    scale = max(float(np.nanmax(np.abs(w))) if w.size and np.isfinite(w).any() else 0.0, 1.0)
+    np.testing.assert_allclose(g, w, rtol=0, atol=1e-12 * scale)
