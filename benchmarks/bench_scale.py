@@ -13,7 +13,9 @@ in the seed), then two fresh processes are timed:
   (every pass reads each part again: decoded parquet on the first pass, the spilled values
   after) and the statistics.
 
-Peak RSS is the child's ``ru_maxrss``. Results go to ``--out`` (JSON) and ``--png``.
+Peak RSS is the child's ``ru_maxrss``; with ``--workers`` > 1 (default 2) also the largest
+worker's, and their sum over the process and its workers (a bound on what they held
+together). CPU time counts the workers' too. Results go to ``--out`` (JSON) and ``--png``.
 
     .venv/bin/python benchmarks/bench_scale.py --data-dir /tmp/scale \\
         --out benchmarks/results/bench_scale.json --png benchmarks/results/bench_scale.png
@@ -142,8 +144,9 @@ def corpus(data_dir: Path, frames: int, seed: int) -> tuple[Path, float | None]:
 # --- the children -----------------------------------------------------------------------
 
 def _cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+    """CPU time of this process and of the worker processes it has waited for."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
 def child_bare(root: Path) -> dict[str, Any]:
@@ -237,7 +240,8 @@ def plot(results: dict[str, Any], png: Path) -> None:
     ax.set_ylabel("seconds")
     ax.legend(fontsize=8)
     ax.set_title("time")
-    bx.semilogx(n, [p["audit"]["peak_rss_mb"] for p in pts], "o-", label="streamed audit")
+    bx.semilogx(n, [p["audit"].get("peak_rss_mb_total_bound", p["audit"]["peak_rss_mb"])
+                    for p in pts], "o-", label="streamed audit (with its workers)")
     bx.semilogx(n, [p["bare"]["peak_rss_mb"] for p in pts], "o-", label="bare pyarrow read")
     bx.axhline(2048, color="red", lw=0.8, ls=":", label="2 GB")
     bx.set_xlabel("frames")
@@ -260,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-dir", type=Path, default=Path("/tmp/scale"),
                     help="where the corpora are written (kept for later runs)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2,
+                    help="worker processes of the streamed audit (default 2: both cores)")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--png", type=Path)
     ap.add_argument("--child", choices=("bare", "audit"), help=argparse.SUPPRESS)
@@ -271,8 +276,12 @@ def main(argv: list[str] | None = None) -> int:
                                                                            args.workers)
         res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         if args.child == "audit" and args.workers > 1:
+            # the largest worker's peak; the peaks of the process and its workers summed
+            # bound what they held together
             res["peak_rss_mb_workers"] = (resource.getrusage(resource.RUSAGE_CHILDREN)
                                           .ru_maxrss / 1024)
+            res["peak_rss_mb_total_bound"] = (res["peak_rss_mb"] + args.workers
+                                              * res["peak_rss_mb_workers"])
         print(json.dumps(res))
         return 0
     results: dict[str, Any] = {

@@ -31,7 +31,7 @@ from ..core.design import ShiftDesign, build_design
 from ..core.report import AuditReport
 from ..core.stats import FitSpec
 from ..io.errors import ReaderError
-from ..io.stream import EpisodeStream, StreamedPart, save_array
+from ..io.stream import EpisodeStream, StreamedPart, save_array, spilled_actions
 from .shards import LoadJob, ShardInfo, call
 
 FloatArray = NDArray[np.float64]
@@ -55,19 +55,25 @@ class _PartCache:
         self._designs: dict[bytes, Path] = {}
         self._motion: dict[tuple[bytes, bytes], tuple[FloatArray, FloatArray]] = {}
 
-    def design(self, exps: tuple[IntArray, IntArray]) -> ShiftDesign:
-        """The part's design (motion left unscaled, as `core.stats.delta_moments` builds it)."""
+    def design(self, exps: tuple[IntArray, IntArray], states: bool = False) -> ShiftDesign:
+        """The part's design (motion left unscaled, as `core.stats.delta_moments` builds it).
+        Kept without its states (a fit with the state covariate alone reads them, and keeps
+        them the first time) and with the spilled actions where taming leaves them as read."""
         key = exps[0].tobytes() + b"|" + exps[1].tobytes()
         where = self._designs.get(key)
-        if where is not None:
+        if where is not None and (not states or (where / "states.npy").is_file()):
             return _load_design(where)
         d = build_design(self.part.read(), exponents=exps, motion_sd=np.ones(1),
                          require_delta=False)
         spill = self.part.stream.spill_dir
         if spill is not None:
-            where = Path(spill) / f"design-{self.part.index}-{len(self._designs)}"
-            _save_design(where, d)
-            self._designs[key] = where
+            if where is None:
+                where = Path(spill) / f"design-{self.part.index}-{len(self._designs)}"
+                same = None if exps[0].any() else spilled_actions(Path(spill), self.part.index)
+                _save_design(where, d, same)
+                self._designs[key] = where
+            if states:
+                save_array(where / "states.npy", d.states)
         return d
 
     def motion(self, exps: tuple[IntArray, IntArray], sd: FloatArray
@@ -89,7 +95,7 @@ class _PartCache:
         if view is None and args and isinstance(args[0], FitSpec) \
                 and args[0].exponents is not None:
             spec = args[0]
-            d = self.design(spec.exponents)
+            d = self.design(spec.exponents, states=spec.state_covariate)
             if spec.motion_sd is not None:
                 d = dataclasses.replace(d, motion=self.motion(spec.exponents, spec.motion_sd)[0])
             return _ON_PARTS.get(fn, fn)(d, *args)
@@ -133,20 +139,32 @@ _MOTION_PASSES: dict[Callable[..., Any], Callable[..., Any]] = {
 #: passes with a form for parts read from disk (the same sums in less memory)
 _ON_PARTS: dict[Callable[..., Any], Callable[..., Any]] = {stats.gram: stats.gram_rows}
 
-_DESIGN_FIELDS = ("actions", "states", "deltas", "has_delta", "local_t", "ep_len", "episode")
+_DESIGN_FIELDS = ("deltas", "has_delta", "local_t", "ep_len", "episode")
 
 
-def _save_design(where: Path, d: ShiftDesign) -> None:
+def _save_design(where: Path, d: ShiftDesign, actions: Path | None) -> None:
+    """A design's arrays as .npy files in ``where``, but for its states and, where
+    ``actions`` names a file holding them already, its actions (linked)."""
     where.mkdir()
     for name in _DESIGN_FIELDS:
         save_array(where / f"{name}.npy", getattr(d, name))
-    save_array(where / "n_episodes.npy", np.array([d.n_episodes], dtype=np.int64))
+    if actions is not None:
+        (where / "actions.npy").symlink_to(actions)
+    else:
+        save_array(where / "actions.npy", d.actions)
+    save_array(where / "shape.npy", np.array([d.n_episodes, d.states.shape[1]], dtype=np.int64))
 
 
 def _load_design(where: Path) -> ShiftDesign:
-    arrays = {name: np.load(where / f"{name}.npy", mmap_mode="r") for name in _DESIGN_FIELDS}
-    return ShiftDesign(**arrays, motion=np.zeros(len(arrays["actions"])),
-                       n_episodes=int(np.load(where / "n_episodes.npy")[0]))
+    """The design `_save_design` kept, memory-mapped; zeros as its states where they were
+    not kept (no pass that reads them runs on it)."""
+    arrays = {name: np.load(where / f"{name}.npy", mmap_mode="r")
+              for name in (*_DESIGN_FIELDS, "actions")}
+    n_episodes, width = (int(x) for x in np.load(where / "shape.npy"))
+    n = len(arrays["actions"])
+    states = (np.load(where / "states.npy", mmap_mode="r") if (where / "states.npy").is_file()
+              else np.broadcast_to(np.zeros(1), (n, width)))
+    return ShiftDesign(**arrays, states=states, motion=np.zeros(n), n_episodes=n_episodes)
 
 
 def _serve(stream: EpisodeStream, conn: Connection) -> None:

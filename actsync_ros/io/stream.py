@@ -25,7 +25,7 @@ from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
 
 __all__ = ["PART_FRAMES", "STREAM_BYTES", "Part", "EpisodeStream", "StreamedPart",
-           "open_stream", "decoded_bytes", "save_array", "STREAM_FORMATS"]
+           "open_stream", "decoded_bytes", "save_array", "spilled_actions", "STREAM_FORMATS"]
 
 #: frames per part by default (about 60 MB of 14 + 14 float64 columns)
 PART_FRAMES = 1 << 18
@@ -134,6 +134,13 @@ def save_array(path: Path, arr: np.ndarray) -> None:
     with open(tmp, "wb") as fh:
         np.save(fh, np.ascontiguousarray(arr))
     tmp.replace(path)
+
+
+def spilled_actions(where: Path, i: int) -> Path | None:
+    """The file holding part i's actions, concatenated in episode order, where it was
+    spilled (None: not spilled)."""
+    path = where / f"part-{i}-actions.npy"
+    return path if (where / f"part-{i}.keys").is_file() else None
 
 
 def _unspill(where: Path, i: int, part: Part, stream: EpisodeStream) -> list[Episode] | None:
