@@ -61,11 +61,15 @@ class _Stacked(NamedTuple):
 def _stacked(corpus: Corpus) -> _Stacked:
     ss = [e.state_matrix(corpus.state_keys) for e in corpus.episodes]
     aa = [np.asarray(e.actions, dtype=np.float64) for e in corpus.episodes]
-    changed = [np.vstack([np.zeros((1, a.shape[1]), dtype=bool), a[1:] != a[:-1]]) for a in aa]
     s_len = np.array([len(x) for x in ss], dtype=np.int64)
     a_len = np.array([len(x) for x in aa], dtype=np.int64)
-    return _Stacked(np.concatenate(ss), np.concatenate(aa), np.concatenate(changed),
-                    np.cumsum(s_len) - s_len, s_len, np.cumsum(a_len) - a_len, a_len)
+    a = np.concatenate(aa)
+    a_start = np.cumsum(a_len) - a_len
+    changed = np.zeros(a.shape, dtype=bool)   # a_t != a_(t-1), never at an episode's start
+    np.not_equal(a[1:], a[:-1], out=changed[1:])
+    changed[a_start[a_len > 0]] = False
+    return _Stacked(np.concatenate(ss), a, changed, np.cumsum(s_len) - s_len, s_len, a_start,
+                    a_len)
 
 
 def _aligned(st: _Stacked, lag: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
