@@ -2,16 +2,22 @@
 
 `io.stream.open_stream` plans an input as parts of whole episodes; here each part is a shard
 of the sharded audit (`driver`), whose passes are sums over shards (`core.stats`). The
-engine holds no rows: every pass reads each part again (LeRobot row groups, HDF5 demos),
-reduces it to the pass's small arrays and drops it, so peak memory is one part's, whatever
-the corpus's size. ``workers`` > 1 reads and reduces parts in a process pool (each worker
-holds one part at a time). The report is the in-memory audit's (the same episodes in the
-same order, so the same demo-level split), with one segment (docs/scale.md).
+engine holds no rows. The first pass decodes each part (LeRobot row groups, HDF5 demos) and
+spills its values to a temporary directory; the passes that need the part's design (the
+rows every shift is scored on) build it once, keep it there too (without the states unless
+a fit reads them, the actions linked to the spilled ones) and memory-map it afterwards; the
+motion values of each part stay in memory (one number per step) for the motion
+percentile's rounds, which then read nothing. So peak memory is one part's working set
+per process, whatever the corpus's size. ``workers`` > 1 runs the passes in that many
+worker processes, part i always in worker i mod ``workers`` (which keeps what it learnt of
+the part). The report is the in-memory audit's (the same episodes in the same order, so the
+same demo-level split), with one segment (docs/scale.md).
 """
 from __future__ import annotations
 
 import dataclasses
 import multiprocessing
+import os
 import shutil
 import sys
 import tempfile
@@ -68,7 +74,8 @@ class _PartCache:
         spill = self.part.stream.spill_dir
         if spill is not None:
             if where is None:
-                where = Path(spill) / f"design-{self.part.index}-{len(self._designs)}"
+                where = Path(spill) / (f"design-{self.part.index}-{os.getpid()}-"
+                                       f"{len(self._designs)}")
                 same = None if exps[0].any() else spilled_actions(Path(spill), self.part.index)
                 _save_design(where, d, same)
                 self._designs[key] = where
@@ -185,7 +192,10 @@ def _serve(stream: EpisodeStream, conn: Connection) -> None:
                 out = [caches.setdefault(i, _PartCache(stream.shard(i))).apply(v, fn, a)
                        for i, v, fn, a in batch]
             except Exception as err:  # the pass's refusal travels back to the driver
-                conn.send(("error", err))
+                try:
+                    conn.send(("error", err))
+                except Exception:  # an error that does not pickle: its text
+                    conn.send(("error", RuntimeError(f"{type(err).__name__}: {err}")))
                 continue
             conn.send(("ok", out))
 
