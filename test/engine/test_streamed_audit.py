@@ -193,3 +193,17 @@ def _close(got, want) -> None:  # type: ignore[no-untyped-def]
     assert g.shape == w.shape
     scale = max(float(np.nanmax(np.abs(w))) if w.size and np.isfinite(w).any() else 0.0, 1.0)
     np.testing.assert_allclose(g, w, rtol=0, atol=1e-12 * scale)
+
+
+def test_a_worker_refusal_is_one_line_and_exit_2(tmp_path):  # type: ignore[no-untyped-def]
+    """A NaN found by a worker process (parts in two workers) stops the audit as in one."""
+    root = streaming_dataset(tmp_path / "ds", "v3.0")
+    _nan_late(root)
+    out = tmp_path / "report.json"
+    proc = run_cli("audit", str(root), "--stream", "on", "--part-frames", "400",
+                   "--workers", "2", "--json", str(out))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr
+    assert re.search(r"file-001\.parquet: episode \d+, column 'action': 1 row\(s\) with NaN",
+                     lines[0]), lines[0]
+    assert not out.exists()
