@@ -280,8 +280,10 @@ def main(argv: list[str] | None = None) -> int:
             # bound what they held together
             res["peak_rss_mb_workers"] = (resource.getrusage(resource.RUSAGE_CHILDREN)
                                           .ru_maxrss / 1024)
-            res["peak_rss_mb_total_bound"] = (res["peak_rss_mb"] + args.workers
-                                              * res["peak_rss_mb_workers"])
+            # (workers start only where there are parts for two or more)
+            used = min(args.workers, res["stream"]["parts"]) if res["stream"]["parts"] > 1 else 0
+            res["peak_rss_mb_total_bound"] = (res["peak_rss_mb"]
+                                              + used * res["peak_rss_mb_workers"])
         print(json.dumps(res))
         return 0
     results: dict[str, Any] = {

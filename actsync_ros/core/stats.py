@@ -905,18 +905,20 @@ def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray,
 
 def gram_rows(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray, std: Standard
               ) -> tuple[FloatArray, FloatArray, IntArray, tuple[FloatArray, ...]]:
-    """`gram`, shift by shift, in the memory of a few copies of the training rows: each
-    shift's [z, y] block is every training row's less the rows that shift leaves unpaired,
-    taken from those rows (a few per episode) instead of from every row's outer product
-    (N x q^2 numbers: 0.5 GB for the 83k training rows of a 262k-frame part with a 14-d
-    state change and its velocity). The same sums, added in another order."""
+    """`gram` in the memory of a few copies of the training rows, and faster. The shifted
+    actions of every shift are gathered for a block of training rows at once (within
+    ``_BLOCK`` numbers), so their products with [z, y, 1] are one product per block;
+    each shift's [z, y] block is every training row's less the rows that shift leaves
+    unpaired, taken from those rows (a few per episode) instead of from every row's outer
+    product (N x q^2 numbers: 0.5 GB for the 83k training rows of a 262k-frame part with a
+    14-d state change and its velocity). The same sums, added in another order."""
     pr = _prepared(shard, spec, train_ep, std)
     shifts, lags = spec.shifts, spec.lags
     S, da = len(shifts), pr.a_std.shape[1]
     pa = da * (lags + 1)
     tr = pr.tr
-    ZY1 = np.empty((len(tr), pr.z_std.shape[1] + pr.y_std.shape[1] + 1))
     qz = pr.z_std.shape[1]
+    ZY1 = np.empty((len(tr), qz + pr.y_std.shape[1] + 1))     # [z, y, 1] of the training rows
     ZY1[:, :qz] = pr.z_std[tr]
     ZY1[:, qz:-1] = pr.y_std[tr]
     ZY1[:, -1] = 1.0
@@ -930,16 +932,27 @@ def gram_rows(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray, s
         n[:] = valid.sum(axis=1)
         a_pad = _zero_padded(pr.a_std)
         zero = len(a_pad) - 1
-        A = np.empty((len(tr), pa))
-        Al = A if lags == 0 else np.empty((len(tr), da))
+        offsets = (shifts[:, None] - np.arange(lags + 1)[None, :]).ravel()   # shift, lag
+        paired = np.repeat(valid.T, lags + 1, axis=1)                         # Ntr x S(L+1)
+        cross = np.zeros((S * pa, ZY1.shape[1]))
+        own = np.zeros((S, pa, pa))
+        step = max(1, _BLOCK // max(1, S * pa))
+        for c in range(0, len(tr), step):
+            rows = tr[c:c + step]
+            idx = np.where(paired[c:c + step], rows[:, None] + offsets[None, :], zero)
+            W = np.take(a_pad, idx, axis=0).reshape(len(rows), S * pa)   # shifted actions
+            cross += W.T @ ZY1[c:c + step]
+            for j in range(S):
+                Aj = W[:, j * pa:(j + 1) * pa]
+                own[j] += Aj.T @ Aj
+        cross3 = cross.reshape(S, pa, -1)
+        M[:, :pa, :pa] = own
+        M[:, :pa, pa:] = cross3[:, :, :-1]
+        s[:, :pa] = cross3[:, :, -1]
+        M[:, pa:, :pa] = M[:, :pa, pa:].transpose(0, 2, 1)
         every = ZY.T @ ZY
         every_sum = ZY.sum(axis=0)
         for j in range(S):
-            _gather_shifted(A, Al, a_pad, tr, valid[j], int(shifts[j]), lags, zero)
-            M[j, :pa, :pa] = A.T @ A
-            G = A.T @ ZY1
-            M[j, :pa, pa:] = G[:, :-1]
-            s[j, :pa] = G[:, -1]
             bad = np.flatnonzero(~valid[j])
             if 2 * len(bad) > len(tr):   # mostly unpaired: the paired rows directly
                 Zi = ZY[valid[j]]
@@ -949,7 +962,6 @@ def gram_rows(shard: Corpus | ShiftDesign, spec: FitSpec, train_ep: BoolArray, s
                 Zb = ZY[bad]
                 M[j, pa:, pa:] = every - Zb.T @ Zb
                 s[j, pa:] = every_sum - Zb.sum(axis=0)
-        M[:, pa:, :pa] = M[:, :pa, pa:].transpose(0, 2, 1)
     Z0, Y0 = pr.z_std[pr.tr0], pr.y_std[pr.tr0]
     base = (Z0.sum(axis=0), Y0.sum(axis=0), Z0.T @ Z0, Z0.T @ Y0)
     return M, s, n, base
