@@ -6,8 +6,8 @@ engine holds no rows. The first pass decodes each part (LeRobot row groups, HDF5
 spills its values to a temporary directory; the passes that need the part's design (the
 rows every shift is scored on) build it once, keep it there too (without the states unless
 a fit reads them, the actions linked to the spilled ones) and memory-map it afterwards; the
-motion values of each part stay in memory (one number per step) for the motion
-percentile's rounds, which then read nothing. So peak memory is one part's working set
+motion values of each part are kept there too (one number per step) for the motion
+percentile's rounds, which then read nothing else. So peak memory is one part's working set
 per process, whatever the corpus's size. ``workers`` > 1 runs the passes in that many
 worker processes, part i always in worker i mod ``workers`` (which keeps what it learnt of
 the part). The report is the in-memory audit's (the same episodes in the same order, so the
@@ -52,14 +52,16 @@ class _PartCache:
     the spilled values, memory-mapped by each later pass) and its motion values under each
     motion scale asked (in memory: one number per step). A pass over a `FitSpec` gets the
     design (the form `core.stats` takes for a shard already built); the motion passes of
-    the percentile's rounds read the kept values; any other pass reads the part. The Gram
+    the percentile's rounds read the kept values; any other pass reads the part. Where the
+    part spills, what is kept lies beside its values on disk, so the memory the process
+    keeps does not grow with the number of parts. The Gram
     pass runs as `core.stats.gram_rows` (the same sums, in the memory of a few copies of the
     training rows)."""
 
     def __init__(self, part: StreamedPart) -> None:
         self.part = part
         self._designs: dict[bytes, Path] = {}
-        self._motion: dict[tuple[bytes, bytes], tuple[FloatArray, FloatArray]] = {}
+        self._motion: dict[tuple[bytes, bytes], tuple[FloatArray, FloatArray] | Path] = {}
 
     def design(self, exps: tuple[IntArray, IntArray], states: bool = False) -> ShiftDesign:
         """The part's design (motion left unscaled, as `core.stats.delta_moments` builds it).
@@ -87,14 +89,27 @@ class _PartCache:
                ) -> tuple[FloatArray, FloatArray]:
         """The part's motion value of every step (zero where no state change is observed)
         under the motion scale ``sd``, as `build_design` computes it, and of the steps with
-        an observed change alone (`core.stats.motion_values`)."""
+        an observed change alone (`core.stats.motion_values`); kept beside the design where
+        the part spills (memory-mapped after), else in memory."""
         key = (exps[0].tobytes() + b"|" + exps[1].tobytes(), np.asarray(sd).tobytes())
         got = self._motion.get(key)
+        if isinstance(got, Path):
+            return (np.load(got / "every.npy", mmap_mode="r"),
+                    np.load(got / "observed.npy", mmap_mode="r"))
         if got is None:
             d = self.design(exps)
             every = _motion_of(d, sd)
             got = (every, np.ascontiguousarray(every[np.asarray(d.has_delta)]))
-            self._motion[key] = got
+            spill = self.part.stream.spill_dir
+            if spill is None:
+                self._motion[key] = got
+            else:
+                where = Path(spill) / (f"motion-{self.part.index}-{os.getpid()}-"
+                                       f"{len(self._motion)}")
+                where.mkdir()
+                save_array(where / "every.npy", got[0])
+                save_array(where / "observed.npy", got[1])
+                self._motion[key] = where
         return got
 
     def apply(self, view: tuple[int, ...] | None, fn: Callable[..., Any],
