@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.corpus import Corpus, Episode
 from .errors import ReaderError
@@ -127,7 +128,7 @@ def _spill(where: Path, i: int, episodes: Sequence[Episode]) -> None:
     (where / f"part-{i}.keys").write_text("\n".join(keys))
 
 
-def save_array(path: Path, arr: np.ndarray) -> None:
+def save_array(path: Path, arr: NDArray[Any]) -> None:
     """``arr`` as a .npy file, written to a temporary name and renamed (a reader never sees
     half a file)."""
     tmp = path.with_name(f".{path.name}.tmp")
