@@ -48,15 +48,14 @@ __all__ = ["StreamEngine", "audit_stream", "stream_infos"]
 
 class _PartCache:
     """What the process running a part's passes keeps of it between passes: its design
-    under the corpus's unit taming (`core.design.build_design`, built once and kept beside
-    the spilled values, memory-mapped by each later pass) and its motion values under each
-    motion scale asked (in memory: one number per step). A pass over a `FitSpec` gets the
-    design (the form `core.stats` takes for a shard already built); the motion passes of
-    the percentile's rounds read the kept values; any other pass reads the part. Where the
-    part spills, what is kept lies beside its values on disk, so the memory the process
-    keeps does not grow with the number of parts. The Gram
-    pass runs as `core.stats.gram_rows` (the same sums, in the memory of a few copies of the
-    training rows)."""
+    under the corpus's unit taming (`core.design.build_design`, built once) and its motion
+    values under each motion scale asked (one number per step), both beside the spilled
+    values on disk and memory-mapped by each later pass (in memory only where the part does
+    not spill), so what a process keeps does not grow with its number of parts. A pass over
+    a `FitSpec` gets the design (the form `core.stats` takes for a shard already built; the
+    Gram pass as `core.stats.gram_rows`, the same sums in the memory of a few copies of the
+    training rows); the motion passes of the percentile's rounds read the kept values; any
+    other pass reads the part."""
 
     def __init__(self, part: StreamedPart) -> None:
         self.part = part
