@@ -91,10 +91,58 @@ def _largest(absx: NDArray[np.float64], rows: NDArray[np.int64]) -> NDArray[np.f
     return out
 
 
+def _tolerance(a: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray[np.float64]:
+    """How far a state value may be from the command ``a`` and still equal it."""
+    tol: NDArray[np.float64] = _ATOL * scale + _RTOL * np.abs(a)
+    return tol
+
+
 def _close(s: NDArray[np.float64], a: NDArray[np.float64], scale: NDArray[np.float64]
            ) -> NDArray[np.bool_]:
-    close: NDArray[np.bool_] = np.abs(s - a) <= _ATOL * scale + _RTOL * np.abs(a)
+    close: NDArray[np.bool_] = np.abs(s - a) <= _tolerance(a, scale)
     return close
+
+
+class _Screen(NamedTuple):
+    """The screened rows of every lag's aligned pairs, lag after lag: the lags (those with
+    any pair), their state and action rows in the stacks, and how many rows each has."""
+
+    lags: NDArray[np.int64]
+    s_rows: NDArray[np.int64]
+    a_rows: NDArray[np.int64]
+    sizes: NDArray[np.int64]
+
+
+def _screen(st: _Stacked, lags: Sequence[int]) -> _Screen:
+    """For each lag, ``_SCREEN`` of its aligned pairs evenly spread (all of them when there
+    are fewer): the pairs ``np.linspace(0, total - 1, m)`` truncated to integers picks, found
+    for every lag at once without laying out the other pairs. The arithmetic is
+    linspace's own (``k * step``, the last exactly ``total - 1``), so the rows are the same;
+    they are distinct (the step is 1 or above), as ``np.unique`` of them would leave them."""
+    lag = np.asarray(lags, dtype=np.int64)
+    lo = np.maximum(lag, 0)
+    n = np.maximum(np.minimum(st.s_len[None, :], st.a_len[None, :] + lag[:, None])
+                   - lo[:, None], 0)
+    total = n.sum(axis=1)
+    has = total > 0
+    lag, lo, n, total = lag[has], lo[has], n[has], total[has]
+    m = np.minimum(total, _SCREEN)
+    of = np.repeat(np.arange(len(lag)), m)
+    first = np.cumsum(m) - m
+    k = np.arange(int(m.sum()), dtype=np.float64) - np.repeat(first, m)
+    step = (total - 1) / np.maximum(m - 1, 1)
+    rows = (k * step[of]).astype(np.int64)
+    last = first + m - 1
+    rows[last] = total - 1
+    # the episode of each row: one search over every lag's pair counts laid end to end
+    # (the rows of lag l offset by the pairs of the lags before it)
+    base = np.cumsum(total) - total
+    ends = (np.cumsum(n, axis=1) + base[:, None]).ravel()
+    flat = np.searchsorted(ends, rows + base[of], side="right")
+    ep = flat - of * n.shape[1]
+    within = rows - (ends[flat] - base[of] - n.ravel()[flat])
+    return _Screen(lag, st.s_start[ep] + lo[of] + within,
+                   st.a_start[ep] + (lo[of] - lag[of]) + within, m)
 
 
 def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
@@ -109,37 +157,27 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     st = _stacked(corpus)
     abs_a = np.vstack([np.abs(st.a), np.zeros((1, st.a.shape[1]))])
     small = abs_a.max(axis=0) <= 1.0    # columns whose scale is 1 whatever the rows
-    # the screened rows of every lag's aligned pairs, found without laying out the others,
-    # then compared in one pass
+    scr = _screen(st, sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)))
+    if not len(scr.lags):
+        return ()
     plan: list[tuple[int, NDArray[np.float64], tuple[NDArray[np.int64], ...] | None]] = []
-    idx_s, idx_a, scales = [], [], []
-    for lag in sorted(range(-max_lag, max_lag + 1), key=lambda r: (abs(r), -r)):
-        lo = max(0, lag)
-        n = np.maximum(np.minimum(st.s_len, st.a_len + lag) - lo, 0)
-        total = int(n.sum())
-        if total == 0:
-            continue
-        aligned: tuple[NDArray[np.int64], ...] | None = None
+    for lag in scr.lags.tolist():
         if small.all():
-            scale = np.ones(st.a.shape[1])
+            plan.append((lag, np.ones(st.a.shape[1]), None))
         else:
             aligned = _aligned(st, lag)
-            scale = np.maximum(_largest(abs_a, aligned[1]), 1.0)
-        rows = np.unique(np.linspace(0, total - 1, min(total, _SCREEN)).astype(np.int64))
-        cum = np.cumsum(n)
-        ep = np.searchsorted(cum, rows, side="right")
-        within = rows - (cum[ep] - n[ep])
-        idx_s.append(st.s_start[ep] + lo + within)
-        idx_a.append(st.a_start[ep] + (lo - lag) + within)
-        scales.append(np.broadcast_to(scale, (len(rows), len(scale))))
-        plan.append((lag, scale, aligned))
-    if not plan:
-        return ()
-    sizes = np.array([len(x) for x in idx_s])
-    close = _close(st.s[np.concatenate(idx_s)][:, :, None],
-                   st.a[np.concatenate(idx_a)][:, None, :], np.concatenate(scales)[:, None, :])
-    shares = np.add.reduceat(close, np.cumsum(sizes) - sizes, axis=0) / sizes[:, None, None]
-    for (lag, scale, aligned), share_at in zip(plan, shares):
+            plan.append((lag, np.maximum(_largest(abs_a, aligned[1]), 1.0), aligned))
+    # every lag's screened rows compared in one pass, laid out rows last (long inner loops):
+    # dims (state, action, row)
+    s_t = np.ascontiguousarray(st.s[scr.s_rows].T)
+    a_t = np.ascontiguousarray(st.a[scr.a_rows].T)
+    scale = np.repeat(np.array([sc for _, sc, _ in plan]), scr.sizes, axis=0).T
+    gap = s_t[:, None, :] - a_t[None, :, :]
+    np.abs(gap, out=gap)                 # _close's test, without its temporaries
+    close = gap <= _tolerance(a_t, scale)[None, :, :]
+    counts = np.add.reduceat(close, np.cumsum(scr.sizes) - scr.sizes, axis=2)
+    shares = counts.transpose(2, 0, 1) / scr.sizes[:, None, None]
+    for (lag, sc, aligned), share_at in zip(plan, shares):
         for j, i in zip(*np.nonzero(share_at >= ECHO_SHARE / 2)):
             if aligned is None:
                 aligned = _aligned(st, lag)
@@ -147,7 +185,7 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
             m = st.changed[ra, i]
             if m.sum() < _MIN_CHANGES:
                 continue
-            share = float(_close(st.s[rs[m], j], st.a[ra[m], i], scale[i]).mean())
+            share = float(_close(st.s[rs[m], j], st.a[ra[m], i], sc[i]).mean())
             key = (-share, abs(lag), int(i))
             if share >= ECHO_SHARE and (int(j) not in found or key < found[int(j)]):
                 found[int(j)] = key

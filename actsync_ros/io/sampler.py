@@ -38,6 +38,12 @@ class Cleaner:
     def __call__(self, t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = len(t)
         self.received += n
+        if n and t[0] > self.last and bool(np.all(t[1:] > t[:-1])) \
+                and bool(np.isfinite(t[-1])) and bool(np.isfinite(x).all()):
+            # already clean (a live window, most bag blocks): the same rows, in one check
+            # rather than a pass per rule
+            self.last = float(t[-1])
+            return t.copy(), x.copy()
         finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
         t, x = t[finite], x[finite]
         self.non_finite += int(n - len(t))

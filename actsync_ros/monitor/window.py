@@ -77,7 +77,9 @@ def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
     policy = GridPolicy(gap_factor * period, block_steps, min_run_steps or block_steps,
                         fixed_blocks=True)
     plan = plan_grid(t_c, x_c, period, policy)
-    state = GridStream(STATE_KEY, [(t_s, x_s)], period=median_period(t_s))
+    # the state's rate matters only to the finer grid (its median costs a pass over 1 kHz)
+    state = GridStream(STATE_KEY, [(t_s, x_s)],
+                       period=median_period(t_s) if n_sub > 1 else None)
     got = grid_episodes(plan, policy, [state], session, f"{session}/", n_sub, max_sub_rows)
     episodes = got.episodes
     n_steps = sum(sp.stop - sp.start for sp in got.spans)

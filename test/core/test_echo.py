@@ -64,3 +64,40 @@ def test_an_echo_does_not_pull_the_estimate_and_is_reported():
     assert plain.shift == -2
     assert rep["shift"] == plain.shift and rep["confidence"] == round(plain.confidence, 6)
     assert rep["echo"] == [{"state_dims": [3, 4, 5], "action_dims": [0, 1, 2], "lag": 1}]
+
+
+def test_the_screen_picks_linspaces_rows_of_every_lag_in_one_pass():
+    """The screened pairs are those ``np.linspace`` spreads over each lag's aligned pairs,
+    for episodes short and long, empty lags left out."""
+    from actsync_ros.core.echo import _SCREEN, _screen, _Stacked
+
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        n_eps = int(rng.integers(1, 9))
+        a_len = rng.integers(0 if trial % 3 else 1, 400 if trial % 2 else 40, n_eps)
+        s_len = a_len + rng.integers(0, 2, n_eps)
+        st = _Stacked(np.zeros((int(s_len.sum()), 1)), np.zeros((int(a_len.sum()), 1)),
+                      np.zeros((int(a_len.sum()), 1), dtype=bool), np.cumsum(s_len) - s_len,
+                      s_len, np.cumsum(a_len) - a_len, a_len)
+        lags = sorted(range(-12, 13), key=lambda r: (abs(r), -r))
+        got = _screen(st, lags)
+        want_lags, want_s, want_a, want_n = [], [], [], []
+        for lag in lags:
+            lo = max(0, lag)
+            n = np.maximum(np.minimum(s_len, a_len + lag) - lo, 0)
+            total = int(n.sum())
+            if total == 0:
+                continue
+            rows = np.unique(np.linspace(0, total - 1, min(total, _SCREEN)).astype(np.int64))
+            cum = np.cumsum(n)
+            ep = np.searchsorted(cum, rows, side="right")
+            within = rows - (cum[ep] - n[ep])
+            want_lags.append(lag)
+            want_s.append(st.s_start[ep] + lo + within)
+            want_a.append(st.a_start[ep] + (lo - lag) + within)
+            want_n.append(len(rows))
+        assert got.lags.tolist() == want_lags
+        assert got.sizes.tolist() == want_n
+        if want_n:
+            assert np.array_equal(got.s_rows, np.concatenate(want_s))
+            assert np.array_equal(got.a_rows, np.concatenate(want_a))
