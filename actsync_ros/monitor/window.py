@@ -25,7 +25,7 @@ from ..io.grid import (SUBFRAME_MAX_ROWS, SUBFRAME_N, GridPolicy, GridStream, gr
                        median_period, plan_grid)
 from ..io.resample import clean_stream
 
-__all__ = ["WindowCorpus", "window_corpus", "STATE_KEY"]
+__all__ = ["WindowCorpus", "window_corpus", "rows_read", "STATE_KEY"]
 
 FloatArray = NDArray[np.float64]
 STATE_KEY = "state"
@@ -49,6 +49,24 @@ def _clean(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         return t, x
     t, x, _ = clean_stream(t, x)
     return t, x
+
+
+def rows_read(t: FloatArray, x: FloatArray, times: FloatArray
+              ) -> tuple[FloatArray, FloatArray]:
+    """The rows of a clean stream that sampling it at sorted ``times`` reads (``Sampler``,
+    no finer grid): the two around each time and the stream's first and last. The sampler
+    gives the same values and coverage from these as from every row (each time is
+    interpolated between the same two samples, the silence test sees the same interval),
+    so a 1 kHz state window is sampled at a 50 Hz grid from a tenth of its rows."""
+    n = len(t)
+    if n < 3 or n <= 2 * len(times) + 2:
+        return t, x
+    at = np.clip(np.searchsorted(t, times, side="left"), 1, n - 1)
+    keep = np.zeros(n, dtype=bool)
+    keep[at] = True
+    keep[at - 1] = True
+    keep[0] = keep[-1] = True
+    return t[keep], x[keep]
 
 
 def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
@@ -77,9 +95,10 @@ def window_corpus(t_state: FloatArray, x_state: FloatArray, t_cmd: FloatArray,
     policy = GridPolicy(gap_factor * period, block_steps, min_run_steps or block_steps,
                         fixed_blocks=True)
     plan = plan_grid(t_c, x_c, period, policy)
-    # the state's rate matters only to the finer grid (its median costs a pass over 1 kHz)
-    state = GridStream(STATE_KEY, [(t_s, x_s)],
-                       period=median_period(t_s) if n_sub > 1 else None)
+    if n_sub > 1:        # the finer grid reads every row, and needs the state's rate
+        state = GridStream(STATE_KEY, [(t_s, x_s)], period=median_period(t_s))
+    else:
+        state = GridStream(STATE_KEY, [rows_read(t_s, x_s, plan.times)])
     got = grid_episodes(plan, policy, [state], session, f"{session}/", n_sub, max_sub_rows)
     episodes = got.episodes
     n_steps = sum(sp.stop - sp.start for sp in got.spans)

@@ -37,3 +37,29 @@ def test_every_audit_of_a_replayed_stream_is_as_recorded(case: str) -> None:
     assert sum(w["report"] is not None for w in want) >= 10    # the stream gets audited
     for i, (g, w) in enumerate(zip(got, want)):
         _same(g, w, f"{case} audit {i}")
+
+
+def test_the_rows_a_window_samples_give_what_every_row_gives() -> None:
+    """Sampling a fast stream at the grid from ``rows_read``'s rows: the same values and the
+    same coverage, bit for bit, with silences, jitter, grid points outside the stream and
+    grid points on a sample."""
+    import numpy as np
+
+    from actsync_ros.io.grid import sample_all
+    from actsync_ros.monitor.window import rows_read
+
+    rng = np.random.default_rng(3)
+    for trial in range(30):
+        n = int(rng.integers(50, 3000))
+        t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n)) + float(rng.uniform(0.0, 0.05))
+        t[n // 3:] += 0.2 * (trial % 2)                      # a silence in half the trials
+        x = rng.normal(size=(n, 3)).cumsum(axis=0)
+        times = np.sort(np.r_[np.arange(-0.02, t[-1] + 0.05, 0.02),
+                              rng.choice(t, 5, replace=False)])   # some exactly on a sample
+        gap = 0.06 if trial % 3 else 0.001
+        full, _ = sample_all(times, [(t, x)], gap)
+        less, _ = sample_all(times, [rows_read(t, x, times)], gap)
+        assert len(rows_read(t, x, times)[0]) < n or n <= 2 * len(times) + 2
+        assert np.array_equal(full.covered, less.covered)
+        assert full.values is not None and less.values is not None
+        assert np.array_equal(full.values, less.values)
