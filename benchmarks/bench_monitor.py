@@ -9,7 +9,10 @@ share of the node and of its audit worker process (of one core, from /proc), and
 time per 30-s window: offline (window -> blocks -> core audit on the same data, no ROS), and
 under load as the worker measured it, with the round trip of the node's batch of four windows
 (snapshot -> shared memory -> audit -> socket) and the transfer's share of it; offline, the
-transfer of a batch through shared memory and pickled through the socket. ``--in-process`` runs the
+transfer of a batch through shared memory and pickled through the socket; and the session
+logic alone (``session_logic``: one session fed a sliding stream message by message, audited
+every 2 s of stream time as the node does, with the thread CPU time of each audit beside its
+wall time, and the p95 as ``session_logic_audit_ms_p95``). ``--in-process`` runs the
 audits in the node's own audit thread instead (``audit_worker: false``), for comparison. The
 load average of the machine before and after goes into the JSON. Writes
 benchmarks/results/bench_monitor.json atomically.
@@ -165,6 +168,61 @@ def offline_audit_ms(repeats: int = 15) -> dict[str, float]:
             "window_samples": int(res.values["window_samples"]),
             "state_samples": int(res.values["state_samples"]),
             "worker_batch_of_4": {"array_bytes": nbytes * len(SESSIONS), **batches}}
+
+
+def session_logic_ms(audits: int = 60, seed: int = 11, lead: int = 2) -> dict[str, Any]:
+    """The audit of one session as the node runs it, without ROS: a sliding 1 kHz / 50 Hz
+    stream fed message by message, a window audited every 2 s of stream time once it is
+    full (``snapshot`` -> ``run_audit`` -> ``apply`` -> ``status``, the node's steps).
+    ``audit_ms`` is what the node reports (gridding the window and the core audit, wall
+    clock), ``audit_cpu_ms`` the same step's thread CPU time (less sensitive to other
+    work on the machine); the other steps are timed apart."""
+    from actsync_ros.monitor.config import parse_parameters
+    from actsync_ros.monitor.session import SessionMonitor, run_audit
+
+    cfg = parse_parameters({"sessions": ["s"], "s.state_topic": "/a", "s.command_topic": "/b",
+                            "s.state_type": "geometry_msgs/msg/PoseStamped",
+                            "s.command_type": "geometry_msgs/msg/TwistStamped",
+                            "s.control_period_s": 1.0 / CMD_HZ, "window_s": WINDOW_S})
+    seconds = WINDOW_S + 2.0 * audits + 1.0
+    pos, lab = make_streams(seed, seconds, lead)
+    mon = SessionMonitor(cfg.sessions[0], cfg)
+    per = STATE_HZ // CMD_HZ
+    keys = ("audit_ms", "audit_cpu_ms", "snapshot_ms", "apply_ms", "status_ms")
+    got: dict[str, list[float]] = {k: [] for k in keys}
+    shifts = []
+    every = int(2.0 * STATE_HZ)
+    for i in range(int(seconds * STATE_HZ)):
+        t = i / STATE_HZ
+        mon.ingest("state", t, pos[i], t, t)
+        if i % per == 0:
+            mon.ingest("command", t, lab[i // per], t, t)
+        if i < WINDOW_S * STATE_HZ or (i + 1) % every:
+            continue
+        t0 = time.perf_counter()
+        job = mon.snapshot()
+        t1 = time.perf_counter()
+        c0 = time.thread_time()
+        assert job is not None
+        outcome = run_audit(job)
+        cpu = (time.thread_time() - c0) * 1000
+        t2 = time.perf_counter()
+        mon.apply(outcome, t)
+        t3 = time.perf_counter()
+        res = mon.status(t, t)
+        t4 = time.perf_counter()
+        for k, v in zip(keys, (outcome.audit_ms, cpu, (t1 - t0) * 1000, (t3 - t2) * 1000,
+                               (t4 - t3) * 1000)):
+            got[k].append(v)
+        shifts.append(res.values["window_shift_frames"])
+    out: dict[str, Any] = {"audits": len(got["audit_ms"]), "window_s": WINDOW_S,
+                           "audit_period_s": 2.0, "label_lead": lead,
+                           "window_shift_frames_seen": sorted(set(shifts))}
+    for k in keys:
+        out[k] = {"median": round(float(np.median(got[k])), 2),
+                  "p95": round(float(np.percentile(got[k], 95)), 2),
+                  "max": round(float(np.max(got[k])), 2)}
+    return out
 
 
 def _children(pid: int) -> list[int]:
@@ -369,6 +427,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     load0 = os.getloadavg()
     offline = offline_audit_ms()
+    cpu0 = time.process_time()
+    logic = session_logic_ms()
+    logic["process_cpu_s"] = round(time.process_time() - cpu0, 2)
+    logic["loadavg_at_end"] = [round(x, 2) for x in os.getloadavg()]
     runs = []
     for _ in range(args.repeat):    # runs in a row, each with the load average around it
         before = os.getloadavg()
@@ -391,7 +453,11 @@ def main(argv: list[str] | None = None) -> int:
                     "note": "2 cores shared with other work; the publisher runs on the same "
                             "machine"},
         "offline_audit_ms_per_window": offline,
-        "target_audit_ms_p95": 25.0,
+        # the session logic alone (no ROS), on a sliding stream: the audit p95 without load
+        "session_logic_audit_ms_p95": logic["audit_ms"]["p95"],
+        "session_logic": logic,
+        "target_audit_ms_p95": 25.0,                 # issue 25, under 4 x 1 kHz
+        "target_audit_ms_p95_issue_27": 10.0,
         "live": live,
         "runs": runs,
     }
@@ -399,7 +465,8 @@ def main(argv: list[str] | None = None) -> int:
     tmp = args.out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(result, indent=2) + "\n")
     os.replace(tmp, args.out)
-    print(json.dumps({k: result[k] for k in ("offline_audit_ms_per_window",)}, indent=1))
+    print(json.dumps({k: result[k] for k in ("offline_audit_ms_per_window", "session_logic")},
+                     indent=1))
     print(json.dumps({k: v for k, v in live.items() if k != "sessions"}, indent=1))
     return 0
 
