@@ -169,8 +169,8 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
             plan.append((lag, np.maximum(_largest(abs_a, aligned[1]), 1.0), aligned))
     # every lag's screened rows compared in one pass, laid out rows last (long inner loops):
     # dims (state, action, row)
-    s_t = np.ascontiguousarray(st.s[scr.s_rows].T)
-    a_t = np.ascontiguousarray(st.a[scr.a_rows].T)
+    s_t = np.ascontiguousarray(st.s.T).take(scr.s_rows, axis=1)
+    a_t = np.ascontiguousarray(st.a.T).take(scr.a_rows, axis=1)
     scale = np.repeat(np.array([sc for _, sc, _ in plan]), scr.sizes, axis=0).T
     gap = s_t[:, None, :] - a_t[None, :, :]
     np.abs(gap, out=gap)                 # _close's test, without its temporaries

@@ -11,7 +11,9 @@ When the state stream is sampled at least twice per control period (median inter
 episodes also carry ``substates``: the state at ``j / n_sub`` of a period after each grid
 point, taken in the same pass (column 0 is ``states``; ``io.grid.grid_episodes``, the bag
 reader's path), so the audit can search the latency below one frame. This happens only when a
-window is audited, never in the subscription callbacks.
+window is audited, never in the subscription callbacks. Without that finer grid the state is
+sampled from the rows the sampler reads (:func:`rows_read`): the same numbers from a tenth of
+a 1 kHz window.
 """
 from __future__ import annotations
 
