@@ -13,12 +13,13 @@ from .window_replay import CASES, GOLDEN, outcomes
 
 
 def _same(got: Any, want: Any, where: str) -> None:
-    """Equal, floats to 1e-9 relative (the core's promise for its scores)."""
+    """Equal, floats to 1e-9 relative (the core's promise for its scores); a mapping may
+    have keys added since (a new report entry), none taken away."""
     if isinstance(want, float) and isinstance(got, (int, float)):
         assert math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12) or (
             math.isnan(got) and math.isnan(want)), f"{where}: {got!r} != {want!r}"
     elif isinstance(want, dict):
-        assert isinstance(got, dict) and sorted(got) == sorted(want), f"{where}: keys differ"
+        assert isinstance(got, dict) and set(want) <= set(got), f"{where}: keys missing"
         for k in want:
             _same(got[k], want[k], f"{where}.{k}")
     elif isinstance(want, list):
