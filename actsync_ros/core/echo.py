@@ -165,8 +165,8 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
         if small.all():
             plan.append((lag, np.ones(st.a.shape[1]), None))
         else:
-            aligned = _aligned(st, lag)
-            plan.append((lag, np.maximum(_largest(abs_a, aligned[1]), 1.0), aligned))
+            pairs = _aligned(st, lag)
+            plan.append((lag, np.maximum(_largest(abs_a, pairs[1]), 1.0), pairs))
     # every lag's screened rows compared in one pass, laid out rows last (long inner loops):
     # dims (state, action, row)
     s_t = np.ascontiguousarray(st.s.T).take(scr.s_rows, axis=1)
