@@ -172,11 +172,15 @@ def find_echoes(corpus: Corpus, max_lag: int) -> tuple[Echo, ...]:
     s_t = np.ascontiguousarray(st.s.T).take(scr.s_rows, axis=1)
     a_t = np.ascontiguousarray(st.a.T).take(scr.a_rows, axis=1)
     scale = np.repeat(np.array([sc for _, sc, _ in plan]), scr.sizes, axis=0).T
-    gap = s_t[:, None, :] - a_t[None, :, :]
-    np.abs(gap, out=gap)                 # _close's test, without its temporaries
-    close = gap <= _tolerance(a_t, scale)[None, :, :]
-    counts = np.add.reduceat(close, np.cumsum(scr.sizes) - scr.sizes, axis=2)
-    shares = counts.transpose(2, 0, 1) / scr.sizes[:, None, None]
+    tol = _tolerance(a_t, scale)
+    starts = np.cumsum(scr.sizes) - scr.sizes
+    counts = np.empty((len(scr.sizes), len(s_t), len(a_t)), dtype=np.int64)
+    gap = np.empty_like(a_t)
+    for j, s_j in enumerate(s_t):        # _close's test, one state dimension at a time
+        np.subtract(s_j[None, :], a_t, out=gap)
+        np.abs(gap, out=gap)
+        counts[:, j, :] = np.add.reduceat(gap <= tol, starts, axis=1).T
+    shares = counts / scr.sizes[:, None, None]
     for (lag, sc, aligned), share_at in zip(plan, shares):
         for j, i in zip(*np.nonzero(share_at >= ECHO_SHARE / 2)):
             if aligned is None:
