@@ -249,6 +249,7 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
                             stdout=log, stderr=subprocess.STDOUT, env=env)
     latest: dict[str, dict[str, str]] = {}
     audit_ms: dict[str, list[float]] = {s: [] for s in SESSIONS}
+    audit_cpu: list[float] = []                        # the same audits' thread CPU time
     details: dict[str, dict[str, Any]] = {}
     report_stamps: dict[str, list[float]] = {}
     batches: dict[float, tuple[float, float]] = {}     # stamp -> (round trip, pipe) ms
@@ -273,6 +274,8 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
                 float(doc["stamp"]) - float(d.get("audit_wait_ms", 0.0)) / 1000)
             if float(d.get("window_span_s", 0)) >= WINDOW_S - 1:
                 audit_ms[doc["session"]].append(float(d["audit_ms"]))
+                if _num(d.get("audit_cpu_ms")) is not None:
+                    audit_cpu.append(float(d["audit_cpu_ms"]))
                 batches[doc["stamp"]] = (float(d.get("audit_wait_ms", 0.0)),
                                          float(d.get("audit_transfer_ms", 0.0)))
 
@@ -338,6 +341,7 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
             final = {s: dict(latest[s]) | {f"d_{k}": v for k, v in details[s].items()}
                      for s in SESSIONS}
             ams = {s: list(v) for s, v in audit_ms.items()}
+            cpus = list(audit_cpu)
             trips = list(batches.values())
     finally:
         proc.terminate()
@@ -391,6 +395,8 @@ def run_live(seconds: float, worker: bool = True, depth: int = 200) -> dict[str,
             p["state_published"] - p["state_received"] + p["command_published"]
             - p["command_received"] for p in per_session.values()),
         "audit_ms_per_window_under_load": pct(all_ms),
+        # the same audits' CPU time in the worker: the wall time less the waits for a core
+        "audit_cpu_ms_per_window_under_load": pct(cpus),
         "batch_of_4_round_trip_ms": pct(trip),
         "batch_of_4_transfer_ms": pct(pipe) if worker else None,
         "transport_rate_error_max": max(

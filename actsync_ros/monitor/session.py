@@ -102,6 +102,8 @@ class AuditOutcome(NamedTuple):
     window_full: bool
     first: float = math.nan        # the window's first and last command stamps
     last: float = math.nan
+    audit_cpu_ms: float = math.nan  # the same step's CPU time (its thread's): ``audit_ms``
+    #                                 less the time other work on the machine took the core
 
 
 def _field_names(type_name: str, fld: str, role: str) -> tuple[str, ...] | None:
@@ -169,7 +171,7 @@ def _gaps(t: FloatArray, gap_s: float) -> int:
 
 def run_audit(job: AuditJob) -> AuditOutcome:
     """Grid one window onto its command grid, cut it into blocks and audit it."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     t_c = job.t_command
     period = job.period_s
     if period <= 0 and len(t_c) > 1:
@@ -193,13 +195,15 @@ def run_audit(job: AuditJob) -> AuditOutcome:
     return AuditOutcome(report, reason, n_blocks, n_steps,
                         (time.perf_counter() - t0) * 1000, extra, job.window_full,
                         float(t_c[0]) if len(t_c) else math.nan,
-                        float(t_c[-1]) if len(t_c) else math.nan)
+                        float(t_c[-1]) if len(t_c) else math.nan,
+                        (time.thread_time() - c0) * 1000)
 
 
 @dataclass
 class _Verdict:
     report: AuditReport | None = None
     audit_ms: float = 0.0
+    audit_cpu_ms: float = math.nan
     wait_ms: float = 0.0                 # snapshot to outcome (transfer + queue + audit)
     transfer_ms: float = 0.0             # moving the batch to the worker and back
     n_blocks: int = 0
@@ -431,6 +435,7 @@ class SessionMonitor:
         v.report, v.reason = outcome.report, outcome.reason
         v.n_blocks, v.window_samples = outcome.n_blocks, outcome.window_samples
         v.audit_ms, v.wait_ms, v.extra = outcome.audit_ms, wait_ms, outcome.extra
+        v.audit_cpu_ms = outcome.audit_cpu_ms
         v.fresh = True
         rep = outcome.report
         if rep is None:
@@ -592,6 +597,7 @@ class SessionMonitor:
             "window_samples": v.window_samples,
             "blocks": v.n_blocks,
             "audit_ms": round(v.audit_ms, 2),
+            "audit_cpu_ms": None if math.isnan(v.audit_cpu_ms) else round(v.audit_cpu_ms, 2),
             "last_confident_shift": "none" if self.last_confident is None
             else self.last_confident,
             "last_confident_final": self.detector.final,

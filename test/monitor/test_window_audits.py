@@ -64,3 +64,16 @@ def test_the_rows_a_window_samples_give_what_every_row_gives() -> None:
         assert np.array_equal(full.covered, less.covered)
         assert full.values is not None and less.values is not None
         assert np.array_equal(full.values, less.values)
+
+
+def test_an_audit_reports_its_cpu_time_beside_its_wall_time() -> None:
+    """``audit_cpu_ms``: the audit thread's CPU time, never more than the wall time (to the
+    clocks' read-out order), shown in the session's details beside ``audit_ms``."""
+    from .streams import session_monitor
+    from .window_replay import replay
+
+    audits = replay(session_monitor(window_s=12.0))
+    outcome, status = audits[-1]
+    assert outcome.report is not None
+    assert 0.0 < outcome.audit_cpu_ms <= outcome.audit_ms + 1.0
+    assert float(status.values["audit_cpu_ms"]) == round(outcome.audit_cpu_ms, 2)
