@@ -3,8 +3,9 @@ process pool) and ``ray`` (a local Ray runtime or a cluster). Both compute the s
 as `core.audit.audit` on the loaded corpus (see `core.stats` and docs/scale.md)."""
 from __future__ import annotations
 
-from .driver import EngineOptions, audit_inputs, engine_summary
+from .driver import EngineOptions, Shard, audit_inputs, audit_shards, engine_summary
 
-__all__ = ["EngineOptions", "audit_inputs", "engine_summary", "ENGINES"]
+__all__ = ["EngineOptions", "Shard", "audit_inputs", "audit_shards", "engine_summary",
+           "ENGINES"]
 
 ENGINES = ("local", "ray")

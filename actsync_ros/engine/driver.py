@@ -33,7 +33,7 @@ from ..io.errors import ReaderError
 from .shards import (LoadJob, ShardInfo, ShardLost, at_fine_column, session_estimate,
                      validate_shard)
 
-__all__ = ["EngineOptions", "audit_inputs", "engine_summary"]
+__all__ = ["EngineOptions", "Shard", "audit_inputs", "audit_shards", "engine_summary"]
 
 
 @dataclass(frozen=True)
@@ -47,10 +47,17 @@ class EngineOptions:
 
 
 @dataclass
-class _Shard:
+class Shard:
+    """One input read where an engine runs: what travelled back (``info``), the engine's
+    handle on its rows, and the job that read it."""
+
     info: ShardInfo
     handle: Any
     job: LoadJob
+
+
+#: the name `Shard` had (``engine/stream.py`` builds its shards with it)
+_Shard = Shard
 
 
 class _Metered:
@@ -58,7 +65,7 @@ class _Metered:
     statistics pass's result (what Ray moves from a worker to the driver), and of the rows
     of a shard the audit has to gather whole."""
 
-    def __init__(self, engine: Any, shards: Sequence[_Shard]) -> None:
+    def __init__(self, engine: Any, shards: Sequence[Shard]) -> None:
         self.engine = engine
         self.name, self.workers = engine.name, engine.workers
         self._index = {id(s.handle): k for k, s in enumerate(shards)}
@@ -95,7 +102,7 @@ class _Summary:
     """What the audit's rules read off a corpus, without its rows: the metadata, the episode
     count and one episode's widths."""
 
-    def __init__(self, shards: Sequence[_Shard], keys: tuple[str, ...], period: float | None,
+    def __init__(self, shards: Sequence[Shard], keys: tuple[str, ...], period: float | None,
                  inputs: tuple[str, ...], meta: Mapping[str, Any]) -> None:
         first = next(s.info for s in shards if s.info.n_episodes)
         self.meta = meta
@@ -146,11 +153,11 @@ def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions
             from .cache import evict
 
             evict(Path(opts.cache_dir), max_bytes)  # the bound holds after every run
-        shards: list[_Shard] = []
+        shards: list[Shard] = []
         skipped: list[dict[str, str]] = []
         for job, (info, handle) in zip(jobs, loaded):
             if info.error is None:
-                shards.append(_Shard(info, handle, job))
+                shards.append(Shard(info, handle, job))
             elif not opts.skip_bad:
                 _raise(info, several)
             else:
@@ -160,8 +167,8 @@ def audit_inputs(inputs: Sequence[str], config: AuditConfig, opts: EngineOptions
         while True:
             metered = _Metered(engine, shards)
             try:
-                report = _audit_shards(metered, shards, config, skipped, opts.skip_bad,
-                                       len(jobs), several)
+                report = audit_shards(metered, shards, config, skipped, opts.skip_bad,
+                                      len(jobs), several)
                 break
             except ShardLost as lost:
                 bad = shards[lost.index]
@@ -194,9 +201,13 @@ def _raise(info: ShardInfo, several: bool) -> None:
     raise ReaderError(f"{info.error}{hint}")
 
 
-def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
-                  skipped: list[dict[str, str]], skip_bad: bool, n_given: int,
-                  several: bool) -> AuditReport:
+def audit_shards(engine: Any, shards: list[Shard], config: AuditConfig,
+                 skipped: list[dict[str, str]], skip_bad: bool, n_given: int,
+                 several: bool) -> AuditReport:
+    """The audit of shards already read by ``engine`` (``load``): reduced from per-shift
+    statistics where the map-reduce covers the corpus, else gathered and audited in memory.
+    ``skipped``: the inputs left out as unreadable (noted in the report with ``skip_bad``);
+    ``n_given``: how many inputs were given; ``several``: more than one (sessions by input)."""
     from ..io.load import _merge_meta
 
     if not shards:
@@ -245,6 +256,10 @@ def _audit_shards(engine: Any, shards: list[_Shard], config: AuditConfig,
     return report
 
 
+#: the name `audit_shards` had (``engine/stream.py`` calls it)
+_audit_shards = audit_shards
+
+
 def shard_echoes(corpus: Corpus, max_shift: int) -> tuple[Echo, ...]:
     """`core.echo.find_echoes` on one shard (none for a shard the search refuses: its
     refusal comes from `validate_shard`)."""
@@ -254,14 +269,14 @@ def shard_echoes(corpus: Corpus, max_shift: int) -> tuple[Echo, ...]:
         return ()
 
 
-def _echoed(engine: Any, shards: list[_Shard], cfg: AuditConfig) -> bool:
+def _echoed(engine: Any, shards: list[Shard], cfg: AuditConfig) -> bool:
     """Whether any shard holds a state dimension that copies a command: such a corpus is
     gathered, so that the in-memory audit leaves the echo out of the fit and names it."""
     run = _Runner(engine, shards, [(i, None) for i in range(len(shards))])
     return any(run(shard_echoes, [(cfg.max_shift,)] * len(shards)))
 
 
-def _gathered(engine: Any, shards: list[_Shard], keys: tuple[str, ...], period: float | None,
+def _gathered(engine: Any, shards: list[Shard], keys: tuple[str, ...], period: float | None,
               inputs: tuple[str, ...], meta: dict[str, Any], config: AuditConfig
               ) -> AuditReport:
     corpora = engine.fetch([s.handle for s in shards])
@@ -272,7 +287,7 @@ def _gathered(engine: Any, shards: list[_Shard], keys: tuple[str, ...], period: 
 class _Runner:
     """``run(fn, args)`` over a view: each shard (or part of one) of it in order."""
 
-    def __init__(self, engine: Any, shards: list[_Shard],
+    def __init__(self, engine: Any, shards: list[Shard],
                  parts: Sequence[tuple[int, tuple[int, ...] | None]]) -> None:
         self.engine, self.shards, self.parts = engine, shards, parts
         self.n_eps = [len(v) if v is not None else shards[i].info.n_episodes
@@ -286,7 +301,7 @@ class _Runner:
             raise ShardLost(self.parts[lost.index][0]) from lost
 
 
-def _reduced(engine: Any, shards: list[_Shard], cfg: AuditConfig, summary: _Summary,
+def _reduced(engine: Any, shards: list[Shard], cfg: AuditConfig, summary: _Summary,
              meta: dict[str, Any]) -> AuditReport:
     whole = _Runner(engine, shards, [(i, None) for i in range(len(shards))])
     problems = whole(validate_shard, [(cfg.max_shift,)] * len(shards))

@@ -14,7 +14,9 @@ from actsync_ros.core import audit
 from actsync_ros.core.config import AuditConfig
 from actsync_ros.core.perturb import label_shift
 from actsync_ros.core.synthetic import synthetic_corpus
-from actsync_ros.engine import EngineOptions, audit_inputs
+from actsync_ros.engine import EngineOptions, Shard, audit_inputs, audit_shards
+from actsync_ros.engine.local import LocalEngine
+from actsync_ros.engine.shards import LoadJob
 from actsync_ros.io import load
 from actsync_ros.io.lerobot_write import write_lerobot
 from test.conftest import write_corpus
@@ -83,6 +85,15 @@ def _weighed(engine: dict, n_shards: int) -> None:  # type: ignore[type-arg]
     assert engine["transfer"] in ("statistics", "rows")
     if engine["transfer"] == "statistics":
         assert max(sent) < 512 * 1024
+
+
+def test_audit_shards_reduces_shards_an_engine_has_read(six):  # type: ignore[no-untyped-def]
+    """The public entry of the reduction: shards read by an engine, audited as one corpus."""
+    engine = LocalEngine(1)
+    jobs = [LoadJob(str(p), READER, p.stem, None) for p in six[:3]]
+    shards = [Shard(info, handle, job) for job, (info, handle) in zip(jobs, engine.load(jobs))]
+    report = audit_shards(engine, shards, AuditConfig(), [], False, len(jobs), True)
+    _same(audit(load(*six[:3])), report)
 
 
 def test_sessions_spanning_inputs_are_reduced_across_shards(six, tmp_path, ray_runtime):  # type: ignore[no-untyped-def]
