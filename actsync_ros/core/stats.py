@@ -187,13 +187,19 @@ def combine_curves(curves: FloatArray) -> FloatArray:
     return out
 
 
+def _row_range(design: ShiftDesign, rows: IntArray, lags: int, min_local: int
+               ) -> tuple[IntArray, IntArray]:
+    """Per row t, the lowest and highest shift r for which a_{t+r-lags} .. a_{t+r} all lie
+    inside its episode (and at or after local step ``min_local``)."""
+    t = design.local_t[rows]
+    return (min_local + lags) - t, design.ep_len[rows] - 1 - t
+
+
 def _valid_rows(design: ShiftDesign, rows: IntArray, shifts: IntArray, lags: int,
                 min_local: int) -> BoolArray:
     """S x N: whether a_{t+r-lags} .. a_{t+r} all lie inside row t's episode (and at or after
     local step ``min_local``)."""
-    t = design.local_t[rows]
-    lowest = (min_local + lags) - t                 # the shifts row t admits, per row
-    highest = design.ep_len[rows] - 1 - t
+    lowest, highest = _row_range(design, rows, lags, min_local)
     r = shifts[:, None]
     out: BoolArray = (r >= lowest[None, :]) & (r <= highest[None, :])
     return out
@@ -445,48 +451,205 @@ def _gather_block(a_pad: FloatArray, rows: IntArray, valid: BoolArray, shifts: I
     return cols[0] if lags == 0 else np.concatenate(cols, axis=2)
 
 
-def _shift_gram(pr: _Prepared, spec: FitSpec) -> tuple[FloatArray, FloatArray, IntArray]:
-    """Per shift j: M_j = X^T X and s_j = X^T 1 over the valid training rows, with
-    X = [a_{t+r}, .., a_{t+r-lags}, z_t, y_t], and their count. [z, y] is the same for every
-    shift, so its block is that of every training row less the few rows the shift leaves
-    unpaired (whose shifted action leaves the episode); the shifted actions are gathered
-    for a block of shifts at once, with a zero row in place of the unpaired ones, so their
-    blocks are batched products that need no mask."""
-    shifts, lags = spec.shifts, spec.lags
-    S, da = len(shifts), pr.a_std.shape[1]
-    pa = da * (lags + 1)
-    tr = pr.tr
-    ZY = np.concatenate([pr.z_std[tr], pr.y_std[tr]], axis=1)
-    P = pa + ZY.shape[1]
-    M = np.zeros((S, P, P))
-    s = np.zeros((S, P))
-    n = np.zeros(S, dtype=np.int64)
-    if len(tr) == 0:
-        return M, s, n
-    valid = _valid_rows(pr.design, tr, shifts, lags, pr.min_local)       # S x Ntr
-    n[:] = valid.sum(axis=1)
+def _end_sums(ZY: FloatArray, lowest: IntArray, highest: IntArray, shifts: IntArray
+              ) -> tuple[FloatArray, FloatArray]:
+    """Per shift r (the grid ``shifts``, consecutive), the sums of zy zy^T (its upper
+    triangle, ``np.triu_indices``) and of zy over the rows that shift r leaves unpaired
+    (r < lowest or r > highest): rows near an episode's ends, summed once per distance from
+    them and accumulated over the shifts (O(rows near the ends))."""
+    S, r0 = len(shifts), int(shifts[0])
+    q = ZY.shape[1]
+    iu = np.triu_indices(q)
+    out = np.zeros((S, len(iu[0]) + q))
+    # r > highest: from index highest + 1 up; r < lowest (and not already above): down from
+    # min(lowest - 1, highest), so that a row never paired counts once
+    for first, up in ((highest + 1 - r0, True), (np.minimum(lowest - 1, highest) - r0, False)):
+        near = np.flatnonzero((first <= S - 1) if up else (first >= 0))
+        if len(near) == 0:
+            continue
+        b = np.clip(first[near], 0, S - 1)
+        order = np.argsort(b, kind="stable")
+        b, z = b[order], ZY[near[order]]
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        binned = np.zeros_like(out)
+        binned[b[starts]] = np.add.reduceat(
+            np.concatenate([z[:, iu[0]] * z[:, iu[1]], z], axis=1), starts, axis=0)
+        out += np.cumsum(binned, axis=0) if up else np.cumsum(binned[::-1], axis=0)[::-1]
+    return out[:, :len(iu[0])], out[:, len(iu[0]):]
+
+
+def _fft_size(n: int) -> int:
+    """The smallest 2^a 3^b at or above n (a length the FFT handles fast)."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p3 = 1
+    while p3 < best:
+        p2 = p3
+        while p2 < n:
+            p2 *= 2
+        best = min(best, p2)
+        p3 *= 3
+    return best
+
+
+def _lagged_products(x: FloatArray, y: FloatArray, lo: int, hi: int) -> FloatArray:
+    """For every lag r in lo..hi (lo <= 0 <= hi), sum_u x(u + r) y(u)^T over the columns of
+    x and y (cx x n and cy x n, x zero outside its rows): R x cx x cy. Overlap-save: y in
+    blocks, each against the window of x around it, the products summed in the frequency
+    domain, so that all lags cost about one FFT of the rows (exact up to rounding)."""
+    span = hi - lo
+    block = max(4 * span, 256)
+    nf = _fft_size(block + span)
+    cx, n = x.shape
+    cy = y.shape[0]
+    nb = -(-n // block)
+    xp = np.zeros((cx, nb * block + nf))
+    xp[:, -lo:-lo + n] = x                          # x_w(i) = x(b block + lo + i)
+    yp = np.zeros((cy, nb * block))
+    yp[:, :n] = y
+    acc = np.zeros((nf // 2 + 1, cx, cy), dtype=np.complex128)
+    group = max(1, _BLOCK // (nf * (cx + cy)))
+    windows = np.lib.stride_tricks.sliding_window_view(xp, nf, axis=1)[:, ::block]
+    for b0 in range(0, nb, group):
+        b1 = min(nb, b0 + group)
+        X = np.fft.rfft(windows[:, b0:b1], axis=2)                      # cx x B x F
+        Y = np.fft.rfft(yp[:, b0 * block:b1 * block].reshape(cy, b1 - b0, block), n=nf,
+                        axis=2)                                         # cy x B x F
+        acc += np.matmul(X.transpose(2, 0, 1), np.conj(Y).transpose(2, 1, 0))
+    out: FloatArray = np.fft.irfft(acc, n=nf, axis=0)[:span + 1]
+    return out
+
+
+def _run_sums(F: FloatArray, d: ShiftDesign, rows: IntArray, shifts: IntArray) -> FloatArray:
+    """Per shift r, sum over the given rows t of F[t + r] where t + r lies in t's episode
+    (F per design row, zero where a row may not pair): S x C. The rows come in runs of
+    consecutive steps, so each shift's sum is, per run, a difference of the episode's
+    prefix sums of F (summed within each episode, not across them)."""
+    C = F.shape[1]
+    ep_first = np.flatnonzero(d.local_t == 0)
+    lens = d.ep_len[ep_first]
+    base = ep_first + np.arange(len(ep_first))      # each episode's prefix sums: len + 1 rows
+    cum = np.zeros((d.n_rows + len(ep_first), C))
+    for b, f, k in zip(base, ep_first, lens):
+        np.cumsum(F[f:f + k], axis=0, out=cum[b + 1:b + 1 + k])
+    brk = np.flatnonzero((np.diff(rows) != 1) | (np.diff(d.episode[rows]) != 0)) + 1
+    first = rows[np.r_[0, brk]]
+    last = rows[np.r_[brk - 1, len(rows) - 1]]
+    ep = d.episode[first]
+    a, b = d.local_t[first], d.local_t[last] + 1      # runs [a, b) in local steps
+    L, off = lens[ep], base[ep]
+    out = np.zeros((len(shifts), C))
+    for blk in _shift_blocks(len(shifts), len(first), C):
+        r = shifts[blk][:, None]
+        hi = off + np.clip(b + r, 0, L)
+        lo = off + np.clip(a + r, 0, L)
+        out[blk] = cum[hi].sum(axis=1) - cum[lo].sum(axis=1)
+    return out
+
+
+#: the lagged sums' cost per unit of `_action_cost`, over a gathered product's (measured on
+#: G1's arms and hands and on 2,000 short episodes: FFT and prefix passes stream more memory
+#: per operation than a product of gathered rows)
+_LAGGED_UNIT = 7
+
+
+def _action_cost(d: ShiftDesign, rows: IntArray, S: int, pa: int, qy: int
+                 ) -> tuple[int, int]:
+    """The work of the shifted actions' blocks gathered shift by shift (S rows x pa x
+    (pa + qy) products) and as lagged sums (an FFT pass over the rows and gaps, the
+    pairwise products of every row, and two prefix sums per run and shift)."""
+    n_runs = 1 + int(np.count_nonzero((np.diff(rows) != 1) | (np.diff(d.episode[rows]) != 0)))
+    tri = pa * (pa + 1) // 2
+    gapped = d.n_rows + (d.n_episodes + 1) * (S // 2)
+    lagged = gapped * (pa + qy) * 20 + d.n_rows * tri * 4 + S * 2 * n_runs * (tri + pa)
+    return S * len(rows) * pa * (pa + qy), lagged * _LAGGED_UNIT
+
+
+def _gathered_blocks(pr: _Prepared, spec: FitSpec, ZY: FloatArray, valid: BoolArray
+                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The shifted actions' blocks shift by shift: their rows gathered for a block of shifts
+    at once, a zero row in place of the unpaired ones, so that the blocks are batched
+    products that need no mask. Per shift: ã^T ã (pa x pa), ã^T [z, y] and the sum of ã."""
+    shifts, lags, tr = spec.shifts, spec.lags, pr.tr
+    S, pa = len(shifts), pr.a_std.shape[1] * (spec.lags + 1)
+    own = np.empty((S, pa, pa))
+    cross = np.empty((S, pa, ZY.shape[1]))
+    total = np.empty((S, pa))
     a_pad = _zero_padded(pr.a_std)
     ones = np.ones(len(tr))
     for blk in _shift_blocks(S, len(tr), pa):
         A = _gather_block(a_pad, tr, valid[blk], shifts[blk], lags)       # B x Ntr x pa
         At = A.transpose(0, 2, 1)
-        M[blk, :pa, :pa] = np.matmul(At, A)
-        M[blk, :pa, pa:] = np.matmul(At, ZY)
-        s[blk, :pa] = np.matmul(ones, A)
-    M[:, pa:, :pa] = M[:, :pa, pa:].transpose(0, 2, 1)
+        own[blk] = np.matmul(At, A)
+        cross[blk] = np.matmul(At, ZY)
+        total[blk] = np.matmul(ones, A)
+    return own, cross, total
+
+
+def _lagged_blocks(pr: _Prepared, spec: FitSpec, ZY: FloatArray
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`_gathered_blocks` for every shift at once, from the stacked actions ã (zero where
+    their lags leave the episode): ã's own products and sum, as the training rows come in
+    runs of consecutive steps, by prefix sums per run (`_run_sums`); ã against [z, y] by
+    lagged products over the rows laid out episode after episode with gaps of zeros as
+    wide as the largest shift (`_lagged_products`, one FFT pass)."""
+    shifts, lags, tr, d = spec.shifts, spec.lags, pr.tr, pr.design
+    pa = pr.a_std.shape[1] * (lags + 1)
+    rows = np.flatnonzero(d.local_t >= pr.min_local + lags)  # the stacked lags all inside
+    stack = np.zeros((d.n_rows, pa))
+    stack[rows] = np.concatenate([pr.a_std[rows - lag] for lag in range(lags + 1)], axis=1)
+    iu = np.triu_indices(pa)
+    sums = _run_sums(np.concatenate([stack[:, iu[0]] * stack[:, iu[1]], stack], axis=1), d,
+                     tr, shifts)
+    own = np.empty((len(shifts), pa, pa))
+    own[:, iu[0], iu[1]] = own[:, iu[1], iu[0]] = sums[:, :len(iu[0])]
+    lo, hi = min(0, int(shifts.min())), max(0, int(shifts.max()))
+    gap = max(-lo, hi)
+    pos = np.arange(d.n_rows) + (d.episode + 1) * gap       # rows with gaps between episodes
+    x = np.zeros((pa, d.n_rows + (d.n_episodes + 1) * gap))
+    x[:, pos] = stack.T
+    y = np.zeros((ZY.shape[1], x.shape[1]))
+    y[:, pos[tr]] = ZY.T
+    return own, _lagged_products(x, y, lo, hi)[shifts - lo], sums[:, len(iu[0]):]
+
+
+def _shift_gram(pr: _Prepared, spec: FitSpec, lagged: bool | None = None
+                ) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Per shift j: M_j = X^T X and s_j = X^T 1 over the valid training rows, with
+    X = [a_{t+r}, .., a_{t+r-lags}, z_t, y_t], and their count. The shifted actions'
+    blocks come gathered shift by shift (`_gathered_blocks`) or as lagged sums of every
+    shift at once (`_lagged_blocks`), whichever costs less (``lagged`` picks one). [z, y]
+    is the same for every shift, so its block is that of every training row less the rows
+    the shift leaves unpaired (a few rows at the episodes' ends, `_end_sums`)."""
+    shifts, lags = spec.shifts, spec.lags
+    S, da = len(shifts), pr.a_std.shape[1]
+    pa = da * (lags + 1)
+    tr = pr.tr
+    ZY = np.concatenate([pr.z_std[tr], pr.y_std[tr]], axis=1)
+    qy = ZY.shape[1]
+    P = pa + qy
+    M = np.zeros((S, P, P))
+    s = np.zeros((S, P))
+    n = np.zeros(S, dtype=np.int64)
+    if len(tr) == 0:
+        return M, s, n
+    lowest, highest = _row_range(pr.design, tr, lags, pr.min_local)
+    valid = (shifts[:, None] >= lowest[None, :]) & (shifts[:, None] <= highest[None, :])
+    n[:] = valid.sum(axis=1)
+    if lagged is None:
+        gathered_cost, lagged_cost = _action_cost(pr.design, tr, S, pa, qy)
+        lagged = lagged_cost < gathered_cost
+    own, cross, total = (_lagged_blocks(pr, spec, ZY) if lagged
+                         else _gathered_blocks(pr, spec, ZY, valid))
+    M[:, :pa, :pa] = own
+    M[:, :pa, pa:] = cross
+    M[:, pa:, :pa] = cross.transpose(0, 2, 1)
+    s[:, :pa] = total
     # the [z, y] block: every training row's, less each shift's unpaired rows
-    unpaired = ~valid
-    n_bad = unpaired.sum(axis=1)
-    M[:, pa:, pa:] = ZY.T @ ZY
-    s[:, pa:] = ZY.sum(axis=0)
-    some = np.flatnonzero(n_bad > 0)
-    if len(some):
-        U = unpaired[some].astype(np.float64)                             # few ones per row
-        qy = ZY.shape[1]
-        outer = (ZY[:, :, None] * ZY[:, None, :]).reshape(len(tr), qy * qy)
-        M[some, pa:, pa:] -= (U @ outer).reshape(len(some), qy, qy)
-        s[some, pa:] -= U @ ZY
-    for j in np.flatnonzero(2 * n_bad > len(tr)):   # mostly unpaired: the paired rows directly
+    iz = np.triu_indices(qy)
+    outer, first = _end_sums(ZY, lowest, highest, shifts)
+    M[:, pa + iz[0], pa + iz[1]] = M[:, pa + iz[1], pa + iz[0]] = (ZY.T @ ZY)[iz] - outer
+    s[:, pa:] = ZY.sum(axis=0) - first
+    for j in np.flatnonzero(2 * n < len(tr)):   # mostly unpaired: the paired rows directly
         Zi = ZY[valid[j]]
         M[j, pa:, pa:] = Zi.T @ Zi
         s[j, pa:] = Zi.sum(axis=0)
@@ -526,11 +689,16 @@ def _gather_shifted(A: FloatArray, Al: FloatArray, a_pad: FloatArray, rows: IntA
             A[:, lag * da:(lag + 1) * da] = Al
 
 
+#: rows scored together: a block of rows whose inputs and residuals stay in cache
+_ROWS = 1 << 16
+
+
 def _row_losses(pr: _Prepared, rows: IntArray, spec: FitSpec, sol: Solution, delta: float
                 ) -> tuple[FloatArray, FloatArray | None, FloatArray]:
     """Per episode and shift (E x S), the Huber loss of the given rows under the fit (full
     model, actions-only sub-model) and their number of valid rows. A shift that could not
-    be fit is NaN for every episode."""
+    be fit is NaN for every episode. The rows are scored a cache-sized block at a time,
+    every shift of a block before the next, and summed per episode by runs of rows."""
     d = pr.design
     shifts, lags = spec.shifts, spec.lags
     E, S = d.n_episodes, len(shifts)
@@ -548,26 +716,33 @@ def _row_losses(pr: _Prepared, rows: IntArray, spec: FitSpec, sol: Solution, del
     zero = len(a_pad) - 1
     X = np.empty((len(rows), pa + q))            # [shifted actions | covariates]
     X[:, pa:] = pr.z_std[rows]
-    A = X[:, :pa]
-    Al = A if lags == 0 and q == 0 else np.empty((len(rows), da))
     Y = pr.y_std[rows]
-    for j in range(S):
-        mj = valid[j]
-        counts[:, j] = np.bincount(ep, weights=mj, minlength=E)
-        if not sol.ok[j] or not mj.any():
-            continue
-        _gather_shifted(A, Al, a_pad, rows, mj, int(shifts[j]), lags, zero)
-        w = mj.astype(np.float64)
-        pred = X @ sol.W[j]
-        pred += sol.c0[j]
-        pred -= Y
-        loss[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred, delta), minlength=E)
-        if loss_sub is not None and sol.Wa is not None and sol.c0a is not None:
-            pred_a = A @ sol.Wa[j]
-            pred_a += sol.c0a[j]
-            pred_a -= Y
-            loss_sub[:, j] += np.bincount(ep, weights=w * _huber_rows_inplace(pred_a, delta),
-                                          minlength=E)
+    scored = np.flatnonzero(sol.ok & valid.any(axis=1))
+    models = [(sol.W, sol.c0, loss)] if loss_sub is None or sol.Wa is None or sol.c0a is None \
+        else [(sol.W, sol.c0, loss), (sol.Wa, sol.c0a, loss_sub)]
+    step = max(1, _ROWS // (pa + q + Y.shape[1]))
+    for c in range(0, len(rows), step):
+        sl = slice(c, c + step)
+        rc, Xc, Yc, vc = rows[sl], X[sl], Y[sl], valid[:, sl]
+        A = Xc[:, :pa]
+        Al = A if lags == 0 and q == 0 else np.empty((len(rc), da))
+        H = np.zeros((len(models), S, len(rc)))
+        for j in scored:
+            _gather_shifted(A, Al, a_pad, rc, vc[j], int(shifts[j]), lags, zero)
+            for k, (W, c0, _) in enumerate(models):
+                pred = (Xc if k == 0 else A) @ W[j]
+                pred += c0[j]
+                pred -= Yc
+                H[k, j] = _huber_rows_inplace(pred, delta)
+        H *= vc
+        e = ep[sl]
+        starts = np.flatnonzero(np.r_[True, e[1:] != e[:-1]])   # runs of one episode
+        np.add.at(counts, e[starts], np.add.reduceat(vc, starts, axis=1, dtype=np.float64).T)
+        sums = np.add.reduceat(H, starts, axis=2)
+        for k, (_, _, out) in enumerate(models):
+            part = np.zeros((E, S))
+            np.add.at(part, e[starts], sums[k].T)
+            out[:, scored] += part[:, scored]
     return loss, loss_sub, counts
 
 

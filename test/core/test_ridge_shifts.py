@@ -13,14 +13,14 @@ from actsync_ros.core.stats import FitSpec, _shift_gram, _row_losses, _solve
 
 
 def _ridge_scores_all_shifts(d, a, z, y, tr, va, shifts, lags, alpha, delta, with_submodel,
-                             min_local):
+                             min_local, lagged=None):
     """Held-out scores of every shift from `core.stats`'s passes on given rows."""
     pr = SimpleNamespace(design=d, a_std=a, z_std=z, y_std=y, tr=tr, min_local=min_local)
     q = z.shape[1]
     spec = FitSpec(shifts=shifts, exponents=None, motion_sd=None, threshold=None,
                    target=min_local == 1, lags=lags, state_covariate=False, velocity=q > 0,
                    submodel=with_submodel and q > 0)
-    M, s, n = _shift_gram(pr, spec)
+    M, s, n = _shift_gram(pr, spec, lagged)
     base = (np.zeros(q), np.zeros(y.shape[1]), np.zeros((q, q)), np.zeros((q, y.shape[1])))
     sol = _solve(M, s, n, base, 0, a.shape[1] * (lags + 1), q, y.shape[1], alpha,
                  spec.submodel)
@@ -66,8 +66,11 @@ def _per_shift(d: ShiftDesign, a, z, y, tr, va, shifts, lags, alpha, delta, acti
     return out
 
 
+@pytest.mark.parametrize("lagged", [False, True])
 @pytest.mark.parametrize("lags,min_local,q", [(0, 0, 0), (0, 1, 2), (2, 0, 1), (1, 1, 3)])
-def test_all_shift_scores_equal_a_per_shift_fit(lags, min_local, q):
+def test_all_shift_scores_equal_a_per_shift_fit(lags, min_local, q, lagged):
+    """Both ways of summing the shifted actions' blocks (gathered shift by shift, lagged
+    sums of every shift at once) give the per-shift fit's scores."""
     rng = np.random.default_rng(lags * 10 + min_local + q)
     eps = tuple(Episode(states={"s": rng.normal(size=(T + 1, 3))},
                         actions=rng.normal(size=(T, 2)))
@@ -81,7 +84,8 @@ def test_all_shift_scores_equal_a_per_shift_fit(lags, min_local, q):
     tr, va = rows[m], rows[~m]
     shifts = np.arange(-38, 39)  # the outer shifts leave too few rows: NaN in both
     full, sub = _ridge_scores_all_shifts(d, a, z, y, tr, va, shifts, lags, 0.01, 1.0,
-                                         with_submodel=True, min_local=min_local)
+                                         with_submodel=True, min_local=min_local,
+                                         lagged=lagged)
     want = _per_shift(d, a, z, y, tr, va, shifts, lags, 0.01, 1.0, False, min_local)
     assert np.array_equal(np.isnan(full), np.isnan(want))
     assert np.isfinite(want).sum() >= 5 and np.isnan(want).any()
