@@ -384,7 +384,7 @@ def _audit_by_lag(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     alone, and group the confident ones around the shift they show most confidently (summed
     confidence; the main group, the top level) apart from the rest."""
     whole_corpus = dataclasses.replace(corpus, meta={**corpus.meta, "group": "all"})
-    whole = _audit(whole_corpus, cfg)
+    whole = _audit(whole_corpus, cfg, screened=True)
     if whole.confidence >= cfg.tau:
         return dataclasses.replace(whole, extras={**whole.extras,
                                                   "input_meta": dict(corpus.meta)})
@@ -464,9 +464,10 @@ def _blas() -> ThreadpoolController:
     return ThreadpoolController()
 
 
-def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
+def _audit(corpus: Corpus, cfg: AuditConfig, screened: bool = False) -> AuditReport:
     """`audit` with its configuration checked (each channel, the echo-free corpus and the
-    dimension groups are audited through here as well)."""
+    dimension groups are audited through here as well). ``screened``: this corpus has been
+    validated and has no echo within ``cfg.max_shift`` (the echo search is not repeated)."""
     k = resolve_max_shift(cfg, corpus.period_s)
     if k != cfg.max_shift:
         cfg = dataclasses.replace(cfg, max_shift=k)
@@ -474,11 +475,11 @@ def _audit(corpus: Corpus, cfg: AuditConfig) -> AuditReport:
     groups = action_groups(corpus, cfg.channels)
     if groups:
         return _audit_groups(corpus, cfg, groups)
-    echoes = find_echoes(corpus, cfg.max_shift)   # validates the corpus (Corpus.validate)
+    echoes = () if screened else find_echoes(corpus, cfg.max_shift)   # validates the corpus
     if echoes:
         return _audit_echoed(corpus, cfg, echoes)
     if _may_group_by_lag(corpus, cfg):
-        return _audit_by_lag(corpus, cfg)
+        return _audit_by_lag(corpus, cfg)   # (its corpus validated, without echoes)
     shortest = min((e.n_deltas for e in corpus.episodes), default=0)
     est, cfg, searched = search(cfg, corpus.period_s, shortest,
                                 lambda c: estimate(corpus, c))
