@@ -32,7 +32,8 @@ from numpy.typing import NDArray
 
 from .design import ShiftDesign, demo_split, shift_grid
 from .errors import ConfigError
-from .stats import _huber_rows_inplace, check_fit_params, mean_huber as huber
+from .stats import (_huber_rows_inplace, _outer_and_sum, check_fit_params, end_sums,
+                    mean_huber as huber)
 
 __all__ = ["ConditionedEstimator", "command_changes"]
 
@@ -186,6 +187,13 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
     S2_0, S1_0, SY_0 = X0.T @ X0, X0.sum(axis=0), X0.T @ Yt
     ys_0 = Yt.sum(axis=0)
     local_tr, len_tr = design.local_t[tr], design.ep_len[tr]
+    # the rows each shift leaves unpaired (near the episodes' ends), summed once: their
+    # [x x^T (upper triangle), x, x y^T, y]
+    iu = np.triu_indices(p)
+    ends = end_sums(lambda rows: np.concatenate(
+        [_outer_and_sum(X0[rows]), (X0[rows][:, :, None] * Yt[rows][:, None, :]).reshape(
+            len(rows), -1), Yt[rows]], axis=1), len(iu[0]) + p + p * dy + dy,
+        -local_tr, len_tr - 1 - local_tr, shifts)
     W = np.zeros((S, p, dy))
     G = np.zeros((S, p, p))
     B = np.zeros((S, p, dy))
@@ -195,27 +203,30 @@ def _scores_from_moments(Z: FloatArray, y: FloatArray, a: FloatArray, design: Sh
     for j, r in enumerate(shifts):
         r = int(r)
         ok = (local_tr + r >= 0) & (local_tr + r < len_tr)
-        src = np.where(ok, tr + r, tr)
-        moved = ~ok | np.any(a[src] != a[tr], axis=1)
         n = int(ok.sum())
         if n < 3:
             continue
-        d = np.flatnonzero(moved)
-        if 2 * len(d) > len(tr):          # most rows differ: the valid rows directly
-            keep = tr[ok]
-            Xr = _command_block(a, keep + r, Z[keep])
-            S2, S1, SY = Xr.T @ Xr, Xr.sum(axis=0), Xr.T @ y[keep]
-            ys = y[keep].sum(axis=0)
-        else:
-            Xd = X0[d]
-            S2, S1, SY = S2_0 - Xd.T @ Xd, S1_0 - Xd.sum(axis=0), SY_0 - Xd.T @ Yt[d]
-            ys = ys_0 - Yt[d[~ok[d]]].sum(axis=0)
-            back = d[ok[d]]
-            if len(back):
-                Xb = _command_block(a, tr[back] + r, Z[tr[back]])
-                S2 = S2 + Xb.T @ Xb
-                S1 = S1 + Xb.sum(axis=0)
-                SY = SY + Xb.T @ Yt[back]
+        keep = np.flatnonzero(ok)
+        changed = keep[np.any(a[tr[keep] + r] != a[tr[keep]], axis=1)]
+        if 2 * (len(tr) - n + len(changed)) > len(tr):   # most rows differ: the valid rows
+            Xr = _command_block(a, tr[keep] + r, Z[tr[keep]])
+            S2, S1, SY = Xr.T @ Xr, Xr.sum(axis=0), Xr.T @ y[tr[keep]]
+            ys = y[tr[keep]].sum(axis=0)
+        else:          # shift 0's, less the unpaired rows and corrected on the changed ones
+            e = ends[j]
+            S2 = np.empty((p, p))
+            S2[iu] = e[:len(iu[0])]
+            S2.T[iu] = e[:len(iu[0])]
+            k = len(iu[0])
+            S2 = S2_0 - S2
+            S1 = S1_0 - e[k:k + p]
+            SY = SY_0 - e[k + p:k + p + p * dy].reshape(p, dy)
+            ys = ys_0 - e[k + p + p * dy:]
+            if len(changed):
+                Xd, Xb = X0[changed], _command_block(a, tr[changed] + r, Z[tr[changed]])
+                S2 = S2 - Xd.T @ Xd + Xb.T @ Xb
+                S1 = S1 - Xd.sum(axis=0) + Xb.sum(axis=0)
+                SY = SY - Xd.T @ Yt[changed] + Xb.T @ Yt[changed]
         G[j], B[j], xm[j], ym[j] = _centred(S2, S1, SY, ys, n, lam_floor * n)
         fitted[j] = True
     if fitted.any():

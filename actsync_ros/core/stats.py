@@ -53,7 +53,7 @@ __all__ = ["Moments", "FitSpec", "Standard", "Solution", "RidgeParams", "RidgeFi
            "fit_sharded", "fit_design", "maxima", "delta_moments", "motion_values",
            "train_moments", "gram", "huber", "training_losses", "percentile_of",
            "percentile_exact", "motion_summary", "motion_cells", "motion_between", "RunShards",
-           "mean_huber", "combine_curves", "check_fit_params", "merge_all"]
+           "mean_huber", "combine_curves", "check_fit_params", "merge_all", "end_sums"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -451,16 +451,14 @@ def _gather_block(a_pad: FloatArray, rows: IntArray, valid: BoolArray, shifts: I
     return cols[0] if lags == 0 else np.concatenate(cols, axis=2)
 
 
-def _end_sums(ZY: FloatArray, lowest: IntArray, highest: IntArray, shifts: IntArray
-              ) -> tuple[FloatArray, FloatArray]:
-    """Per shift r (the grid ``shifts``, consecutive), the sums of zy zy^T (its upper
-    triangle, ``np.triu_indices``) and of zy over the rows that shift r leaves unpaired
-    (r < lowest or r > highest): rows near an episode's ends, summed once per distance from
-    them and accumulated over the shifts (O(rows near the ends))."""
+def end_sums(features: Callable[[IntArray], FloatArray], width: int, lowest: IntArray,
+             highest: IntArray, shifts: IntArray) -> FloatArray:
+    """Per shift r of the consecutive grid ``shifts``, the sum of ``features(rows)`` (rows x
+    ``width``) over the rows that shift r leaves unpaired (r < lowest or r > highest, per
+    row: the shifts it admits): rows near an episode's ends, whose features are computed
+    once, summed per distance from the end and accumulated over the shifts. S x width."""
     S, r0 = len(shifts), int(shifts[0])
-    q = ZY.shape[1]
-    iu = np.triu_indices(q)
-    out = np.zeros((S, len(iu[0]) + q))
+    out = np.zeros((S, width))
     # r > highest: from index highest + 1 up; r < lowest (and not already above): down from
     # min(lowest - 1, highest), so that a row never paired counts once
     for first, up in ((highest + 1 - r0, True), (np.minimum(lowest - 1, highest) - r0, False)):
@@ -469,13 +467,19 @@ def _end_sums(ZY: FloatArray, lowest: IntArray, highest: IntArray, shifts: IntAr
             continue
         b = np.clip(first[near], 0, S - 1)
         order = np.argsort(b, kind="stable")
-        b, z = b[order], ZY[near[order]]
+        b, near = b[order], near[order]
         starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
         binned = np.zeros_like(out)
-        binned[b[starts]] = np.add.reduceat(
-            np.concatenate([z[:, iu[0]] * z[:, iu[1]], z], axis=1), starts, axis=0)
+        binned[b[starts]] = np.add.reduceat(features(near), starts, axis=0)
         out += np.cumsum(binned, axis=0) if up else np.cumsum(binned[::-1], axis=0)[::-1]
-    return out[:, :len(iu[0])], out[:, len(iu[0]):]
+    return out
+
+
+def _outer_and_sum(X: FloatArray) -> FloatArray:
+    """Per row, the upper triangle (``np.triu_indices``) of x x^T, then x."""
+    iu = np.triu_indices(X.shape[1])
+    out: FloatArray = np.concatenate([X[:, iu[0]] * X[:, iu[1]], X], axis=1)
+    return out
 
 
 def _fft_size(n: int) -> int:
@@ -619,7 +623,7 @@ def _shift_gram(pr: _Prepared, spec: FitSpec, lagged: bool | None = None
     blocks come gathered shift by shift (`_gathered_blocks`) or as lagged sums of every
     shift at once (`_lagged_blocks`), whichever costs less (``lagged`` picks one). [z, y]
     is the same for every shift, so its block is that of every training row less the rows
-    the shift leaves unpaired (a few rows at the episodes' ends, `_end_sums`)."""
+    the shift leaves unpaired (a few rows at the episodes' ends, `end_sums`)."""
     shifts, lags = spec.shifts, spec.lags
     S, da = len(shifts), pr.a_std.shape[1]
     pa = da * (lags + 1)
@@ -646,9 +650,11 @@ def _shift_gram(pr: _Prepared, spec: FitSpec, lagged: bool | None = None
     s[:, :pa] = total
     # the [z, y] block: every training row's, less each shift's unpaired rows
     iz = np.triu_indices(qy)
-    outer, first = _end_sums(ZY, lowest, highest, shifts)
-    M[:, pa + iz[0], pa + iz[1]] = M[:, pa + iz[1], pa + iz[0]] = (ZY.T @ ZY)[iz] - outer
-    s[:, pa:] = ZY.sum(axis=0) - first
+    ends = end_sums(lambda rows: _outer_and_sum(ZY[rows]), len(iz[0]) + qy, lowest, highest,
+                    shifts)
+    M[:, pa + iz[0], pa + iz[1]] = M[:, pa + iz[1], pa + iz[0]] = \
+        (ZY.T @ ZY)[iz] - ends[:, :len(iz[0])]
+    s[:, pa:] = ZY.sum(axis=0) - ends[:, len(iz[0]):]
     for j in np.flatnonzero(2 * n < len(tr)):   # mostly unpaired: the paired rows directly
         Zi = ZY[valid[j]]
         M[j, pa:, pa:] = Zi.T @ Zi
