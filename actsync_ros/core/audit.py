@@ -51,13 +51,31 @@ class Estimate(NamedTuple):
     peak: tuple[int, int] | None = None       # the estimate's own peak [lo, hi] (search.py)
 
 
-def estimate(corpus: Corpus, config: AuditConfig) -> Estimate | None:
+class Fits:
+    """One corpus's design and its ridge fits so far, per set of parameters: a search that
+    widens its range fits only the shifts it adds (`core.stats.fit_design`'s ``known``)."""
+
+    def __init__(self, corpus: Corpus) -> None:
+        self.corpus = corpus
+        self._design: ShiftDesign | None = None
+        self.ridge: dict[RidgeParams, RidgeFit] = {}
+
+    @property
+    def design(self) -> ShiftDesign:
+        if self._design is None:
+            self._design = build_design(self.corpus)
+        return self._design
+
+
+def estimate(corpus: Corpus, config: AuditConfig, fits: Fits | None = None
+             ) -> Estimate | None:
     """Score every shift for one corpus; None when it has too few episodes to split. The
-    action model ``auto`` is resolved here (``core/action_models.py``)."""
+    action model ``auto`` is resolved here (``core/action_models.py``). ``fits``: the
+    corpus's design and earlier fits, kept between the estimates of a widening search."""
     if corpus.n_episodes < config.min_episodes:
         return None
-    design = build_design(corpus)
-    return choose_model(corpus, config, lambda m: _fit(design, config, m))
+    held = fits if fits is not None and fits.corpus is corpus else Fits(corpus)
+    return choose_model(corpus, config, lambda m: _fit(held.design, config, m, held))
 
 
 def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estimate]
@@ -106,12 +124,17 @@ def choose_model(corpus: Corpus, config: AuditConfig, fit: Callable[[str], Estim
         action_model=pick, model_reason=f"auto: {pick} ({why}; {fmt('target')}, {fmt('delta')})")
 
 
-def _fit(design: ShiftDesign, config: AuditConfig, model: str) -> Estimate:
-    """Every shift scored under one action model: the ridge fit (`core/stats.py`) or a
+def _fit(design: ShiftDesign, config: AuditConfig, model: str, fits: Fits | None = None
+         ) -> Estimate:
+    """Every shift scored under one action model: the ridge fit (`core/stats.py`; with
+    ``fits``, the shifts an earlier fit of the same parameters covers are not refit) or a
     baseline estimator."""
     if config.estimator == "ridge":
-        fit = fit_design(design, shift_grid(config.max_shift),
-                         RidgeParams.from_config(config, model))
+        params = RidgeParams.from_config(config, model)
+        fit = fit_design(design, shift_grid(config.max_shift), params,
+                         known=None if fits is None else fits.ridge.get(params))
+        if fits is not None:
+            fits.ridge[params] = fit
         return estimate_of(fit, fit.n_pairs, config.seed)
     est = make_estimator(config.estimator, **config.estimator_params())
     est.fit(design, config.max_shift)
@@ -481,8 +504,9 @@ def _audit(corpus: Corpus, cfg: AuditConfig, screened: bool = False) -> AuditRep
     if _may_group_by_lag(corpus, cfg):
         return _audit_by_lag(corpus, cfg)   # (its corpus validated, without echoes)
     shortest = min((e.n_deltas for e in corpus.episodes), default=0)
+    fits = Fits(corpus)
     est, cfg, searched = search(cfg, corpus.period_s, shortest,
-                                lambda c: estimate(corpus, c))
+                                lambda c: estimate(corpus, c, fits))
     if est is not None:  # sessions are audited with the model chosen for the whole corpus
         cfg = dataclasses.replace(cfg, action_model=est.action_model)
 

@@ -1027,14 +1027,26 @@ def _cut(pct: float | None) -> float | None:
     return None if pct is None or float(pct) <= 0 else float(pct)
 
 
-def fit_design(design: ShiftDesign, shifts: IntArray, params: RidgeParams | dict[str, Any]
-               ) -> RidgeFit:
+def fit_design(design: ShiftDesign, shifts: IntArray, params: RidgeParams | dict[str, Any],
+               known: RidgeFit | None = None) -> RidgeFit:
     """The ridge fit of every shift on one design in memory: `fit_sharded` on a single
     shard whose design is already built, its motion cut numpy's percentile of its rows
-    (`ShiftDesign.motion_mask`). The evidence completes with the training rows on call."""
+    (`ShiftDesign.motion_mask`). The evidence completes with the training rows on call.
+
+    ``known``: the fit of the same design and parameters on a range inside ``shifts`` (a
+    search widening its range): each shift's fit depends on that shift alone, so only the
+    shifts outside it are fit, and joined to it (`_joined`)."""
     p = _params_of(params)
     if design.n_rows == 0:
         raise ConfigError("the design has no rows")
+    if known is not None and len(shifts) > len(known.shifts_) and np.array_equal(
+            shifts[(shifts >= known.shifts_[0]) & (shifts <= known.shifts_[-1])],
+            known.shifts_):
+        parts = [fit_design(design, part, p) if part is not None else known
+                 for part in (shifts[shifts < known.shifts_[0]], None,
+                              shifts[shifts > known.shifts_[-1]])
+                 if part is None or len(part)]
+        return _joined(parts)
     pct = _cut(p.motion_percentile)
     threshold = (None if pct is None
                  else float(np.percentile(design.motion[design.has_delta], pct)))
@@ -1054,6 +1066,34 @@ def fit_design(design: ShiftDesign, shifts: IntArray, params: RidgeParams | dict
 
     return _fit_splits(run, [design.n_episodes], _spec(p, shifts, None, None, threshold), p,
                        with_training=True)
+
+
+def _joined(parts: Sequence[RidgeFit]) -> RidgeFit:
+    """Fits of consecutive ranges of shifts (same design and parameters) as one fit: the
+    curves and per-episode evidence side by side, the scores combined anew (each curve
+    relative to its lowest value over every shift)."""
+    components = np.concatenate([f.components_ for f in parts], axis=1)
+    evidence = [f.episode_losses_ for f in parts]
+    held: EpisodeLosses | None = None
+    if all(e is not None for e in evidence):
+        els = [e for e in evidence if e is not None]
+
+        def side_by_side(items: Sequence[EpisodeLosses]) -> EpisodeLosses:
+            return EpisodeLosses(np.concatenate([e.loss for e in items], axis=2),
+                                 np.concatenate([e.rows for e in items], axis=1),
+                                 items[0].held_out, items[0].dy)
+
+        done: list[EpisodeLosses] = []
+
+        def complete() -> EpisodeLosses:
+            if not done:
+                done.append(side_by_side([e.complete() for e in els]))
+            return done[0]
+
+        held = side_by_side(els)._replace(training=complete)
+    return dataclasses.replace(
+        parts[0], shifts_=np.concatenate([f.shifts_ for f in parts]),
+        scores_=combine_curves(components), components_=components, episode_losses_=held)
 
 
 def fit_sharded(run: RunShards, n_eps: Sequence[int], shifts: IntArray,

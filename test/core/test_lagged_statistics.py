@@ -239,6 +239,28 @@ def test_ridge_scores_from_lagged_statistics_equal_the_per_shift_refit(corpus, p
     assert np.all(got[:, ~held] == 0.0)
 
 
+@pytest.mark.parametrize("params", ["audit default", "target", "lags, state, two splits"])
+def test_a_widened_fit_joined_to_the_narrower_one_equals_the_whole_fit(params):
+    """A search that widens its range fits only the shifts it adds: joined to the narrower
+    fit, the scores, curves and per-episode evidence (training rows included) are those of
+    fitting the whole range at once."""
+    design = build_design(_CORPORA["synthetic"]())
+    p = _PARAMS[params]
+    narrow = fit_design(design, shift_grid(3), p)
+    joined = fit_design(design, shift_grid(8), p, known=narrow)
+    whole = fit_design(design, shift_grid(8), p)
+    assert np.array_equal(joined.shifts_, whole.shifts_)
+    assert _rel(joined.scores_, whole.scores_) < 1e-9
+    assert _rel(joined.components_.ravel(), whole.components_.ravel()) < 1e-9
+    assert np.array_equal(joined.component_baselines_, whole.component_baselines_)
+    for a, b in ((joined.episode_losses_, whole.episode_losses_),
+                 (joined.episode_losses_.complete(), whole.episode_losses_.complete())):
+        assert np.array_equal(a.rows, b.rows) and np.array_equal(a.held_out, b.held_out)
+        some = b.loss != 0
+        assert np.array_equal(a.loss == 0, ~some) and some.any()
+        assert _rel(a.loss[some], b.loss[some]) < 1e-9
+
+
 @pytest.mark.parametrize("corpus", ["synthetic", "segment", "sub-frame column"])
 def test_default_ridge_scores_equal_the_reference_implementation(corpus):
     c = _CORPORA[corpus]()
