@@ -4,11 +4,15 @@ For a shift r the ridge fit from [shifted actions, covariates] to the state chan
 only sums over its valid training rows: the Gram matrix and sums of
 X = [a_{t+r}, .., a_{t+r-lags}, covariates z_t, target y_t]. `gram` gets them for every shift
 in one pass over a shard's rows: the covariates' and target's block is the same for every
-shift less the few rows a shift leaves without a pair (prefix to every shift), and the
-shifted actions' blocks are lagged products of the training rows' actions with themselves and
-with [z, y] (one gather of the shifted actions per shift, a zero row where unpaired). Then
-(2K+1) small solves (`_solve`), and the held-out Huber loss of each shift, per episode
-(`huber`), which is O(K N d).
+shift less the few rows a shift leaves without a pair (the episodes' end rows, summed once
+per distance from the end, `end_sums`), and the shifted actions' blocks are lagged products
+of the training rows' actions with themselves and with [z, y]: gathered shift by shift (a
+zero row where unpaired), or, where that costs less (many shifts, wide actions), for every
+shift at once (prefix sums per run of training rows for their own block, one overlap-save
+FFT pass for the block against [z, y]). Then (2K+1) small solves (`_solve`), and the
+held-out Huber loss of each shift, per episode (`huber`), which is O(K N d), scored a
+cache-sized block of rows at a time. Each shift's fit depends on that shift alone, so a
+search that widens its range fits only the shifts it adds (`fit_design`'s ``known``).
 
 Every quantity is a sum over rows, so the same fit runs on one design in memory
 (`fit_design`, what `RidgeHuberEstimator` and the audit use) or shard by shard where the
