@@ -56,9 +56,6 @@ class Shard:
     job: LoadJob
 
 
-#: the name `Shard` had (``engine/stream.py`` builds its shards with it)
-_Shard = Shard
-
 
 class _Metered:
     """The engine with what each shard sends back weighed: the pickled bytes of every
@@ -255,9 +252,6 @@ def audit_shards(engine: Any, shards: list[Shard], config: AuditConfig,
         report = dataclasses.replace(report, reasons=(*report.reasons, note))
     return report
 
-
-#: the name `audit_shards` had (``engine/stream.py`` calls it)
-_audit_shards = audit_shards
 
 
 def shard_echoes(corpus: Corpus, max_shift: int) -> tuple[Echo, ...]:

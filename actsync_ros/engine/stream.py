@@ -340,7 +340,7 @@ def audit_stream(stream: EpisodeStream, config: AuditConfig, workers: int = 1,
     end), where the disk has room; the values are the same either way. ``inputs``: the
     input as the user named it (an ``hf://`` name; default the stream's path), for the
     report."""
-    from .driver import _audit_shards, _Shard
+    from .driver import Shard, audit_shards
 
     engine = StreamEngine(workers)
     job = LoadJob(stream.input, {}, None, None)
@@ -348,9 +348,9 @@ def audit_stream(stream: EpisodeStream, config: AuditConfig, workers: int = 1,
     if where is not None:
         stream = dataclasses.replace(stream, spill_dir=where)
     try:
-        shards = [_Shard(info, stream.shard(i), job)
+        shards = [Shard(info, stream.shard(i), job)
                   for i, info in enumerate(stream_infos(stream))]
-        report = _audit_shards(engine, shards, config, [], False, 1, False)
+        report = audit_shards(engine, shards, config, [], False, 1, False)
     finally:
         engine.close()
         if where is not None:
