@@ -170,21 +170,42 @@ def _merged(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
     return out
 
 
-def _columns(mat: NDArray[np.uint8], leaf: Leaf) -> FloatArray:
-    n = 1 if leaf.n < 0 else leaf.n
+def _leaf(mat: NDArray[np.uint8], leaf: Leaf) -> NDArray[Any]:
+    """The leaf's numbers in every row of ``mat``, as a strided view of its bytes (no copy;
+    the rows' last axis is contiguous, so the bytes can be read as the leaf's type)."""
     dt = np.dtype(leaf.dtype)
-    block = np.ascontiguousarray(mat[:, leaf.offset:leaf.offset + n * dt.itemsize])
-    return block.view(dt).astype(np.float64).reshape(len(mat), n)
+    n = 1 if leaf.n < 0 else leaf.n
+    return mat[:, leaf.offset:leaf.offset + n * dt.itemsize].view(dt)
+
+
+def _gather(mat: NDArray[np.uint8], leaves: Sequence[Leaf]) -> FloatArray:
+    """The leaves' numbers side by side as float64, each copied (and converted) once."""
+    widths = [1 if leaf.n < 0 else leaf.n for leaf in leaves]
+    out = np.empty((len(mat), sum(widths)))
+    k = 0
+    for leaf, w in zip(leaves, widths):
+        out[:, k:k + w] = _leaf(mat, leaf)
+        k += w
+    return out
 
 
 def _same_as_first(block: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """Per row: its bytes equal row 0's; compared as the widest words the width divides
-    into (one comparison per row for a length field, not four and a reduction)."""
+    """Per row: its bytes equal row 0's; compared as 8-byte words (a last one overlapping
+    the one before it when the width is no multiple of 8), else as one narrower word."""
     width = block.shape[1]
-    word = next(w for w in (8, 4, 2, 1) if width % w == 0)
-    words = block.view(f"<u{word}") if word > 1 else block
-    eq: NDArray[np.bool_] = words == words[0]
-    return eq[:, 0] if eq.shape[1] == 1 else eq.all(axis=1)
+    if width < 8:
+        word = next(w for w in (4, 2, 1) if width >= w)
+        cuts = sorted({0, width - word}) if width != word else [0]
+    else:
+        word = 8
+        cuts = list(range(0, width - 7, 8))
+        if width % 8:
+            cuts.append(width - 8)
+    same = np.ones(len(block), dtype=bool)
+    for c in cuts:
+        col = block[:, c:c + word].view(f"<u{word}" if word > 1 else "u1")[:, 0]
+        same &= col == col[0]
+    return same
 
 
 class Decoded(NamedTuple):
@@ -250,13 +271,13 @@ class BatchDecoder:
             paths = expand_paths(paths, lay.counts.get(head, 0))
             if not paths:
                 return np.empty((len(mat), 0))
-        parts = []
+        leaves = []
         for p in paths:
             leaf = lay.leaves.get(p)
             if leaf is None:         # e.g. points[0] of a trajectory without points
                 return np.empty((len(mat), 0))
-            parts.append(_columns(mat, leaf))
-        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+            leaves.append(leaf)
+        return _gather(mat, leaves)
 
     def _groups(self, batch: RawBatch) -> tuple[list[_Group], list[int]]:
         """The batch's messages grouped by layout (each group checked to repeat its first
@@ -308,8 +329,8 @@ class BatchDecoder:
             if self.stamped:
                 sec = lay.leaves["header.stamp.sec"]
                 nsec = lay.leaves["header.stamp.nanosec"]
-                stamp = _columns(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
-                    + _columns(m, nsec)[:, 0].astype(np.int64)
+                stamp = _leaf(m, sec)[:, 0].astype(np.int64) * 1_000_000_000 \
+                    + _leaf(m, nsec)[:, 0].astype(np.int64)
             groups.append(_Group(idx if m is mat else idx[same], m, lay, group_names, stamp))
         if memo is not None:
             memo.update(batch=batch, groups=groups, slow=slow)

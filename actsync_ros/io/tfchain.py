@@ -136,12 +136,15 @@ class TfEdges:
         s = self._series[e]
         t, x = np.concatenate(s.t), np.concatenate(s.x)
         ok = np.isfinite(t) & np.isfinite(x).all(axis=1)
-        t, x = t[ok], x[ok]
+        if not ok.all():
+            t, x = t[ok], x[ok]
         step = np.diff(t)
         if (step < 0).any():   # arrival order is almost always time order
             order = np.argsort(t, kind="stable")
             t, x = t[order], x[order]
             step = np.diff(t)
+        if (step > 0).all():   # no repeated stamp: nothing to drop
+            return t, x
         keep = np.ones(len(t), dtype=bool)
         keep[1:] = step > 0
         return t[keep], x[keep]
@@ -290,12 +293,18 @@ def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
 
 
 def _at(te: FloatArray, xe: FloatArray, t: FloatArray) -> Pose:
-    """Linear in translation, normalised linear (sign-aligned) in rotation."""
-    out = [np.interp(t, te, xe[:, j]) for j in range(3)]
+    """Linear in translation, normalised linear (sign-aligned) in rotation. Where every time
+    is one of the edge's samples (the edge the times come from, or one sent with it), the
+    samples themselves: what interpolation gives at a sample, without a search per column."""
     q = xe[:, 3:7].copy()
     flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0   # keep neighbours in one hemisphere
     sign = np.concatenate([[1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)])
     q *= sign[:, None]
+    at = np.minimum(np.searchsorted(te, t), len(te) - 1)
+    if np.array_equal(te[at], t):
+        rows = np.concatenate([xe[at, :3], q[at]], axis=1)
+        return [rows[:, j] for j in range(3)] + _unit([rows[:, j] for j in range(3, 7)])
+    out = [np.interp(t, te, xe[:, j]) for j in range(3)]
     return out + _unit([np.interp(t, te, q[:, j]) for j in range(4)])
 
 
