@@ -168,8 +168,8 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
 
 
 #: bytes of messages per sqlite3 block (each block's row count is sized from the last one's
-#: mean message size, down to one row: a bag of large messages, such as images, never makes
-#: SQLite build one value near its 1 GB limit)
+#: mean message size, down to one row, or the rows of one log time: a bag of large messages,
+#: such as images, never makes SQLite build one value near its 1 GB limit)
 SQLITE_BLOCK_BYTES = 16 << 20
 #: rows in the first block, before any message size is known
 SQLITE_FIRST_ROWS = 64
@@ -177,21 +177,26 @@ SQLITE_FIRST_ROWS = 64
 
 def _sqlite_block_query(ids: Sequence[int]) -> str:
     """One block of the wanted topics' rows in rosbags' order (log time, then row id, as the
-    timestamp index yields them) after row (t, id), as four values per topic: its messages'
-    bytes back to back, and their log times, row ids and lengths as decimal lists."""
-    cols = [f"CAST(group_concat(data, '') FILTER (WHERE topic_id = {int(i)}) AS BLOB), "
-            + ", ".join(f"group_concat({c}) FILTER (WHERE topic_id = {int(i)})"
-                        for c in ("timestamp", "id", "length(data)")) for i in ids]
-    return (f"SELECT count(*), {', '.join(cols)} FROM (SELECT timestamp, id, topic_id, data "
-            f"FROM messages WHERE topic_id IN ({','.join(str(int(i)) for i in ids)}) "
-            f"AND timestamp >= ? AND (timestamp > ? OR id > ?) ORDER BY timestamp, id LIMIT ?)")
+    timestamp index yields them) from log time ``?`` on: the count, each topic's messages'
+    bytes back to back, and every row's log time and ``length * M + topic id`` (M: one more
+    than the highest id) as decimal lists."""
+    m = max(int(i) for i in ids) + 1
+    blobs = ", ".join(f"CAST(group_concat(data, '') FILTER (WHERE topic_id = {int(i)}) "
+                      f"AS BLOB)" for i in ids)
+    return (f"SELECT count(*), {blobs}, group_concat(timestamp), "
+            f"group_concat(length(data) * {m} + topic_id) FROM (SELECT timestamp, id, "
+            f"topic_id, data FROM messages WHERE topic_id IN "
+            f"({','.join(str(int(i)) for i in ids)}) AND timestamp >= ? "
+            f"ORDER BY timestamp, id LIMIT ?)")
 
 
 def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[RawBatch]:
     """Batches of the wanted topics (name -> type) from the .db3 files of a ROS 2 bag, in
     file order; a topic whose table row names another type holds none of them (as rosbags).
     SQLite reads each block of rows into one blob of message bytes per topic and one table of
-    their times and lengths; numpy cuts them into batches, with no Python work per row."""
+    their times, lengths and topics; numpy cuts them into batches, with no Python work per
+    row. A block that fills its row limit ends before its last log time, where the next one
+    starts (so no row id is needed to continue in rosbags' order)."""
     import apsw  # what rosbags reads sqlite3 bags with
 
     for f in files:
@@ -207,44 +212,60 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
             if not enc or enc[0][0] != "UTF-8":   # blobs read as text would be converted
                 raise NotFast("sqlite3 database not in UTF-8")
             query = _sqlite_block_query(list(ids))
-            last, rows = (-(2 ** 63), -(2 ** 63)), SQLITE_FIRST_ROWS
+            m = max(ids) + 1
+            start, rows = -(2 ** 63), SQLITE_FIRST_ROWS
             while True:
-                n, *cols = next(con.execute(query, (last[0], last[0], last[1], rows)))
+                n, *blobs, times, tagged = next(con.execute(query, (start, rows)))
                 if not n:
                     break
-                nbytes = 0
-                for k, topic in enumerate(ids.values()):
-                    blob, *lists = cols[4 * k:4 * k + 4]
-                    if lists[0] is None:
+                log_ns, tag = _sqlite_lists(n, times, tagged)
+                full = n == rows
+                keep = n
+                if full:   # the rows of the last log time are read again by the next block
+                    keep = int(np.searchsorted(log_ns, log_ns[-1]))
+                    if keep == 0:   # one log time fills the block: a larger one
+                        rows *= 2
                         continue
-                    batch, end = _sqlite_batch(topic, blob or b"", lists)
-                    last = max(last, end)
+                nbytes = 0
+                of, sizes = np.divmod(tag, m)[::-1]
+                for blob, (tid, topic) in zip(blobs, ids.items()):
+                    mine = np.flatnonzero(of == tid)
+                    if int(sizes[mine].sum()) != len(blob or b""):   # data stored as text
+                        raise NotFast("sqlite3 message data not stored as blobs")
+                    mine = mine[:int(np.searchsorted(mine, keep))]
+                    if len(mine) == 0:
+                        continue
+                    batch, _ = _sqlite_batch(topic, blob, (log_ns[mine], sizes[mine]))
                     nbytes += len(batch.buf)
                     yield batch
-                if n < rows:
+                if not full:
                     break
-                rows = int(np.clip(SQLITE_BLOCK_BYTES * n // max(nbytes, 1), 1, BATCH))
+                start = int(log_ns[-1])
+                rows = int(np.clip(SQLITE_BLOCK_BYTES * keep // max(nbytes, 1), 1, BATCH))
         finally:
             con.close()
 
 
-def _sqlite_batch(topic: str, blob: bytes, lists: Sequence[str]
-                  ) -> tuple[RawBatch, tuple[int, int]]:
-    """One topic's part of a block, checked to be in (log time, row id) order, and its last
-    row's (log time, id)."""
-    log_ns, rid, sizes = (np.fromstring(v, dtype=np.int64, sep=",") for v in lists)
-    n = lists[1].count(",") + 1   # row ids are never NULL
-    if not len(log_ns) == len(rid) == len(sizes) == n:
-        raise ReaderError("a sqlite3 bag has messages without a time, id or data")
-    if int(sizes.sum()) != len(blob):   # message data stored as text, not blobs
-        raise NotFast("sqlite3 message data not stored as blobs")
-    dt = np.diff(log_ns)
-    if (dt < 0).any() or (np.diff(rid)[dt == 0] <= 0).any():
+def _sqlite_lists(n: int, times: str | None, tagged: str | None
+                  ) -> tuple[IntArray, IntArray]:
+    """A block's log times and tags, checked: one each per row, in time order."""
+    log_ns, tag = (np.fromstring(v or "", dtype=np.int64, sep=",") for v in (times, tagged))
+    if not len(log_ns) == len(tag) == n:
+        raise ReaderError("a sqlite3 bag has messages without a time or data")
+    if (np.diff(log_ns) < 0).any():
         raise NotFast("sqlite3 rows not in time order")
-    starts = np.zeros(n, dtype=np.int64)
+    return log_ns, tag
+
+
+def _sqlite_batch(topic: str, blob: bytes, lists: tuple[IntArray, IntArray]
+                  ) -> tuple[RawBatch, int]:
+    """One topic's part of a block (its log times and message lengths): the first messages
+    of its blob, and the log time of its last one."""
+    log_ns, sizes = lists
+    starts = np.zeros(len(sizes), dtype=np.int64)
     np.cumsum(sizes[:-1], out=starts[1:])
-    batch = RawBatch(topic, log_ns, np.frombuffer(blob, dtype=np.uint8), starts, sizes)
-    return batch, (int(log_ns[-1]), int(rid[-1]))
+    buf = np.frombuffer(blob, dtype=np.uint8)[:int(sizes.sum())]
+    return RawBatch(topic, log_ns, buf, starts, sizes), int(log_ns[-1])
 
 
 def generic_batches(messages: Iterator[tuple[str, int, bytes]]) -> Iterator[RawBatch]:

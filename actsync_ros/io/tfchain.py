@@ -258,6 +258,15 @@ class TfStream:
 
 #: a pose per sample, as seven columns: translation xyz, rotation quaternion xyzw
 Pose = list[FloatArray]
+#: samples composed at a time (the products along the chain stay in the cache)
+COMPOSE_BLOCK = 1 << 15
+
+
+class _Moving(NamedTuple):
+    """A moving edge's samples with every rotation in its predecessor's hemisphere."""
+
+    t: FloatArray
+    x: FloatArray       # translation xyz, rotation xyzw (sign-aligned)
 
 
 def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
@@ -265,7 +274,7 @@ def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
     """The pose of the chain's tip in its base at the samples of its moving edge with the most
     samples (or of ``base``, when it is one of them); the other moving edges are interpolated
     there (times outside them are dropped), static edges (or edges sent once) taken as
-    constant."""
+    constant. Composed block by block (each sample on its own: the same numbers at once)."""
     static = edges.static
     data = {e: edges.series(e) for e, _ in chain.steps}
     moving = [e for e, _ in chain.steps if e not in static and len(data[e][0]) > 1]
@@ -278,34 +287,47 @@ def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
     for e in moving:
         te = data[e][0]
         t = t[(t >= te[0]) & (t <= te[-1])]
-    pose: Pose | None = None     # the base's own pose: none to multiply by
-    for e, inv in chain.steps:
-        te, xe = data[e]
-        if len(te) == 0:
+    for e, _ in chain.steps:
+        if len(data[e][0]) == 0:
             raise ReaderError(f"{where}: the transform {e.parent}->{e.child} has no finite "
                               f"sample")
-        x = _at(te, xe, t) if e in moving else [np.full(len(t), v) for v in xe[-1]]
-        if inv:
-            x = _inverse(x)
-        pose = x if pose is None else _mul(pose, x)
-    assert pose is not None
-    return t, np.stack(pose, axis=1)
+    steps = [(_aligned(*data[e]) if e in moving else [np.float64(v) for v in data[e][1][-1]],
+              inv) for e, inv in chain.steps]
+    out = np.empty((len(t), 7))
+    for a in range(0, len(t), COMPOSE_BLOCK):
+        tb = t[a:a + COMPOSE_BLOCK]
+        pose: Pose | None = None     # the base's own pose: none to multiply by
+        for step, inv in steps:
+            x = _at(step, tb) if isinstance(step, _Moving) else step
+            if inv:
+                x = _inverse(x)
+            pose = x if pose is None else _mul(pose, x)
+        assert pose is not None
+        out[a:a + len(tb)] = np.stack(np.broadcast_arrays(*pose), axis=1)
+    return t, out
 
 
-def _at(te: FloatArray, xe: FloatArray, t: FloatArray) -> Pose:
+def _aligned(te: FloatArray, xe: FloatArray) -> _Moving:
+    q = xe[:, 3:7]
+    flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0   # keep neighbours in one hemisphere
+    if not flip.any():
+        return _Moving(te, xe)
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)])
+    x = xe.copy()
+    x[:, 3:7] *= sign[:, None]
+    return _Moving(te, x)
+
+
+def _at(m: _Moving, t: FloatArray) -> Pose:
     """Linear in translation, normalised linear (sign-aligned) in rotation. Where every time
     is one of the edge's samples (the edge the times come from, or one sent with it), the
     samples themselves: what interpolation gives at a sample, without a search per column."""
-    q = xe[:, 3:7].copy()
-    flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0   # keep neighbours in one hemisphere
-    sign = np.concatenate([[1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)])
-    q *= sign[:, None]
-    at = np.minimum(np.searchsorted(te, t), len(te) - 1)
-    if np.array_equal(te[at], t):
-        rows = np.concatenate([xe[at, :3], q[at]], axis=1)
-        return [rows[:, j] for j in range(3)] + _unit([rows[:, j] for j in range(3, 7)])
-    out = [np.interp(t, te, xe[:, j]) for j in range(3)]
-    return out + _unit([np.interp(t, te, q[:, j]) for j in range(4)])
+    at = np.minimum(np.searchsorted(m.t, t), len(m.t) - 1)
+    if np.array_equal(m.t[at], t):
+        rows = m.x[at].T
+        return list(rows[:3]) + _unit(list(rows[3:]))
+    out = [np.interp(t, m.t, m.x[:, j]) for j in range(3)]
+    return out + _unit([np.interp(t, m.t, m.x[:, j]) for j in range(3, 7)])
 
 
 def _unit(q: Pose) -> Pose:

@@ -15,6 +15,7 @@ from ..bag_sources import NotFast, generic_batches, mcap_batches, ros1_batches, 
 from ..bags_mcap import MCAP_MAGIC, check_mcap
 from ..errors import ReaderError
 from ..rawdecode import RawBatch
+from .sqlite_meta import SqliteBagMeta, sqlite_bag_meta
 
 __all__ = ["Backend", "BACKENDS", "OpenBag", "open_bag", "bag_topics", "read_errors"]
 
@@ -129,30 +130,60 @@ class OpenBag:
         if not self.backend.ros1:
             for p in _mcap_files(paths):
                 check_mcap(p)
+        self._default_typestore = get_typestore(store)
         try:
-            self._reader = AnyReader(paths, default_typestore=get_typestore(store))
+            self._reader = AnyReader(paths, default_typestore=self._default_typestore)
         except read_errors() as err:
             raise ReaderError(f"{self.path}: cannot open {self.backend.what} ({_why(err)}); "
                               f"is it truncated or corrupt?") from err
         self._open = False
+        self._reader_open = False
+        # a sqlite3 bag directory: opened from its metadata (``sqlite_meta``) on first use,
+        # rosbags' reader only where a path needs it
+        self._deferred = self.format == "rosbag2" and (paths[0] / "metadata.yaml").is_file()
+        self._bag_dir = paths[0]
+        self._meta: SqliteBagMeta | None = None
         self.decoded_one_by_one = 0   # messages the batch decoder left to rosbags
 
     def __enter__(self) -> OpenBag:
-        try:
-            self._reader.open()
-        except read_errors() as err:
-            raise ReaderError(f"{self.path}: cannot open {self.backend.what} ({_why(err)}); "
-                              f"is it truncated or still being recorded?") from err
+        if not self._deferred:
+            self._open_reader()
         self._open = True
         return self
+
+    def _open_reader(self) -> Any:
+        """rosbags' reader, opened."""
+        if not self._reader_open:
+            try:
+                self._reader.open()
+            except read_errors() as err:
+                raise ReaderError(f"{self.path}: cannot open {self.backend.what} "
+                                  f"({_why(err)}); is it truncated or still being "
+                                  f"recorded?") from err
+            self._reader_open = True
+        return self._reader
+
+    def _opened(self) -> SqliteBagMeta | Any:
+        """What the bag's connections, start time and type store come from: the sqlite3
+        metadata where it reads as rosbags reads it, else rosbags' open reader."""
+        self._check()
+        if self._deferred:
+            self._deferred = False
+            meta = _bag_metadata(self._bag_dir / "metadata.yaml")
+            if meta is not None:
+                self._meta = sqlite_bag_meta(self._bag_dir, meta, self._default_typestore,
+                                             read_errors())
+        return self._meta if self._meta is not None else self._open_reader()
 
     def __exit__(self, *exc: object) -> None:
         if self._open:
             self._open = False
-            try:
-                self._reader.close()
-            except read_errors():  # pragma: no cover - closing a broken file
-                pass
+            if self._reader_open:
+                self._reader_open = False
+                try:
+                    self._reader.close()
+                except read_errors():  # pragma: no cover - closing a broken file
+                    pass
 
     def _check(self) -> None:
         if not self._open:
@@ -160,14 +191,13 @@ class OpenBag:
 
     @property
     def start_ns(self) -> int:
-        self._check()
-        return int(self._reader.start_time)
+        src = self._opened()
+        return int(src.start_ns if isinstance(src, SqliteBagMeta) else src.start_time)
 
     def topics(self) -> dict[str, tuple[str, int]]:
         """Topic -> (message type, message count)."""
-        self._check()
         out: dict[str, tuple[str, int]] = {}
-        for c in self._reader.connections:
+        for c in self._opened().connections:
             typ, n = out.get(c.topic, (c.msgtype, 0))
             out[c.topic] = (typ, n + int(c.msgcount))
         return out
@@ -175,28 +205,31 @@ class OpenBag:
     def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
         """(topic, log time ns, deserialized message) for the given topics, in log time order."""
         self._check()
-        conns = [c for c in self._reader.connections if c.topic in set(topics)]
-        deser = self._reader.deserialize
+        reader = self._open_reader()
+        conns = [c for c in reader.connections if c.topic in set(topics)]
+        deser = reader.deserialize
         try:
-            for c, log_ns, raw in self._reader.messages(connections=conns):
+            for c, log_ns, raw in reader.messages(connections=conns):
                 yield c.topic, log_ns, deser(raw, c.msgtype)
         except read_errors() as err:
             raise ReaderError(f"{self.path}: cannot read {self.backend.what} ({_why(err)}); "
                               f"is it truncated or corrupt?") from err
 
     def raw_messages(self, topics: Sequence[str]) -> Iterator[tuple[Any, int, bytes]]:
-        """Undecoded messages (for benchmarks of the bare read rate)."""
+        """Undecoded messages (for benchmarks of the bare read rate): rosbags' reader."""
         self._check()
-        conns = [c for c in self._reader.connections if c.topic in set(topics)]
-        yield from self._reader.messages(connections=conns)
+        reader = self._open_reader()
+        conns = [c for c in reader.connections if c.topic in set(topics)]
+        yield from reader.messages(connections=conns)
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
-        return self._reader.deserialize(raw, msgtype)
+        self._check()
+        return self._open_reader().deserialize(raw, msgtype)
 
     @property
     def typestore(self) -> Any:
         """The type store holding the bag's own message definitions."""
-        return self._reader.typestore
+        return self._opened().typestore
 
     def batches(self, topics: Sequence[str], fast: bool = True) -> Iterator[RawBatch]:
         """The topics' serialized messages in batches (see ``bag_sources``): read straight
@@ -208,18 +241,23 @@ class OpenBag:
             if source is not None:
                 yield from _in_order(source)
                 return
-        conns = [c for c in self._reader.connections if c.topic in set(topics)]
+        reader = self._open_reader()
+        conns = [c for c in reader.connections if c.topic in set(topics)]
         yield from generic_batches((c.topic, ns, raw) for c, ns, raw
-                                   in self._reader.messages(connections=conns))
+                                   in reader.messages(connections=conns))
 
     def _fast_source(self, topics: Sequence[str]) -> Iterator[RawBatch] | None:
         if self.format == "ros1bag":
-            readers = getattr(self._reader, "readers", [])
+            readers = getattr(self._open_reader(), "readers", [])
             return ros1_batches(readers[0], topics) if len(readers) == 1 else None
         if self.format == "mcap":
             return mcap_batches(self.path, topics)
         if self.format != "rosbag2":
             return None
+        if isinstance(self._opened(), SqliteBagMeta):
+            assert self._meta is not None
+            types = {t: typ for t, (typ, _) in self.topics().items() if t in set(topics)}
+            return sqlite_batches(self._meta.files, types)
         paths = _reader_paths(self.path, self.format)
         meta = paths[0] / "metadata.yaml"
         if not meta.is_file():
