@@ -89,12 +89,18 @@ def named_corpus(corpus: Corpus, state_key: str, command_names: Sequence[str] | 
     a_idx = list(m.action_idx + extra)
     s_idx = list(m.state_idx)
 
-    def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
-        return {k: (np.ascontiguousarray(np.asarray(v)[..., s_idx]) if k == state_key else v)
-                for k, v in arrays.items()}
+    def taken(v: FloatArray, idx: list[int]) -> FloatArray:
+        """The columns ``idx`` of ``v``; ``v`` itself where they are all of them, in order
+        (the joints already match: nothing to copy)."""
+        v = np.asarray(v)
+        if idx == list(range(v.shape[-1])) and v.flags.c_contiguous:
+            return v
+        return np.ascontiguousarray(v[..., idx])
 
-    eps = [replace(e, actions=np.ascontiguousarray(np.asarray(e.actions)[:, a_idx]),
-                   states=cols(e.states),
+    def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        return {k: (taken(v, s_idx) if k == state_key else v) for k, v in arrays.items()}
+
+    eps = [replace(e, actions=taken(e.actions, a_idx), states=cols(e.states),
                    substates=None if e.substates is None else cols(e.substates))
            for e in corpus.episodes]
     if joints:

@@ -182,7 +182,8 @@ def _sqlite_block_query(ids: Sequence[int]) -> str:
     than the highest id) as decimal lists."""
     m = max(int(i) for i in ids) + 1
     blobs = ", ".join(f"CAST(group_concat(data, '') FILTER (WHERE topic_id = {int(i)}) "
-                      f"AS BLOB)" for i in ids)
+                      f"AS BLOB)" for i in ids) if len(ids) > 1 else \
+        "CAST(group_concat(data, '') AS BLOB)"   # one topic: every row is its own
     return (f"SELECT count(*), {blobs}, group_concat(timestamp), "
             f"group_concat(length(data) * {m} + topic_id) FROM (SELECT timestamp, id, "
             f"topic_id, data FROM messages WHERE topic_id IN "

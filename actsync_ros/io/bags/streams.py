@@ -161,13 +161,16 @@ class _Sink:
             b.width = int(width[first[0]])
         ok = width == b.width
         b.malformed += int(n - ok.sum())
+        ns = batch.log_ns
+        if self.header:
+            ns = np.where(dec.stamp_ns != 0, dec.stamp_ns, batch.log_ns)
+        if len(groups) == 1 and ok.all() and np.array_equal(groups[0][0], np.arange(n)):
+            b.extend((ns - origin) * 1e-9, groups[0][1])   # one layout: its rows as they are
+            return dec.fallback
         x = np.empty((n, b.width))
         for rows, vals in groups:
             if vals.shape[1] == b.width:
                 x[rows] = vals
-        ns = batch.log_ns
-        if self.header:
-            ns = np.where(dec.stamp_ns != 0, dec.stamp_ns, batch.log_ns)
         b.extend((ns[ok] - origin) * 1e-9, x[ok])
         return dec.fallback
 
