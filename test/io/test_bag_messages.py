@@ -283,9 +283,13 @@ def test_a_newer_trajectory_replaces_the_rest_of_the_older_one(tmp_path):
     assert audit(corpus, action_model="target").shift == 2
 
 
+@pytest.mark.parametrize("container", ["mcap", "sqlite3"])
 @pytest.mark.parametrize("make", [odom_bag, tf_bag, controller_bag, trajectory_bag])
-def test_batch_decoder_matches_rosbags_one_by_one(tmp_path, make):
-    bag = make(tmp_path / "b", "mcap", 2)
+def test_batch_decoder_matches_rosbags_one_by_one(tmp_path, make, container):
+    """Each robot kind's bag read by the batch path (straight from the MCAP chunks, or the
+    sqlite3 blocks with the bag opened from its metadata) and by rosbags message by message:
+    the same episodes, bit for bit, and the same bag record but for how it was decoded."""
+    bag = make(tmp_path / "b", container, 2)
     flags = {"state_topic": "/tf:base->tool", "action_topic": "/arm/cmd"} \
         if make is tf_bag else {}
     fast, ref = read_bag(bag, **flags), read_bag(bag, decode="rosbags", **flags)
@@ -296,3 +300,11 @@ def test_batch_decoder_matches_rosbags_one_by_one(tmp_path, make):
         assert np.array_equal(a.actions, b.actions)
         for k in fast.state_keys:
             assert np.array_equal(a.states[k], b.states[k])
+        assert (a.substates is None) == (b.substates is None)
+        for k in a.substates or {}:
+            assert np.array_equal(a.substates[k], b.substates[k])
+    rec, ref_rec = (dict(c.meta["bags"][0]) for c in (fast, ref))
+    rec.pop("decoding"), ref_rec.pop("decoding")
+    assert rec == ref_rec
+    assert {k: v for k, v in fast.meta.items() if k != "bags"} == \
+        {k: v for k, v in ref.meta.items() if k != "bags"}

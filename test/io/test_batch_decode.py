@@ -184,3 +184,62 @@ def test_sqlite_blocks_are_bounded_by_bytes_down_to_one_message(tmp_path, monkey
             assert np.array_equal(a.states[k], b.states[k])
             assert np.array_equal(a.states[k], c.states[k])
     assert single.meta["bags"][0]["streams"] == whole.meta["bags"][0]["streams"]
+
+
+def _per_topic(items) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, ns, data in items:
+        out.setdefault(topic, []).append((int(ns), bytes(data)))
+    return out
+
+
+@pytest.mark.parametrize("rows,block_bytes", [(1, 1), (8, 600), (64, 16 << 20)])
+def test_sqlite_blocks_keep_rosbags_order_where_many_rows_share_a_log_time(
+        tmp_path, monkeypatch, rows, block_bytes):
+    """Runs of 40 messages logged at the same nanosecond (two topics interleaved), read in
+    blocks smaller than a run, of a few rows, and of the default size: every topic's
+    messages, their log times and bytes, in rosbags' order."""
+    from actsync_ros.io import bag_sources
+
+    path = tmp_path / "b"
+    rng = np.random.default_rng(5)
+    with BagWriter(path, "sqlite3") as w:
+        for t in ("/pose", "/twist"):
+            w.add_topic(t, TOPICS[t])
+        for i in range(300):
+            ns = 10 ** 9 + (i // 40) * 10 ** 7
+            topic = "/pose" if rng.random() < 0.6 else "/twist"
+            w.write(topic, ns, _varied(w, topic, TOPICS[topic], i, rng))
+    monkeypatch.setattr(bag_sources, "SQLITE_FIRST_ROWS", rows)
+    monkeypatch.setattr(bag_sources, "SQLITE_BLOCK_BYTES", block_bytes)
+    with open_bag(path) as bag:
+        fast = _per_topic((b.topic, b.log_ns[i], b.buf[b.starts[i]:b.starts[i] + b.sizes[i]])
+                          for b in bag.batches(["/pose", "/twist"]) for i in range(len(b.log_ns)))
+        ref = _per_topic((c.topic, ns, raw) for c, ns, raw in bag.raw_messages(["/pose",
+                                                                                "/twist"]))
+    assert fast == ref
+    assert sum(map(len, fast.values())) == 300
+
+
+def test_sqlite_bag_opened_from_its_metadata_as_rosbags_opens_it(tmp_path):
+    """Topics, message counts, start time and type store of a sqlite3 bag as open_bag gives
+    them (from metadata.yaml and the stored definitions) equal those of rosbags' reader."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    path = tmp_path / "b"
+    rng = np.random.default_rng(6)
+    with BagWriter(path, "sqlite3") as w:
+        for t, typ in TOPICS.items():
+            w.add_topic(t, typ)
+        for i in range(30):
+            for t, typ in list(TOPICS.items())[:5]:
+                w.write(t, 10 ** 9 + i * 10 ** 6, _varied(w, t, typ, i, rng))
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        topics: dict[str, tuple[str, int]] = {}
+        for c in r.connections:
+            topics[c.topic] = (c.msgtype, topics.get(c.topic, ("", 0))[1] + c.msgcount)
+        want = (topics, r.start_time, r.typestore.fielddefs)
+    with open_bag(path) as bag:
+        assert (bag.topics(), bag.start_ns, bag.typestore.fielddefs) == want
+    assert want[0]["/traj"] == (TOPICS["/traj"], 0) and want[0]["/pose"][1] == 30
