@@ -197,7 +197,59 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
     SQLite reads each block of rows into one blob of message bytes per topic and one table of
     their times, lengths and topics; numpy cuts them into batches, with no Python work per
     row. A block that fills its row limit ends before its last log time, where the next one
-    starts (so no row id is needed to continue in rosbags' order)."""
+    starts (so no row id is needed to continue in rosbags' order). The blocks are read by a
+    thread a block ahead of the caller: SQLite runs without the GIL while the caller decodes
+    the batches before."""
+    yield from _ahead(_sqlite_blocks(files, topics))
+
+
+def _ahead(blocks: Iterator[list[RawBatch]]) -> Iterator[RawBatch]:
+    """The batches of each block, the blocks produced by a thread that runs one block ahead;
+    what it raises is raised here, and it stops when the caller does."""
+    import queue
+    import threading
+
+    q: queue.Queue[tuple[list[RawBatch] | None, BaseException | None]] = queue.Queue(1)
+    stop = threading.Event()
+
+    def put(item: tuple[list[RawBatch] | None, BaseException | None]) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def run() -> None:
+        try:
+            for block in blocks:
+                if not put((block, None)):
+                    return
+            put((None, None))
+        except BaseException as err:  # noqa: BLE001 - handed to the caller, raised there
+            put((None, err))
+        finally:
+            blocks.close()   # type: ignore[attr-defined]
+
+    worker = threading.Thread(target=run, name="sqlite-blocks", daemon=True)
+    worker.start()
+    try:
+        while True:
+            block, err = q.get()
+            if err is not None:
+                raise err
+            if block is None:
+                return
+            yield from block
+    finally:
+        stop.set()
+        worker.join()
+
+
+def _sqlite_blocks(files: Sequence[Path], topics: dict[str, str]
+                   ) -> Iterator[list[RawBatch]]:
+    """Each block's batches (see :func:`sqlite_batches`)."""
     import apsw  # what rosbags reads sqlite3 bags with
 
     for f in files:
@@ -229,6 +281,7 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
                         continue
                 nbytes = 0
                 of, sizes = np.divmod(tag, m)[::-1]
+                block = []
                 for blob, (tid, topic) in zip(blobs, ids.items()):
                     mine = np.flatnonzero(of == tid)
                     if int(sizes[mine].sum()) != len(blob or b""):   # data stored as text
@@ -238,7 +291,8 @@ def sqlite_batches(files: Sequence[Path], topics: dict[str, str]) -> Iterator[Ra
                         continue
                     batch, _ = _sqlite_batch(topic, blob, (log_ns[mine], sizes[mine]))
                     nbytes += len(batch.buf)
-                    yield batch
+                    block.append(batch)
+                yield block
                 if not full:
                     break
                 start = int(log_ns[-1])

@@ -189,21 +189,29 @@ def _gather(mat: NDArray[np.uint8], leaves: Sequence[Leaf]) -> FloatArray:
     return out
 
 
-def _same_as_first(block: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """Per row: its bytes equal row 0's; compared as 8-byte words (a last one overlapping
-    the one before it when the width is no multiple of 8), else as one narrower word."""
-    width = block.shape[1]
-    if width < 8:
-        word = next(w for w in (4, 2, 1) if width >= w)
-        cuts = sorted({0, width - word}) if width != word else [0]
-    else:
-        word = 8
-        cuts = list(range(0, width - 7, 8))
-        if width % 8:
-            cuts.append(width - 8)
-    same = np.ones(len(block), dtype=bool)
-    for c in cuts:
-        col = block[:, c:c + word].view(f"<u{word}" if word > 1 else "u1")[:, 0]
+def _words(spans: list[tuple[int, int]]) -> list[tuple[int, str]]:
+    """Words covering the byte ranges: 8 bytes each (the last of a range overlapping the one
+    before it when its width is no multiple of 8), or one narrower word for a short range;
+    as (offset, dtype)."""
+    out: list[tuple[int, str]] = []
+    for a, b in _merged(spans):
+        width = b - a
+        if width < 8:
+            word = next(w for w in (4, 2, 1) if width >= w)
+            cuts = sorted({0, width - word})
+        else:
+            word = 8
+            cuts = list(range(0, width - 7, 8)) + ([width - 8] if width % 8 else [])
+        out.extend((a + c, f"<u{word}" if word > 1 else "u1") for c in cuts)
+    return out
+
+
+def _same_as_first(mat: NDArray[np.uint8], spans: list[tuple[int, int]]
+                   ) -> NDArray[np.bool_]:
+    """Per row: its bytes in ``spans`` equal row 0's, compared as words."""
+    same = np.ones(len(mat), dtype=bool)
+    for o, dt in _words(spans):
+        col = mat[:, o:o + np.dtype(dt).itemsize].view(dt)[:, 0]
         same &= col == col[0]
     return same
 
@@ -317,9 +325,7 @@ class BatchDecoder:
                 spans.extend(name_spans)
             if not self.ros1:
                 spans.append((0, 2))
-            same = np.ones(len(idx), dtype=bool)
-            for a, b in _merged(spans):   # a few contiguous slabs, no gathered columns
-                same &= _same_as_first(mat[:, a:b])
+            same = _same_as_first(mat, spans)
             if same.all():
                 m = mat
             else:
