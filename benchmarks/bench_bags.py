@@ -302,7 +302,7 @@ def measure(kind: str, bag: Path, setup: str = "") -> dict:
 
     topics, flags = SETUPS[setup] if setup else ({STATE: JOINTS, CMD: TWIST},
                                                  {"state_topic": STATE, "action_topic": CMD})
-    t = time.perf_counter()
+    t, cpu0 = time.perf_counter(), _cpu()
     n = 0
     res: dict = {}
     if kind == "raw":
@@ -316,7 +316,7 @@ def measure(kind: str, bag: Path, setup: str = "") -> dict:
                 n += 1
     else:   # load: read_bag, then the audit (inside ``seconds`` for ``load`` only)
         corpus = read_bag(bag, **flags)
-        t_read = time.perf_counter() - t
+        t_read, cpu_read = time.perf_counter() - t, _cpu() - cpu0
         rep = audit(corpus)
         t_audit = time.perf_counter() - t - t_read
         rec = corpus.meta["bags"][0]
@@ -325,9 +325,16 @@ def measure(kind: str, bag: Path, setup: str = "") -> dict:
                "shift": rep.shift, "decision": rep.decision, "n_episodes": rep.n_episodes,
                "decoded_one_by_one": rec["decoding"]["decoded_one_by_one"]}
     dt = t_read if kind == "read" else time.perf_counter() - t
+    cpu = cpu_read if kind == "read" else _cpu() - cpu0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return {"seconds": round(dt, 3), "messages": n, "msgs_per_s": round(n / dt),
-            "peak_rss_mb": round(rss), **res}
+    return {"seconds": round(dt, 3), "cpu_s": round(cpu, 3), "messages": n,
+            "msgs_per_s": round(n / dt), "peak_rss_mb": round(rss), **res}
+
+
+def _cpu() -> float:
+    """This process's CPU seconds (user + system, every thread)."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def _child(kind: str, bag: Path, setup: str = "") -> dict:
@@ -366,6 +373,8 @@ def run_messages(args: argparse.Namespace) -> int:
                 for v in r.values():
                     v["mb_per_s"] = round(mb / v["seconds"], 1)
                 r["load_vs_raw"] = round(r["raw"]["seconds"] / r["load"]["seconds"], 2)
+                r["load_vs_raw_cpu"] = round(r["raw"]["cpu_s"] / r["load"]["cpu_s"], 2)
+                r["load_average_1min"] = round(os.getloadavg()[0], 2)
                 results[setup][c] = {"bytes": info["bytes"][c], **r}
                 print(setup, c, json.dumps(results[setup][c]), file=sys.stderr)
                 shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
@@ -418,6 +427,8 @@ def main() -> int:
             for v in r.values():
                 v["mb_per_s"] = round(mb / v["seconds"], 1)
             r["load_vs_raw"] = round(r["raw"]["seconds"] / r["load"]["seconds"], 2)
+            r["load_vs_raw_cpu"] = round(r["raw"]["cpu_s"] / r["load"]["cpu_s"], 2)
+            r["load_average_1min"] = round(os.getloadavg()[0], 2)
             r["load_vs_deserialize"] = round(r["deserialize"]["seconds"]
                                              / r["load"]["seconds"], 2)
             results[c] = {"bytes": info["bytes"][c], **r}

@@ -146,20 +146,27 @@ def test_read_bag_gives_the_reference_corpus(varied_bag, monkeypatch, spill):
     assert streams["/joints"]["malformed"] > 0    # the 5-joint messages are counted
 
 
+def _sqlite_bag(path: Path, rounds: int, topics: tuple[str, ...], step_ns: int,
+                seed: int) -> Path:
+    """A sqlite3 bag declaring every topic of TOPICS, with ``rounds`` varied messages on each
+    of ``topics``, one round every ``step_ns``."""
+    rng = np.random.default_rng(seed)
+    with BagWriter(path, "sqlite3") as w:
+        for t, typ in TOPICS.items():
+            w.add_topic(t, typ)
+        for i in range(rounds):
+            for t in topics:
+                w.write(t, 10 ** 9 + i * step_ns, _varied(w, t, TOPICS[t], i, rng))
+    return path
+
+
 def test_sqlite_blocks_are_bounded_by_bytes_down_to_one_message(tmp_path, monkeypatch):
     """The sqlite3 fast path sizes each block from the bytes of the last one, down to a single
     message (large messages never make SQLite build one huge value): one message per block
     reads the same corpus as the default blocks, and as rosbags."""
     from actsync_ros.io import bag_sources
 
-    path = tmp_path / "b"
-    rng = np.random.default_rng(3)
-    with BagWriter(path, "sqlite3") as w:
-        for t, typ in TOPICS.items():
-            w.add_topic(t, typ)
-        for i in range(120):
-            for t, typ in (("/pose", TOPICS["/pose"]), ("/twist", TOPICS["/twist"])):
-                w.write(t, 10 ** 9 + i * 50_000_000, _varied(w, t, typ, i, rng))
+    path = _sqlite_bag(tmp_path / "b", 120, ("/pose", "/twist"), 50_000_000, 3)
     seen: list[int] = []
     blocks = bag_sources._sqlite_batch
 
@@ -227,14 +234,7 @@ def test_sqlite_bag_opened_from_its_metadata_as_rosbags_opens_it(tmp_path):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    path = tmp_path / "b"
-    rng = np.random.default_rng(6)
-    with BagWriter(path, "sqlite3") as w:
-        for t, typ in TOPICS.items():
-            w.add_topic(t, typ)
-        for i in range(30):
-            for t, typ in list(TOPICS.items())[:5]:
-                w.write(t, 10 ** 9 + i * 10 ** 6, _varied(w, t, typ, i, rng))
+    path = _sqlite_bag(tmp_path / "b", 30, tuple(TOPICS)[:5], 10 ** 6, 6)
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         topics: dict[str, tuple[str, int]] = {}
         for c in r.connections:
