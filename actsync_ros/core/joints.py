@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .corpus import Corpus
+from .corpus import Corpus, Episode
 
 __all__ = ["JointMatch", "match_joints", "in_order", "named_corpus", "VELOCITY"]
 
@@ -100,9 +100,16 @@ def named_corpus(corpus: Corpus, state_key: str, command_names: Sequence[str] | 
     def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
         return {k: (taken(v, s_idx) if k == state_key else v) for k, v in arrays.items()}
 
-    eps = [replace(e, actions=taken(e.actions, a_idx), states=cols(e.states),
-                   substates=None if e.substates is None else cols(e.substates))
-           for e in corpus.episodes]
+    def matched(e: Episode) -> Episode:
+        acts, states = taken(e.actions, a_idx), cols(e.states)
+        old = e.substates
+        subs = None if old is None else cols(old)
+        if acts is e.actions and all(states[k] is e.states[k] for k in states) and \
+                (subs is None or old is None or all(subs[k] is old[k] for k in subs)):
+            return e    # every column where it was
+        return replace(e, actions=acts, states=states, substates=subs)
+
+    eps = [matched(e) for e in corpus.episodes]
     if joints:
         meta["joints"] = m.record()
     if not extra and tuple(corpus.state_keys) == (state_key,):

@@ -291,8 +291,10 @@ def compose(edges: TfEdges, chain: Chain, where: str, base: Edge | None = None
         if len(data[e][0]) == 0:
             raise ReaderError(f"{where}: the transform {e.parent}->{e.child} has no finite "
                               f"sample")
-    steps = [(_aligned(*data[e]) if e in moving else [np.float64(v) for v in data[e][1][-1]],
-              inv) for e, inv in chain.steps]
+    # a static edge as seven constants (0-d arrays), broadcast against the moving ones
+    steps: list[tuple[_Moving | Pose, bool]] = [
+        (_aligned(*data[e]) if e in moving else [np.array(v) for v in data[e][1][-1]], inv)
+        for e, inv in chain.steps]
     out = np.empty((len(t), 7))
     for a in range(0, len(t), COMPOSE_BLOCK):
         tb = t[a:a + COMPOSE_BLOCK]

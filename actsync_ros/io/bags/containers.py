@@ -9,7 +9,7 @@ import struct
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 from ..bag_sources import NotFast, generic_batches, mcap_batches, ros1_batches, sqlite_batches
 from ..bags_mcap import MCAP_MAGIC, check_mcap
@@ -111,12 +111,30 @@ def _is_mcap(p: Path) -> bool:
         return False
 
 
+class _DefaultStore:
+    """The type store a bag without message definitions of its own is read with (rosbags
+    uses only its ``fielddefs``), built on first use: a bag that carries its definitions
+    never loads the distribution's whole store."""
+
+    def __init__(self, store: Any) -> None:
+        self._store = store
+        self._built: Any = None
+
+    @property
+    def fielddefs(self) -> Any:
+        if self._built is None:
+            from rosbags.typesys import get_typestore
+
+            self._built = get_typestore(self._store)
+        return self._built.fielddefs
+
+
 class OpenBag:
     """An open bag: its connections by topic and a message iterator (a context manager)."""
 
     def __init__(self, path: Path) -> None:
         from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import Stores
 
         from ..formats import detect_format
 
@@ -130,9 +148,10 @@ class OpenBag:
         if not self.backend.ros1:
             for p in _mcap_files(paths):
                 check_mcap(p)
-        self._default_typestore = get_typestore(store)
+        self._default_typestore = _DefaultStore(store)
         try:
-            self._reader = AnyReader(paths, default_typestore=self._default_typestore)
+            self._reader = AnyReader(paths,  # rosbags reads only its fielddefs
+                                     default_typestore=cast(Any, self._default_typestore))
         except read_errors() as err:
             raise ReaderError(f"{self.path}: cannot open {self.backend.what} ({_why(err)}); "
                               f"is it truncated or corrupt?") from err
