@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .corpus import Corpus
+from .corpus import Corpus, Episode
 
 __all__ = ["JointMatch", "match_joints", "in_order", "named_corpus", "VELOCITY"]
 
@@ -89,14 +89,27 @@ def named_corpus(corpus: Corpus, state_key: str, command_names: Sequence[str] | 
     a_idx = list(m.action_idx + extra)
     s_idx = list(m.state_idx)
 
-    def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
-        return {k: (np.ascontiguousarray(np.asarray(v)[..., s_idx]) if k == state_key else v)
-                for k, v in arrays.items()}
+    def taken(v: FloatArray, idx: list[int]) -> FloatArray:
+        """The columns ``idx`` of ``v``; ``v`` itself where they are all of them, in order
+        (the joints already match: nothing to copy)."""
+        v = np.asarray(v)
+        if idx == list(range(v.shape[-1])) and v.flags.c_contiguous:
+            return v
+        return np.ascontiguousarray(v[..., idx])
 
-    eps = [replace(e, actions=np.ascontiguousarray(np.asarray(e.actions)[:, a_idx]),
-                   states=cols(e.states),
-                   substates=None if e.substates is None else cols(e.substates))
-           for e in corpus.episodes]
+    def cols(arrays: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        return {k: (taken(v, s_idx) if k == state_key else v) for k, v in arrays.items()}
+
+    def matched(e: Episode) -> Episode:
+        acts, states = taken(e.actions, a_idx), cols(e.states)
+        old = e.substates
+        subs = None if old is None else cols(old)
+        if acts is e.actions and all(states[k] is e.states[k] for k in states) and \
+                (subs is None or old is None or all(subs[k] is old[k] for k in subs)):
+            return e    # every column where it was
+        return replace(e, actions=acts, states=states, substates=subs)
+
+    eps = [matched(e) for e in corpus.episodes]
     if joints:
         meta["joints"] = m.record()
     if not extra and tuple(corpus.state_keys) == (state_key,):
