@@ -34,6 +34,8 @@ actsync_monitor:
     # min_blocks: 4                  # blocks needed before the first audit
     # stale_after_s: 0.0             # silence before STALE; 0 = max(5 s, 3 audit periods)
     # seed: 0                        # seed of the held-out block split
+    # n_splits: 3                    # held-out block splits averaged per audit (1 = one fit per
+                                     # shift, cheaper; docs/monitor.md)
     # change_drift: 0.2              # CUSUM: evidence per audit an alternative shift must beat
     # change_threshold: 5.0          # CUSUM: accumulated evidence that confirms a change (ERROR)
     # change_settle_s: 0.0           # full windows pooled before the shift is final; 0 = window_s

@@ -7,7 +7,8 @@ and a typo is an error, never a silent default.
 
 The audit's own settings are not re-declared here: :class:`MonitorConfig` nests the core's
 :class:`~actsync_ros.core.AuditConfig`, and the node parameters of :data:`AUDIT_PARAMETERS`
-(``max_shift``, ``tau``, ``estimator``, ``seed``) are its fields, with its defaults and checks.
+(``max_shift``, ``tau``, ``estimator``, ``seed``, ``n_splits``) are its fields, with its checks
+and the defaults of :data:`LIVE_AUDIT`.
 """
 from __future__ import annotations
 
@@ -29,10 +30,13 @@ __all__ = ["SessionConfig", "MonitorConfig", "parse_parameters", "GLOBAL_DEFAULT
            "tf_state_spec"]
 
 #: node parameters that are fields of the nested AuditConfig (its defaults, its checks)
-AUDIT_PARAMETERS = ("max_shift", "tau", "estimator", "seed")
-#: how a live window differs from a dataset: the low-data rung counts blocks, not demos, and
-#: the search range is ``max_shift`` frames (the window's period is known)
-LIVE_AUDIT = AuditConfig(low_data_episodes=2, max_shift_s=None)
+AUDIT_PARAMETERS = ("max_shift", "tau", "estimator", "seed", "n_splits")
+#: how a live window differs from a dataset: the low-data rung counts blocks, not demos, the
+#: search range is ``max_shift`` frames (the window's period is known), and the held-out score
+#: is averaged over 3 seeded block splits: a 30 s window holds 7-8 blocks, so one 70/30 split
+#: scores every shift on 2-3 held-out blocks, and which ones they are decided between
+#: neighbouring shifts for many audits in a row (docs/monitor.md, "One split or three")
+LIVE_AUDIT = AuditConfig(low_data_episodes=2, max_shift_s=None, n_splits=3)
 
 # parameters every rclpy node has; not ours to validate
 IGNORED_PARAMETERS = ("use_sim_time", "start_type_description_service")

@@ -55,7 +55,7 @@ def test_a_latency_change_half_way_is_reported_once(episodes: list) -> None:
 def test_an_early_estimate_that_settles_as_the_window_fills_is_not_a_change(
         episodes: list) -> None:
     # in this order the first ~20 s of data say -3; a full window says -2, the true shift
-    events, _ = teleop_stream(episodes, np.random.default_rng(3).permutation(25),
+    events, _ = teleop_stream(episodes, np.random.default_rng(1).permutation(25),
                               lambda t: 2)
     rows = replay(events, monitor_params())
     early = next(r for r in rows if r["last_confident_shift"] != "none")

@@ -87,16 +87,24 @@ def test_the_audit_settings_are_the_cores_nested_not_redeclared() -> None:
     import dataclasses
 
     from actsync_ros.core import AuditConfig
-    from actsync_ros.monitor.config import AUDIT_PARAMETERS, GLOBAL_DEFAULTS
+    from actsync_ros.monitor.config import AUDIT_PARAMETERS, GLOBAL_DEFAULTS, LIVE_AUDIT
 
     own = {f.name for f in dataclasses.fields(MonitorConfig)}
     assert not own & set(AUDIT_PARAMETERS)
+    # the live window differs from a dataset's audit in these settings only
+    differs = {f.name for f in dataclasses.fields(AuditConfig)
+               if getattr(LIVE_AUDIT, f.name) != getattr(AuditConfig(), f.name)}
+    assert differs == {"low_data_episodes", "max_shift_s", "n_splits"}
     for key in AUDIT_PARAMETERS:
-        assert GLOBAL_DEFAULTS[key] == getattr(AuditConfig(), key)
-    cfg = parse_parameters(_example() | {"max_shift": 7, "tau": 0.2, "seed": 3})
+        assert GLOBAL_DEFAULTS[key] == getattr(LIVE_AUDIT, key)
+    assert parse_parameters(_example()).audit.n_splits == 3
+    cfg = parse_parameters(_example() | {"max_shift": 7, "tau": 0.2, "seed": 3, "n_splits": 1})
     assert isinstance(cfg.audit, AuditConfig)
     assert (cfg.audit.max_shift, cfg.audit.tau, cfg.audit.seed) == (7, 0.2, 3)
+    assert cfg.audit.n_splits == 1
     assert cfg.audit.max_shift_s is None and cfg.audit.low_data_episodes == 2
+    with pytest.raises(ConfigError, match=r"parameter n_splits expects"):
+        parse_parameters(_example() | {"n_splits": 0})
     with pytest.raises(ConfigError, match=r"parameter tau expects"):
         parse_parameters(_example() | {"tau": -0.5})
 

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, NamedTuple
 
 import pytest
@@ -167,10 +167,12 @@ class Stream(NamedTuple):
     pause: tuple[float, float] | None = None  # publish nothing in this interval
 
 
-def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> int:
+def publish_paced(node: Any, streams: Sequence[Stream], speed: float,
+                  gate: Callable[[float], None] | None = None) -> int:
     """Publish the streams interleaved by publish time (``Event.at`` or its stamp), at
     ``speed`` times real time; the number of messages published. Header stamps are offset by
-    1000 s."""
+    1000 s. ``gate(at)`` runs before each message, with its publish time from the start: it may
+    wait (for the node's audits to keep up), and the rest of the schedule waits with it."""
     from rclpy.qos import QoSProfile
 
     qos = QoSProfile(depth=200)
@@ -193,6 +195,10 @@ def publish_paced(node: Any, streams: Sequence[Stream], speed: float) -> int:
         delay = start + (at - start_stamp) / speed - time.monotonic()
         if delay > 0.002:
             time.sleep(delay)
+        if gate is not None:     # the time it waits moves the rest of the schedule on
+            held = time.monotonic()
+            gate(at - start_stamp)
+            start += time.monotonic() - held
         pub.publish(to_message(mtype, 1000.0 + e.stamp if header else None, e.value))
     return len(merged)
 

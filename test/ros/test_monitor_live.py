@@ -1,20 +1,24 @@
 """The monitor node in-process over real DDS: one run, many sessions, one behaviour per test.
 
 Streams are published at twice real time (header stamps drive the window; STALE uses the wall
-clock). Window 8 s, audits every 0.5 s, STALE after 3 s of silence: on a loaded machine one
-audit of all sessions can take most of a second, and the last statuses come an audit or two
-after the end (the pause of "flaky" is 5 s).
+clock). Window 8 s, audits every 0.5 s (one per second of stream), STALE after 3 s of silence
+(the pause of "flaky" is 5 s). On a loaded machine one audit of all sessions can take more than
+a second, so the publisher of the header-stamped streams waits at each second of stream for a
+status the node published since the previous one: the change detector, which counts audits,
+sees as many as on an idle machine. The last statuses are awaited after the end.
 """
 from __future__ import annotations
 
 import json
 import re
+import threading
 from typing import Any
 
 import numpy as np
 import pytest
 
-from .conftest import Collector, Stream, publish_paced, running_monitor, settle
+from .conftest import (Collector, Stream, await_condition, publish_paced, running_monitor,
+                       settle)
 from ..monitor.streams import PERIOD, Event, teleop
 
 rclpy = pytest.importorskip("rclpy")
@@ -23,6 +27,8 @@ POSE, TWIST, ARRAY = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistS
                       "std_msgs/msg/Float64MultiArray")
 SECONDS = 28.0
 SPEED = 2.0
+#: stream seconds the publisher may run ahead of the node's latest status
+AUDIT_EVERY_S = 1.0
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 
@@ -80,8 +86,37 @@ def run() -> Collector:
         streams.append(Stream(f"/t/{name}/state", st_type, f"/t/{name}/cmd", cmd_type,
                               spec["events"], spec.get("header", True), spec.get("pause")))
     with running_monitor(params, "test_publisher") as r:
-        settle(r, publish_paced(r.helper, streams, SPEED))
+        # a receive-stamped stream cannot wait for the audits (a wait is a gap in its stamps):
+        # it keeps its own schedule, in a thread of its own
+        free = [st for st in streams if not st.header]
+        counts: list[int] = []
+        side = threading.Thread(target=lambda: counts.append(
+            publish_paced(r.helper, free, SPEED)))
+        side.start()
+        stamped = [st for st in streams if st.header]
+        published = publish_paced(r.helper, stamped, SPEED, _audits_keep_up(r.collector))
+        side.join()
+        settle(r, published + sum(counts))
     return r.collector
+
+
+def _audits_keep_up(col: Collector) -> Any:
+    """A publish gate: at every ``AUDIT_EVERY_S`` of stream, wait until the node has published
+    a status since the previous mark (its audits are wall-clock driven; a loaded machine runs
+    them late, never fewer of them per second of stream than this)."""
+    first = next(iter(SESSIONS))
+    mark = {"at": AUDIT_EVERY_S, "seen": len(col.history(first))}
+
+    def gate(at: float) -> None:
+        if at < mark["at"]:
+            return
+        mark["at"] = at + AUDIT_EVERY_S
+        seen = mark["seen"]
+        await_condition(lambda: len(col.history(first)) > seen,
+                        f"a status of the node after {at:.0f} s of stream", 120.0)
+        mark["seen"] = len(col.history(first))
+
+    return gate
 
 
 def _last(run: Collector, name: str) -> tuple[int, str, dict[str, str]]:
@@ -144,11 +179,14 @@ def test_silent_session_goes_stale_and_recovers(run: Collector) -> None:
 
 
 def test_malformed_messages_are_counted_and_skipped(run: Collector) -> None:
-    level, _, values = _last(run, "junk")
-    assert (level, values["shift_frames"]) == (WARN, "-2")
+    # published on its own schedule, this stream may end before the others (and then go
+    # STALE): its last report is the audit of all of it, with that audit's status
+    last = [json.loads(r) for r in run.reports if '"session": "junk"' in r][-1]
+    details = last["details"]
+    assert (last["level"], details["shift_frames"]) == ("WARN", -2)
+    _, _, values = _last(run, "junk")
     assert int(values["state_dropped"]) > 0 and int(values["command_dropped"]) > 0
     # the counters by cause are details: on /actsync/report, not on /diagnostics
-    details = [json.loads(r) for r in run.reports if '"session": "junk"' in r][-1]["details"]
     assert details["state_non_finite"] > 0 and details["state_wrong_length"] > 0
     assert details["command_empty"] > 0
     # no header: the receive time was used, and said so
