@@ -25,10 +25,12 @@ from .streams import Event, session_monitor, teleop
 
 GOLDEN = Path(__file__).with_name("data") / "window_audits.json"
 AUDIT_EVERY_S = 2.0
-#: the sessions replayed: the declared period, and the period inferred from the commands
+#: the sessions replayed: the declared period, and the period inferred from the commands; one
+#: held-out split per audit, as when the outcomes were recorded (the gridding they check is
+#: the same for any ``n_splits``)
 CASES: dict[str, dict[str, Any]] = {
-    "declared": {"window_s": 12.0},
-    "inferred": {"window_s": 12.0, "arm.control_period_s": 0.0, "max_shift": 6},
+    "declared": {"window_s": 12.0, "n_splits": 1},
+    "inferred": {"window_s": 12.0, "arm.control_period_s": 0.0, "max_shift": 6, "n_splits": 1},
 }
 
 
