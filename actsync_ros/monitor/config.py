@@ -35,7 +35,7 @@ AUDIT_PARAMETERS = ("max_shift", "tau", "estimator", "seed", "n_splits")
 #: search range is ``max_shift`` frames (the window's period is known), and the held-out score
 #: is averaged over 3 seeded block splits: a 30 s window holds 7-8 blocks, so one 70/30 split
 #: scores every shift on 2-3 held-out blocks, and which ones they are decided between
-#: neighbouring shifts for many audits in a row (docs/monitor.md, "One split or three")
+#: neighbouring shifts for many audits in a row (docs/monitor.md, "One held-out split or three")
 LIVE_AUDIT = AuditConfig(low_data_episodes=2, max_shift_s=None, n_splits=3)
 
 # parameters every rclpy node has; not ours to validate
@@ -66,7 +66,7 @@ class SessionConfig:
 @dataclass(frozen=True)
 class MonitorConfig:
     sessions: tuple[SessionConfig, ...]
-    audit: AuditConfig = LIVE_AUDIT    # the core's settings (max_shift, tau, estimator, seed)
+    audit: AuditConfig = LIVE_AUDIT    # the core's settings (AUDIT_PARAMETERS and the rest)
     window_s: float = 30.0             # sliding window audited per session (seconds of stamps)
     audit_period_s: float = 2.0        # wall-clock period of the audits
     block_steps: int = 0               # control steps per pseudo-episode; 0 = auto from window
