@@ -51,9 +51,13 @@ $(IFACE_STAMP): interfaces/*/package.xml interfaces/*/CMakeLists.txt interfaces/
 demo: $(if $(wildcard $(STAMP)),$(STAMP),$(CORE_STAMP))
 	@bash scripts/demo.sh
 
-# two workers (pytest-xdist): one module per unit of work, the slowest first (test/conftest.py)
+# three workers (pytest-xdist) on two cores: many tests wait on DDS discovery, node processes
+# and signals, and a third worker uses that time; one module per unit of work, the slowest
+# first (test/conftest.py). Byte-code is written (__pycache__, ignored by git) so that the
+# workers and the command-line processes the tests start compile each module once, not on
+# every import, also where the environment sets PYTHONDONTWRITEBYTECODE
 test: $(STAMP) $(IFACE_STAMP) browser
-	$(PY) -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -n 3 --dist loadgroup --no-loadscope-reorder
 
 # Headless Chromium for the dashboard and HTML-report browser tests (Debian's package).
 # Installed only when missing and only as root; otherwise those tests skip and say why.

@@ -62,8 +62,10 @@ def test_repair_refuses_to_overwrite_input(clean_file):
     assert "is the input file" in err
 
 
-@pytest.fixture
-def bad_inputs(tmp_path, clean_file):
+@pytest.fixture(scope="module")
+def bad_inputs(tmp_path_factory, clean_file):
+    """Five bad inputs, made once for the module (the audit only reads them)."""
+    tmp_path = tmp_path_factory.mktemp("bad_inputs")
     notes = tmp_path / "notes.hdf5"
     notes.write_text("not hdf5")
     nodata = tmp_path / "nodata.hdf5"

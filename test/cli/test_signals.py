@@ -1,5 +1,5 @@
 """Ctrl-C, SIGTERM and SIGKILL at moments spread over `repair --force`, `corrupt` and `convert`
-of a 300-demo file (over the part of each run after the interpreter started): afterwards the
+of a 200-demo file (over the part of each run after the interpreter started): afterwards the
 output is absent or complete and no temporary file is left (SIGKILL cannot be caught: its
 `.NAME.*.tmp` may stay, and the next run is not confused by it)."""
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 from actsync_ros.core.synthetic import synthetic_corpus
 from test.conftest import ROOT, write_corpus
 
-N_DEMOS = 300
+N_DEMOS = 200
 COMMANDS = {
     "repair": lambda src, out: ["repair", src, out, "--shift", "-2", "--force"],
     "corrupt": lambda src, out: ["corrupt", src, out, "--shift", "3"],

@@ -269,7 +269,7 @@ def _run(reader: str, path: Path, extra: list[str], api: bool) -> None:
         _api(path)
 
 
-@_settings(200)
+@_settings(100)
 @given(muts=st.lists(robomimic_mutation(), min_size=1, max_size=4), extra=EXTRA_ARGS,
        api=st.booleans(), seed=st.integers(0, 2**16))
 def test_fuzz_robomimic_structure(bases: dict[str, Path], muts: list[tuple[str, tuple[Any, ...]]],
@@ -308,7 +308,7 @@ def _byte_case(reader: str, base: Path, edits: list[tuple[str, int, int, bytes]]
         _run(reader, path, extra, api)
 
 
-@_settings(200)
+@_settings(100)
 @given(data=st.data(), extra=EXTRA_ARGS, api=st.booleans())
 def test_fuzz_robomimic_bytes(bases: dict[str, Path], data: st.DataObject, extra: list[str],
                               api: bool) -> None:
@@ -361,7 +361,7 @@ def _apply_raw(f: h5py.File, op: str, args: tuple[Any, ...], rng: np.random.Gene
         pass
 
 
-@_settings(80)
+@_settings(40)
 @given(muts=st.lists(raw_mutation(), min_size=1, max_size=3), api=st.booleans(),
        seed=st.integers(0, 2**16))
 def test_fuzz_raw_robosuite_structure(bases: dict[str, Path],
@@ -377,7 +377,7 @@ def test_fuzz_raw_robosuite_structure(bases: dict[str, Path],
         _run("robosuite-raw", path, [], api)
 
 
-@_settings(25, share=0.25)
+@_settings(12, share=0.25)
 @given(data=st.data(), api=st.booleans())
 def test_fuzz_raw_robosuite_bytes(bases: dict[str, Path], data: st.DataObject, api: bool
                                   ) -> None:

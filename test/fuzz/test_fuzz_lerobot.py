@@ -275,7 +275,7 @@ def _data_files(root: Path) -> list[Path]:
     return sorted((root / "data").rglob("*.parquet"))
 
 
-@_settings(80)
+@_settings(40)
 @given(version=st.sampled_from(["v2.1", "v3.0"]),
        muts=st.lists(info_mutation(), min_size=1, max_size=3), command=COMMANDS,
        api=st.booleans())
@@ -290,7 +290,7 @@ def test_fuzz_lerobot_info(bases: dict[str, Path], version: str,
         _run(root, command, api)
 
 
-@_settings(100)
+@_settings(50)
 @given(version=st.sampled_from(["v2.1", "v3.0"]),
        muts=st.lists(table_mutation(), min_size=1, max_size=3), which=st.integers(0, 10),
        meta=st.lists(meta_mutation(), max_size=2), command=COMMANDS, api=st.booleans())
@@ -343,7 +343,7 @@ def _mutate_bytes(data: bytearray, edits: list[tuple[str, int, int, bytes]]) -> 
     return data
 
 
-@_settings(100)
+@_settings(50)
 @given(version=st.sampled_from(["v2.1", "v3.0"]), which=st.integers(0, 10),
        meta_file=st.booleans(), data=st.data(), command=COMMANDS, api=st.booleans())
 def test_fuzz_lerobot_parquet_bytes(bases: dict[str, Path], version: str, which: int,

@@ -9,6 +9,8 @@ import pytest
 
 from actsync_ros.io import DemoRecord, write_demos
 
+from ..conftest import built_once
+
 OBS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
 
 
@@ -56,9 +58,13 @@ def record_lift_demos(n_demos: int, steps: int, seed: int) -> tuple[list[DemoRec
     return demos, env_args
 
 
+def _write_lift_tiny(folder: Path) -> None:
+    demos, env_args = record_lift_demos(n_demos=12, steps=40, seed=5)
+    write_demos(folder / "lift_tiny.hdf5", demos, env_args)
+
+
 @pytest.fixture(scope="session")
 def lift_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    demos, env_args = record_lift_demos(n_demos=12, steps=40, seed=5)
-    path = tmp_path_factory.mktemp("lift") / "lift_tiny.hdf5"
-    write_demos(path, demos, env_args)
-    return path
+    """Twelve 40-step Lift demos recorded in robosuite, once per run (the learn modules that
+    read it may run on different workers; none of them writes to it)."""
+    return built_once(tmp_path_factory, "lift-tiny", _write_lift_tiny) / "lift_tiny.hdf5"

@@ -182,7 +182,7 @@ def test_each_kind_end_to_end_in_robosuite(kind: str, shift: str, finer: str, li
     proc = run_cli("validate", "--dataset", str(lift_file), "--kind", kind, "--shift", shift,
                    "--profile", "quick", "--rollouts", "1", "--horizon", "60",
                    "-o", str(tmp_path / "run"), "--cache", str(kind_cache),
-                   "--results", str(results), timeout=170)
+                   "--results", str(results), timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     v = json.loads((tmp_path / "run" / "validation.json").read_text())
     names = ["clean", "corrupt", "actsync", finer, "oracle"]

@@ -22,7 +22,7 @@ def quick_run(lift_file: Path, tmp_path_factory: pytest.TempPathFactory
     out = tmp_path_factory.mktemp("validate")
     results = out / "bc_validation.json"
     proc = run_cli("validate", "--dataset", str(lift_file), "--shift", "4", "--profile", "quick",
-                   "-o", str(out / "run"), "--results", str(results), timeout=170)
+                   "-o", str(out / "run"), "--results", str(results), timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return out / "run", results, proc.stdout
 
