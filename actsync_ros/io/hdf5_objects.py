@@ -49,12 +49,18 @@ def open_hdf5(path: Path) -> h5py.File:
 
 
 def members(group: h5py.Group, where: str) -> list[str]:
-    """The names in a group."""
+    """The names in a group. A name that is not UTF-8 text (h5py gives its bytes) is refused:
+    no HDF5 writer we read makes one, so the file is damaged."""
     try:
-        return list(group.keys())
+        names = list(group.keys())
     except _H5_ERRORS as err:
         raise ReaderError(f"{where}: cannot list its members ({_why(err)}); the file is "
                           f"damaged") from err
+    for name in names:
+        if not isinstance(name, str):
+            raise ReaderError(f"{where}: a member name is not UTF-8 text ({name!r}); the file "
+                              f"is damaged")
+    return names
 
 
 def has_member(group: h5py.Group, name: str, where: str) -> bool:

@@ -139,6 +139,9 @@ CASES: dict[str, tuple[Callable[[h5py.File], None], str]] = {
                                                  + "0" * 400 + "}}"),
                                   "control_freq must be a positive"),
     "env_args not JSON": (_env_args_text("{not json"), "env_args is not valid JSON"),
+    # a damaged byte in a link name: h5py lists it as bytes, not text
+    "member name not UTF-8": (lambda f: f["data"].create_group(b"demo_\xff0"),
+                              "a member name is not UTF-8 text"),
     "env_args not an object": (_env_args_text("[1, 2]"), "must be a JSON object"),
 }
 
