@@ -169,8 +169,11 @@ def _slice(arr: NDArray[np.uint8], offs: IntArray, topic: str) -> RawBatch:
 
 #: bytes of messages per sqlite3 block (each block's row count is sized from the last one's
 #: mean message size, down to one row, or the rows of one log time: a bag of large messages,
-#: such as images, never makes SQLite build one value near its 1 GB limit)
-SQLITE_BLOCK_BYTES = 16 << 20
+#: such as images, never makes SQLite build one value near its 1 GB limit). 4 MB rather than
+#: more: the allocator reuses blocks of this size between reads, where larger ones are mapped
+#: afresh each time and cost a page fault per 4 kB (twice the faults and a tenth more CPU on
+#: a 300 MB bag of controller states)
+SQLITE_BLOCK_BYTES = 4 << 20
 #: rows in the first block, before any message size is known
 SQLITE_FIRST_ROWS = 64
 
