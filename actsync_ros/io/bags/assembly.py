@@ -273,9 +273,19 @@ def _episodes(path: Path, cfg: BagConfig, sinks: list[_Sink], low: _LowRate,
 
 def _check_finite(path: Path, sinks: Sequence[_Sink], got: GridEpisodes) -> None:
     """Finite values whose differences overflow (|x| near the float64 limit) cannot be
-    interpolated and are refused rather than passed on as inf/NaN."""
+    interpolated and are refused rather than passed on as inf/NaN. Every episode's rows are
+    taken from its stream's sampled values: only a stream with a non-finite value there is
+    checked episode by episode."""
+    suspect = []
+    for s in sinks:
+        st = got.streams[s.key]
+        whole = st.sampler.values if st.subgrid is None else st.subgrid.values
+        if whole is None or not np.isfinite(whole).all():
+            suspect.append(s)
+    if not suspect:
+        return
     for ep in got.episodes:
-        for s in sinks:
+        for s in suspect:
             rows = (ep.substates or {}).get(s.key, ep.states[s.key])
             if not np.isfinite(rows).all():
                 raise ReaderError(f"{path}: values on {s.topic} are too large to interpolate "
