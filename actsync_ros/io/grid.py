@@ -195,10 +195,11 @@ def nearest(ts: FloatArray, g: FloatArray) -> tuple[NDArray[np.int64], FloatArra
 
 def sample_all(times: FloatArray, blocks: Iterable[tuple[FloatArray, FloatArray]],
                gap_s: float, hold: bool = False) -> tuple[Sampler, Cleaner]:
-    """Clean and sample one stream given as blocks of (stamps, rows) in arrival order."""
+    """Clean and sample one stream given as blocks of (stamps, rows) in arrival order (the
+    sampler keeps nothing of a block: a clean one is fed as it is, not copied)."""
     clean, sampler = Cleaner(), Sampler(times, gap_s, hold)
     for t, x in blocks:
-        sampler.feed(*clean(t, x))
+        sampler.feed(*clean(t, x, copy=False))
     sampler.finish()
     return sampler, clean
 

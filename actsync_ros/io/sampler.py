@@ -35,7 +35,10 @@ class Cleaner:
         self.last = -np.inf
         self.received = self.non_finite = self.out_of_order = self.duplicates = 0
 
-    def __call__(self, t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def __call__(self, t: FloatArray, x: FloatArray, copy: bool = True
+                 ) -> tuple[FloatArray, FloatArray]:
+        """The clean rows; without ``copy``, a block that is clean already comes back as
+        it is (for a caller that keeps none of it)."""
         n = len(t)
         self.received += n
         if n and t[0] > self.last and bool(np.all(t[1:] > t[:-1])) \
@@ -43,7 +46,7 @@ class Cleaner:
             # already clean (a live window, most bag blocks): the same rows, in one check
             # rather than a pass per rule
             self.last = float(t[-1])
-            return t.copy(), x.copy()
+            return (t.copy(), x.copy()) if copy else (t, x)
         finite = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
         t, x = t[finite], x[finite]
         self.non_finite += int(n - len(t))

@@ -115,7 +115,7 @@ def assemble(path: Path, cfg: BagConfig, sinks: list[_Sink], env_args: dict[str,
         if s.role in _ROLES_SAMPLED:
             if s.key not in sampled:  # not sampled (the commands were unusable): counts only
                 cl = Cleaner()
-                kept = sum(len(cl(t, x)[0]) for t, x in s.buf.blocks())
+                kept = sum(len(cl(t, x, copy=False)[0]) for t, x in s.buf.blocks())
                 sampled[s.key] = StreamTally.of(s, cl.counts, kept)
             streams[s.topic] = asdict(sampled[s.key])
         else:
