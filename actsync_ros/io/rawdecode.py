@@ -246,13 +246,11 @@ class BatchDecoder:
         self._deser = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
         self.shared = shared            # one slot: the last batch's groups (see _groups)
 
-    def _one(self, data: bytes) -> tuple[int, FloatArray, tuple[str, ...] | None, int]:
-        try:
-            msg = self._deser(data, self.typename)
-        except self.errors as err:
-            raise ReaderError(f"a {self.typename} message does not deserialize "
-                              f"({type(err).__name__}: {str(err)[:80]}); is the bag "
-                              f"truncated or corrupt?") from err
+    def _one(self, data: bytes, msg: Any = None
+             ) -> tuple[int, FloatArray, tuple[str, ...] | None, int]:
+        """One message through rosbags (``msg``: ``data`` already deserialized)."""
+        if msg is None:
+            msg = self._message(data)
         try:
             ns = header_ns(msg) if self.stamped else 0
             row = values_of(msg, self.field)
@@ -263,6 +261,22 @@ class BatchDecoder:
                               f"({type(err).__name__}: {err}); is the bag's type table "
                               f"damaged?") from err
         return ns, row, names, count
+
+    def _message(self, data: bytes) -> Any:
+        try:
+            return self._deser(data, self.typename)
+        except self.errors as err:
+            raise ReaderError(f"a {self.typename} message does not deserialize "
+                              f"({type(err).__name__}: {str(err)[:80]}); is the bag "
+                              f"truncated or corrupt?") from err
+
+    def _first(self, k: int, m: NDArray[np.uint8]) -> Any:
+        """Group ``k``'s first message deserialized by rosbags, once per batch for the
+        decoders that share ``shared`` (they read it, never change it)."""
+        firsts = {} if self.shared is None else self.shared.setdefault("firsts", {})
+        if k not in firsts:
+            firsts[k] = self._message(m[0].tobytes())
+        return firsts[k]
 
     def _field_cols(self, mat: NDArray[np.uint8], lay: Layout) -> FloatArray:
         cols = self._paths(mat, lay, self.field.paths)
@@ -339,7 +353,7 @@ class BatchDecoder:
                     + _leaf(m, nsec)[:, 0].astype(np.int64)
             groups.append(_Group(idx if m is mat else idx[same], m, lay, group_names, stamp))
         if memo is not None:
-            memo.update(batch=batch, groups=groups, slow=slow)
+            memo.update(batch=batch, groups=groups, slow=slow, firsts={})
         return groups, slow
 
     def decode(self, batch: RawBatch) -> Decoded:
@@ -352,12 +366,12 @@ class BatchDecoder:
         buf, starts = batch.buf, batch.starts
         groups, slow = self._groups(batch)
         slow = list(slow)
-        for keep, m, lay, group_names, st in groups:
+        for k, (keep, m, lay, group_names, st) in enumerate(groups):
             vals = self._field_cols(m, lay)
             if st is not None:
                 stamp[keep] = st
             # the first message checked against rosbags' own decoding
-            ns0, row0, names0, count0 = self._one(m[0].tobytes())
+            ns0, row0, names0, count0 = self._one(b"", self._first(k, m))
             if (self.stamped and ns0 != stamp[keep[0]]) or row0.shape != vals[0].shape \
                     or not np.array_equal(row0, vals[0], equal_nan=True) \
                     or (self.names_path and names0 != group_names):
