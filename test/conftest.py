@@ -91,17 +91,36 @@ def built_once(tmp_path_factory: pytest.TempPathFactory, name: str,
     return dest
 
 
+_STOP_SIGNALS = ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL))
+
+
+def _restore_stop_signals() -> list[str]:
+    """Put back the default handling of each stop signal found ignored; their names."""
+    found = []
+    for sig, default in _STOP_SIGNALS:
+        if signal.getsignal(sig) == signal.SIG_IGN:
+            signal.signal(sig, default)
+            found.append(sig.name)
+    return found
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _stop_signals_at_start():
+    """A test process may start with SIGINT ignored: a background job of a shell without job
+    control (``make test &`` in a script, CI runners) inherits it that way. Handled again
+    before the first test, without a warning: it is where the suite runs, not a test."""
+    _restore_stop_signals()
+    yield
+
+
 @pytest.fixture(autouse=True)
-def _default_stop_signals():
+def _default_stop_signals(_stop_signals_at_start):  # type: ignore[no-untyped-def]
     """Every test starts with Ctrl-C and SIGTERM handled: an ignored signal is inherited by
     every process a test starts (the signal tests' writers and nodes would then never stop).
     A test that leaves one ignored is named in the warnings summary."""
-    for sig, default in ((signal.SIGINT, signal.default_int_handler),
-                         (signal.SIGTERM, signal.SIG_DFL)):
-        if signal.getsignal(sig) == signal.SIG_IGN:
-            warnings.warn(f"an earlier test left {sig.name} ignored in the test process; "
-                          f"restored", stacklevel=1)
-            signal.signal(sig, default)
+    for name in _restore_stop_signals():
+        warnings.warn(f"an earlier test left {name} ignored in the test process; restored",
+                      stacklevel=1)
     yield
 
 
