@@ -19,6 +19,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from .waiting import poll_until
+
 __all__ = ["Browser", "BrowserUnavailable", "start_browser", "find_chromium"]
 
 CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -92,13 +94,9 @@ class Browser:
 
     def wait_for(self, expression: str, timeout: float = 30.0, every: float = 0.2) -> Any:
         """Poll ``expression`` in the page until it is truthy; its value, or BrowserError."""
-        end = time.monotonic() + timeout
-        value = None
-        while time.monotonic() < end:
-            value = self.evaluate(expression)
-            if value:
-                return value
-            time.sleep(every)
+        value = poll_until(lambda: self.evaluate(expression), timeout, every)
+        if value:
+            return value
         raise BrowserError(f"timed out after {timeout} s waiting for {expression!r} "
                            f"(last value {value!r}; console: {self.console[-3:]})")
 

@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import pytest
 
 from ..monitor.streams import Event
+from ..waiting import poll_until
 
 
 def domain_id() -> int:
@@ -99,23 +100,15 @@ class Collector:
                     for st in self.statuses.get(session, [])]
 
     def wait_for(self, predicate: Any, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            time.sleep(0.05)
-        return predicate()
+        return bool(poll_until(predicate, timeout))
 
 
 def await_condition(predicate: Any, what: str, timeout: float = 60.0) -> None:
     """Block until ``predicate()`` holds, polling, instead of sleeping a fixed time: on a
     loaded machine discovery and delivery take as long as they take. ``what`` says what never
     happened when it times out."""
-    end = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > end:
-            raise AssertionError(f"{what} within {timeout:.0f} s")
-        time.sleep(0.02)
+    if not poll_until(predicate, timeout, every=0.02):
+        raise AssertionError(f"{what} within {timeout:.0f} s")
 
 
 def await_subscribers(publishers: Any, timeout: float = 60.0) -> None:

@@ -8,12 +8,13 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+from ..waiting import poll_until
 
 BIN = Path(sys.executable).parent
 URL = re.compile(r"serving (http://[0-9.]+:[0-9]+/)")
@@ -44,9 +45,7 @@ class Dashboard:
         return "".join(self.lines)
 
     def wait_url(self, timeout: float = 30.0) -> str:
-        end = time.monotonic() + timeout
-        while self.url is None and time.monotonic() < end and self.proc.poll() is None:
-            time.sleep(0.05)
+        poll_until(lambda: self.url is not None or self.proc.poll() is not None, timeout)
         if self.url is None:
             raise AssertionError(f"the dashboard did not start: {self.output[-2000:]}")
         return self.url
@@ -99,10 +98,8 @@ class StatusPublisher:
         return int(self.diag.get_subscription_count())
 
     def wait_for_subscriber(self, timeout: float = 20.0) -> None:
-        end = time.monotonic() + timeout
-        while self.subscribers() == 0 and time.monotonic() < end:
-            time.sleep(0.05)
-        assert self.subscribers() > 0, "no subscriber on /diagnostics"
+        assert poll_until(lambda: self.subscribers() > 0, timeout), \
+            "no subscriber on /diagnostics"
 
     def publish(self, results: list[Any], stamp: float) -> None:
         from builtin_interfaces.msg import Time
